@@ -13,8 +13,24 @@
 
 Each is timed with ``time.perf_counter_ns`` around the call, ~5000 samples after a
 warm-up, in a closed loop on the paper's 4 bar model (Table 1) so that the inputs are
-realistic. Prints a table and one JSON line.
-Run: ``.venv/bin/python bench/bench_controllers.py [--iterations N]``.
+realistic.
+
+* ``python-control``: the same MPC problem solved by python-control's
+  ``control.optimal.create_mpc_iosystem`` (its update function, i.e. one receding-horizon
+  solve warm-started from the shifted previous plan, as the I/O system runs it), against
+  our step on identical states, first moves compared. The problem is exactly ours: the
+  incremental model (A_a, B_a, C_a) with input du, P = 68, M = 14, r1 = 1. python-control
+  optimises one input per time point, so its horizon is the M + 1 points 0..M (the move
+  at M has no effect) and the P - M samples after the last move (input held, du = 0) are
+  its terminal cost ``sum_j (C_a A_a^j x_M - r)^2``, j = 0..P-M; the integral cost
+  ``(C_a x - r)^2 + r1 du^2`` adds the constant ``(C_a x_0 - r)^2``. Two variants:
+  unconstrained (scipy's default, BFGS) against Eq. 15, and a move bound
+  ``|du| <= 0.2`` (``input_range_constraint``, SLSQP) against our OSQP with the same
+  bound (command range [-1, 1] not reached in this loop; checked). The loop stops after
+  ``--pc-steps`` steps per variant or ``--duration`` seconds in all.
+
+Prints a table and one JSON line.
+Run: ``.venv/bin/python bench/bench_controllers.py [--iterations N] [--duration S]``.
 """
 
 from __future__ import annotations
@@ -174,10 +190,114 @@ def bench_gain_scheduled(n: int, warmup: int) -> dict:
     return out
 
 
+PC_DU_MAX = 0.2
+
+
+def pc_reference(k: int) -> float:
+    """Deviation steps of at most 0.6 bar every 0.3 s: moves up to ~0.8, |u| < 1."""
+    return (0.5, 0.1, 0.6, 0.0, -0.3, 0.4)[(k // 30) % 6]
+
+
+def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
+    """Our MPC step against python-control's MPC on the same problem and states."""
+    import warnings
+
+    import control as ct
+    import control.optimal as opt
+
+    A, B, C = model(4.0)
+    P, M = TABLE2[4.0]
+    r1 = 1.0
+    deadline = time.perf_counter() + budget_s
+    out = {"version": ct.__version__, "P": P, "M": M}
+    for variant in ("unconstrained", "move_bound"):
+        params = dict(prediction_horizon=P, control_horizon=M, move_weight=r1)
+        constraints = []
+        if variant == "move_bound":
+            params.update(solver="osqp", du_max=PC_DU_MAX)
+        ours = MpcController(A, B, C, build(MpcParameters, params))
+        Aa, Ba, Ca = ours.A_aug, ours.B_aug, ours.C_aug
+        plant = ct.ss(Aa, Ba, Ca, 0, dt=0.01)
+        if variant == "move_bound":
+            constraints = [opt.input_range_constraint(plant, -PC_DU_MAX, PC_DU_MAX)]
+        c = Ca.reshape(-1)
+        tail = np.array([c @ np.linalg.matrix_power(Aa, j) for j in range(P - M + 1)])
+        ref = [0.0]
+
+        def cost(x, u, c=c, ref=ref):
+            e = c @ x - ref[0]
+            return e * e + r1 * u[0] * u[0]
+
+        def terminal(x, u, tail=tail, ref=ref):
+            e = tail @ x - ref[0]
+            return float(e @ e)
+
+        ctrl = opt.create_mpc_iosystem(plant, np.arange(M + 1) * 0.01, cost,
+                                       constraints, terminal_cost=terminal)
+        x = np.zeros(Aa.shape[0])
+        xc = np.zeros(ctrl.nstates)
+        t_pc, t_ours, diffs, moves, not_converged, u_abs = [], [], [], [], 0, []
+        perf = time.perf_counter_ns
+        k = 0
+        while k < steps + warmup and time.perf_counter() < deadline:
+            r = pc_reference(k)
+            ref[0] = r
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                t0 = perf()
+                xc = ctrl.dynamics(0.0, xc, x)   # one solve; shifted plan = warm start
+                t1 = perf()
+            not_converged += any("unable to solve" in str(w.message) for w in caught)
+            t2 = perf()
+            res = ours.step(x, r)
+            t3 = perf()
+            if k >= warmup:
+                t_pc.append(t1 - t0)
+                t_ours.append(t3 - t2)
+                diffs.append(abs(float(xc[0]) - float(res.delta_u_sequence[0])))
+                moves.append(abs(float(res.delta_u_sequence[0])))
+                u_abs.append(abs(res.u))
+            x = Aa @ x + Ba.reshape(-1) * res.delta_u
+            k += 1
+        pc, mine = percentiles(t_pc), percentiles(t_ours)
+        out[variant] = {
+            "python_control": pc, "ours": mine,
+            "ours_solver": "eq15" if variant == "unconstrained" else "osqp",
+            "python_control_method": "BFGS" if variant == "unconstrained" else "SLSQP",
+            "ratio_p50": pc["p50_us"] / mine["p50_us"],
+            "first_move_max_abs_diff": float(max(diffs)),
+            "first_move_max_abs": float(max(moves)),
+            "python_control_not_converged": int(not_converged),
+            "max_abs_u": float(max(u_abs)), "steps": len(t_pc)}
+    return out
+
+
+def print_python_control(pc: dict) -> None:
+    print(f"\npython-control {pc['version']} create_mpc_iosystem vs ours, P = {pc['P']}, "
+          f"M = {pc['M']}, same states:")
+    print(f"{'problem':<15}{'steps':>6}{'theirs p50 us':>15}{'p99':>10}{'ours p50 us':>13}"
+          f"{'p99':>8}{'ratio p50':>11}{'max |du diff|':>15}")
+    for v in ("unconstrained", "move_bound"):
+        r = pc[v]
+        name = f"{v} ({r['python_control_method']}/{r['ours_solver']})"
+        print(f"{v:<15}{r['steps']:>6}{r['python_control']['p50_us']:>15.0f}"
+              f"{r['python_control']['p99_us']:>10.0f}{r['ours']['p50_us']:>13.1f}"
+              f"{r['ours']['p99_us']:>8.1f}{r['ratio_p50']:>11.0f}"
+              f"{r['first_move_max_abs_diff']:>15.1e}")
+        print(f"  {name}: largest move {r['first_move_max_abs']:.3f}, max |u| "
+              f"{r['max_abs_u']:.3f}, python-control 'unable to solve' warnings "
+              f"{r['python_control_not_converged']}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--iterations", type=int, default=5000)
     parser.add_argument("--warmup", type=int, default=500)
+    parser.add_argument("--pc-steps", type=int, default=150,
+                        help="python-control comparison: steps per variant")
+    parser.add_argument("--duration", type=float, default=120.0,
+                        help="python-control comparison: at most this many seconds in all")
+    parser.add_argument("--no-python-control", action="store_true")
     args = parser.parse_args()
     results = {
         "eq15": bench_eq15(args.iterations, args.warmup),
@@ -185,6 +305,8 @@ def main() -> None:
         "kalman": bench_kalman(args.iterations, args.warmup),
         "gain_scheduled": bench_gain_scheduled(args.iterations, args.warmup),
     }
+    pc = None if args.no_python_control else bench_python_control(args.pc_steps,
+                                                                    args.duration)
     print(f"{'step':<16}{'p50 us':>10}{'p99 us':>10}{'max us':>10}{'target p99':>12}  ok")
     for name, r in results.items():
         target = TARGETS_US.get(name)
@@ -198,9 +320,11 @@ def main() -> None:
     print(f"osqp: iterations p50/p99/max {o['iterations_p50']:.0f}/"
           f"{o['iterations_p99']:.0f}/{o['iterations_max']}, statuses {o['statuses']}, "
           f"steps using the pressure slack {o['steps_with_pressure_slack']}")
+    if pc is not None:
+        print_python_control(pc)
     print(json.dumps({"benchmark": "controllers", "python": platform.python_version(),
                       "machine": platform.machine(), "iterations": args.iterations,
-                      "results": results}))
+                      "results": results, "python_control": pc}))
 
 
 if __name__ == "__main__":

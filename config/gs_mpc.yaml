@@ -1,7 +1,8 @@
 # The gain-scheduled MPC of paper section 4: the Kalman filters (kalman_estimator) and the
 # MPCs (gs_mpc) at the design points of section 4.3, on the LPV model identified from this
 # plant. Both nodes must see the same model, design points and horizons: the shared keys
-# are repeated in both sections.
+# are repeated in both sections. Tuning and its reasons: doc/mpc.md, "Tuning on the
+# nonlinear valve".
 kalman_estimator:
   ros__parameters:
     lpv_model_path: lpv_identified.yaml     # in config/; lpv_paper.yaml = Table 1
@@ -12,7 +13,10 @@ kalman_estimator:
     blending: convex
     bumpless: true
     gain_mode: steady_state                 # DARE gain; riccati = Eq. 17-18 recursion
-    process_noise_variance: 1.0e-4          # bar^2 per sample
+    # W: a fast filter. The linear model is wrong by a factor of 2-3 in the direction it
+    # is not identified for (supply and exhaust gains differ) and during the chamber's
+    # stroke; a filter that trusts the measurement follows the chamber through both.
+    process_noise_variance: 1.0e-2          # bar^2 per sample
     measurement_noise_variance: 1.0e-4      # bar^2: 0.01 bar sensor noise
 gs_mpc:
   ros__parameters:
@@ -23,8 +27,14 @@ gs_mpc:
     scheduling_variable: reference
     blending: convex
     bumpless: true
-    move_weight: 1.0                        # r1 of Eq. 8
-    solver: closed_form                     # Eq. 15; osqp = constrained QP
-    u_min: -1.0
-    u_max: 1.0
+    # r1 of Eq. 8. Small: the plant integrates the command (pilot chamber), so the
+    # command of a step is a pulse; a heavy move weight slows its end and overshoots.
+    move_weight: 0.001
+    solver: osqp                            # constrained QP; closed_form = Eq. 15
+    u_min: -1.0                             # exhaust fully open
+    # Supply duty limit: 0.15 fills the pilot at about the rate the relay can fill the
+    # chamber (~15 bar/s). At full duty the pilot reaches supply pressure in 60 ms while
+    # the chamber is still in its stroke, and no linear model predicts the overshoot
+    # that follows (16-70 % measured); see doc/mpc.md.
+    u_max: 0.15
     stale_estimate_periods: 5

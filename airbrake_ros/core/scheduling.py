@@ -51,6 +51,7 @@ from airbrake_ros.core.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
                                    STATUS_SATURATED, MpcController, MpcParameters,
                                    MpcResult)
 from airbrake_ros.core.parameters import param, specs
+from airbrake_ros.core.pwm import DEFAULT_DEADBAND, realised_command
 
 __all__ = [
     "interpolation_weights", "nearest_weights", "SchedulingParameters", "ControllerDesign",
@@ -352,10 +353,16 @@ class GainScheduledMpc:
     weights : callable, optional
         ``weights(p) -> sequence`` replacing the built-in rule (same semantics as
         :func:`interpolation_weights`, e.g. an LPV model's ``weights``).
+    pwm_deadband : float or None
+        Dead band of the valve's PWM rule (section 2.2). Estimators and MPCs are told the
+        command the solenoids realise (:func:`~airbrake_ros.core.pwm.realised_command`:
+        0 inside the dead band); None tells them the command as computed.
     """
 
     def __init__(self, designs: Sequence[Any], params: SchedulingParameters | None = None,
-                 *, weights: Callable[[float], Sequence[float]] | None = None):
+                 *, weights: Callable[[float], Sequence[float]] | None = None,
+                 pwm_deadband: float | None = DEFAULT_DEADBAND):
+        self.pwm_deadband = pwm_deadband
         self.estimators = EstimatorBank(designs, params, weights=weights)
         self.controllers = ControllerBank(designs, self.estimators.params)
         self.params = self.estimators.params
@@ -388,8 +395,9 @@ class GainScheduledMpc:
             y_measured, reference, scheduling_value)
         u, statuses, results, status, more = self.controllers.step(
             estimates, reference, w, measured_ok=math.isfinite(float(y_measured)))
-        self.estimators.predict(u, w)
-        self.controllers.set_applied_input(u, w, self.params.bumpless)
+        applied = u if self.pwm_deadband is None else realised_command(u, self.pwm_deadband)
+        self.estimators.predict(applied, w)
+        self.controllers.set_applied_input(applied, w, self.params.bumpless)
         self.u_prev = u
         return GainScheduledResult(
             u=u, weights=w, scheduling_value=rho, statuses=statuses, results=results,

@@ -123,7 +123,14 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         node = node_factory()
         executor = make_executor(node)
-        executor.spin()
+        if isinstance(executor, SingleThreadedExecutor):
+            executor.spin()
+        else:
+            # rclpy 7.1's EventsExecutor.spin() keeps a core busy and never returns on
+            # SIGINT; spin_once with a timeout blocks in the events queue and sees the
+            # shutdown.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2

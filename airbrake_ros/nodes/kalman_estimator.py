@@ -72,8 +72,9 @@ class KalmanEstimatorNode(Node):
         stamp = common.stamp_ns(msg.header.stamp)
         if self._last_stamp_ns is None or stamp != self._last_stamp_ns or self._predicted:
             return  # answers an older sample, or already accounted for
-        self._last_u = msg.u
-        self.bank.predict(msg.u, self._weights)
+        # the command the solenoids realise (0 inside the PWM dead band), not msg.u
+        self._last_u = msg.supply_duty - msg.exhaust_duty
+        self.bank.predict(self._last_u, self._weights)
         self._predicted = True
         self._drain()
 
@@ -105,6 +106,10 @@ class KalmanEstimatorNode(Node):
         y = (sample.fluid_pressure - atm) / BAR
         reference = ((self._reference.fluid_pressure - atm) / BAR
                      if self._reference is not None else y)
+        if self._last_stamp_ns is None:
+            # start every filter at the first measurement, with the valve closed: a filter
+            # started at its operating point would see an innovation of whole bars
+            self.bank.reset(y_measured=y, u_applied=0.0)
         estimates, weights, rho, _messages = self.bank.correct(y, reference)
         self._weights = weights
         self._last_stamp_ns = common.stamp_ns(sample.header.stamp)

@@ -14,6 +14,13 @@ from airbrake_ros.core.scheduling import (STATUS_INACTIVE, ControllerDesign,
                                           interpolation_weights, nearest_weights)
 
 
+def gain_scheduled(*args, **kwargs):
+    """The controller for this file's linear test plant, which has no PWM dead band."""
+    kwargs.setdefault("pwm_deadband", None)
+    return GainScheduledMpc(*args, **kwargs)
+
+
+
 def tf2ss(b1, b2, a1, a2):
     return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
             np.array([[b1, b2]]))
@@ -108,7 +115,7 @@ def test_bad_points_and_values_are_rejected():
 # --------------------------------------------------------------------------- blending
 
 def test_at_a_design_point_the_blend_is_that_controller_alone():
-    gs = GainScheduledMpc(designs())
+    gs = gain_scheduled(designs())
     ys, us, _, results = run(gs, lambda k: 3.0, 300, y0=2.5)
     # the same loop with the 3 bar pair alone
     p, A, B, C, mp, kp, u_op = designs()[1]
@@ -130,7 +137,7 @@ def test_at_a_design_point_the_blend_is_that_controller_alone():
 
 
 def test_between_points_the_command_is_the_convex_combination():
-    gs = GainScheduledMpc(designs())
+    gs = gain_scheduled(designs())
     gs.reset(y_measured=2.5, u_applied=0.1)
     res = gs.step(2.5, 2.6)
     assert res.weights == pytest.approx((0.4, 0.6, 0.0))
@@ -145,7 +152,7 @@ def test_between_points_the_command_is_the_convex_combination():
 
 
 def test_inactive_estimators_keep_tracking():
-    gs = GainScheduledMpc(designs())
+    gs = gain_scheduled(designs())
     ys, us, _, results = run(gs, lambda k: 1.8 if k < 300 else 1.95, 600, y0=2.0)
     assert all(r.weights == (1.0, 0.0, 0.0) for r in results)  # 4 bar never active
     late = [r.estimates[2] for r in results[-100:]]
@@ -154,7 +161,7 @@ def test_inactive_estimators_keep_tracking():
 
 
 def test_tracking_across_the_range_without_offset():
-    gs = GainScheduledMpc(designs())
+    gs = gain_scheduled(designs())
     for target in (1.5, 2.6, 3.4, 4.5):
         ys, us, _, _ = run(gs, lambda k: target, 800, y0=2.0, plant_gain=1.2)
         assert abs(ys[-1] - target) < 1e-5, target
@@ -169,7 +176,7 @@ def sweep(k, n=2000):
 
 
 def command_jumps(params):
-    gs = GainScheduledMpc(designs(), build(SchedulingParameters, params))
+    gs = gain_scheduled(designs(), build(SchedulingParameters, params))
     ys, us, rs, _ = run(gs, sweep, 2000, y0=2.2)
     du = np.abs(np.diff(us))[100:]  # after the start-up transient, during the ramp
     r = rs[1:][100:]
@@ -209,7 +216,7 @@ def test_hard_switching_of_bumpless_controllers_is_nearly_smooth():
 # ---------------------------------------------------------------- scheduling variable
 
 def test_scheduling_on_the_estimated_pressure_and_override():
-    gs = GainScheduledMpc(designs(), SchedulingParameters(scheduling_variable="estimate"))
+    gs = gain_scheduled(designs(), SchedulingParameters(scheduling_variable="estimate"))
     gs.reset(y_measured=2.5, u_applied=2.5 / DC4)
     res = gs.step(2.5, 4.0)
     assert res.scheduling_value == pytest.approx(2.5, abs=1e-6)
@@ -222,17 +229,17 @@ def test_scheduling_on_the_estimated_pressure_and_override():
 
 
 def test_custom_weights_callable():
-    gs = GainScheduledMpc(designs(), weights=lambda p: (0.2, 0.3, 0.5))
+    gs = gain_scheduled(designs(), weights=lambda p: (0.2, 0.3, 0.5))
     gs.reset(y_measured=3.0)
     assert gs.step(3.0, 3.0).weights == (0.2, 0.3, 0.5)
-    bad = GainScheduledMpc(designs(), weights=lambda p: (0.5, 0.6, 0.0))
+    bad = gain_scheduled(designs(), weights=lambda p: (0.5, 0.6, 0.0))
     res = bad.step(3.0, 3.0)
     assert "weights" in res.message
 
 
 def test_designs_as_dataclasses_and_unsorted():
     ds = [ControllerDesign(*d) for d in reversed(designs())]
-    gs = GainScheduledMpc(ds)
+    gs = gain_scheduled(ds)
     assert gs.points == POINTS
 
 
@@ -240,7 +247,7 @@ def test_designs_as_dataclasses_and_unsorted():
 
 def test_a_failing_controller_is_left_out_of_the_blend():
     bad_qp = dict(solver="osqp", osqp_max_iter=1, osqp_eps_abs=1e-12, osqp_eps_rel=1e-12)
-    gs = GainScheduledMpc(designs(per_point={3.0: bad_qp}))
+    gs = gain_scheduled(designs(per_point={3.0: bad_qp}))
     gs.reset(y_measured=2.2, u_applied=0.05)
     res = gs.step(2.2, 2.6)  # weights 0.4 (healthy 2 bar) and 0.6 (failing 3 bar)
     assert res.statuses[1] == STATUS_FALLBACK
@@ -252,7 +259,7 @@ def test_a_failing_controller_is_left_out_of_the_blend():
 
 
 def test_non_finite_measurement_gives_the_safe_command():
-    gs = GainScheduledMpc(designs())
+    gs = gain_scheduled(designs())
     gs.reset(y_measured=3.0, u_applied=0.2)
     res = gs.step(math.nan, 3.2)
     assert res.status == STATUS_ERROR and res.u == 0.0

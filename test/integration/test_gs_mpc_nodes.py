@@ -36,7 +36,24 @@ def test_gs_mpc_closes_the_loop_over_dds(tmp_path):
     steps = json.loads((tmp_path / "metrics.json").read_text())["steps"]
     charge = next(s for s in steps if s["direction"] == "charge")
     assert charge["target_bar"] == pytest.approx(4.0)
-    assert charge["rise_time_s"] is not None and charge["rise_time_s"] < 1.0
+    # the shipped tuning: 1.4 % overshoot, rise 1.27 x the bound (loose bounds here)
+    assert charge["rise_time_s"] is not None and charge["rise_time_s"] < 1.6 * charge[
+        "physical_bound_rise_time_s"]
+    assert charge["overshoot_percent"] < 5.0
+    assert abs(charge["steady_state_error_bar"]) < 0.05
+    # estimator and MPC in their own processes compute what the ROS-free controller does
+    import numpy as np
+
+    from airbrake_ros import comparison, config_files, experiment
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.plant import PlantParameters
+    plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+    offline, _rows = comparison.offline_run("gs_mpc", "step_4bar", plant)
+    record = experiment.load_record(tmp_path / "bag", plant.atmospheric_pressure_pa)
+    n = min(record.t_s.size, offline.t_s.size, record.u.size)
+    assert n >= 295
+    np.testing.assert_allclose(record.pressure_pa[:n], offline.pressure_pa[:n], atol=1e-6)
+    np.testing.assert_allclose(record.u[:n - 1], offline.u[:n - 1], atol=1e-9)
     from rosbags.highlevel import AnyReader
     with AnyReader([tmp_path / "bag"]) as reader:
         conns = [c for c in reader.connections if c.topic == "/brake/controller_status"]

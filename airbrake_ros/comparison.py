@@ -1,0 +1,252 @@
+"""GS-MPC against the PID: side-by-side metrics, Fig. 6 / Fig. 10 style plots, robustness.
+
+``airbrake compare`` runs the same scenario on the bench once per controller (every node
+its own process, as ``airbrake bench``) and puts the step metrics side by side, with each
+rise time as a ratio to the valve's physical bound. ``airbrake robustness`` runs both
+controllers on the ROS-free twin of the lockstep bench (``core.closed_loop``, the same
+arithmetic sample for sample, a test checks it) for plant variants: supply pressure,
+brake chamber volume, sensor noise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from airbrake_ros import config_files
+from airbrake_ros.core.closed_loop import LoopRecord, simulate
+from airbrake_ros.core.metrics import StepMetrics
+from airbrake_ros.core.parameters import load
+from airbrake_ros.core.pid import PidController, PidParameters
+from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+
+BAR = 1.0e5
+
+#: Goals of the comparison (issue: overshoot, steady-state error, rise against the bound).
+GOAL_OVERSHOOT_PERCENT = 2.0
+GOAL_SSE_BAR = 0.02
+GOAL_RISE_RATIO = 1.3
+#: Robustness: stable with overshoot below this in every variant.
+ROBUST_OVERSHOOT_PERCENT = 5.0
+
+
+def _fmt(v: float, spec: str) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else format(v, spec)
+
+
+def side_by_side(rows: dict[str, list[StepMetrics]], title: str = "") -> str:
+    """One line per step, each metric as ``controller_a / controller_b / ...``."""
+    names = list(rows)
+    n = min(len(r) for r in rows.values())
+    head = " / ".join(names)
+    lines = ([title] if title else []) + [
+        f"{'step':<22} {'bound s':>7}  rise s ({head})  [ratio to bound]  settle s  "
+        f"OS %  sse bar  IAE bar.s"]
+    for i in range(n):
+        first = rows[names[0]][i]
+        label = f"{i} {first.direction} {first.start_pressure_bar:.1f}->{first.target_bar:.1f}"
+
+        def col(attr, spec):
+            return " / ".join(_fmt(getattr(rows[c][i], attr), spec) for c in names)
+        lines.append(
+            f"{label:<22} {_fmt(first.physical_bound_rise_time_s, '7.3f')}  "
+            f"{col('rise_time_s', '.3f')}  [{col('rise_time_ratio_to_bound', '.2f')}]  "
+            f"{col('settling_time_s', '.2f')}  {col('overshoot_percent', '.1f')}  "
+            f"{col('steady_state_error_bar', '+.3f')}  {col('iae_bar_s', '.3f')}")
+    return "\n".join(lines)
+
+
+def markdown_side_by_side(rows: dict[str, list[StepMetrics]]) -> str:
+    """The same table in Markdown (for the docs and the closing notes)."""
+    names = list(rows)
+    n = min(len(r) for r in rows.values())
+    cells = ["step", "bound (s)"] + [f"{what} {c}" for what in (
+        "rise (s)", "ratio") for c in names] + [f"{what} {c}" for what in (
+        "settle (s)", "OS %", "sse (bar)", "IAE (bar s)") for c in names]
+    out = ["| " + " | ".join(cells) + " |", "|" + "---|" * len(cells)]
+    for i in range(n):
+        first = rows[names[0]][i]
+        row = [f"{first.start_pressure_bar:.0f} -> {first.target_bar:.0f} bar",
+               _fmt(first.physical_bound_rise_time_s, ".3f")]
+        for attr, spec in (("rise_time_s", ".3f"), ("rise_time_ratio_to_bound", ".2f"),
+                           ("settling_time_s", ".2f"), ("overshoot_percent", ".2f"),
+                           ("steady_state_error_bar", "+.3f"), ("iae_bar_s", ".3f")):
+            row += [_fmt(getattr(rows[c][i], attr), spec) for c in names]
+        out.append("| " + " | ".join(row) + " |")
+    return "\n".join(out)
+
+
+def plot_comparison(records: dict[str, object], path: Path, title: str) -> None:
+    """Paper Fig. 6 / Fig. 10 style: reference and each controller's chamber pressure,
+    below it each controller's command. ``records`` hold ``t_s``, ``reference_pa``,
+    ``pressure_pa`` (gauge) and ``command_t_s``/``u`` or ``u`` on ``t_s``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 1.4]})
+    first = next(iter(records.values()))
+    axes[0].plot(first.t_s, first.reference_pa / BAR, "k--", lw=1.2, label="reference")
+    styles = ("C3", "C0", "C2", "C1")
+    for (name, rec), color in zip(records.items(), styles):
+        axes[0].plot(rec.t_s, rec.pressure_pa / BAR, color, lw=1.4, label=name)
+        t_u = getattr(rec, "command_t_s", rec.t_s)
+        axes[1].plot(t_u, rec.u, color, lw=0.9, label=name)
+    axes[0].set_ylabel("brake chamber pressure [bar gauge]")
+    axes[0].set_title(title)
+    axes[0].legend(loc="best")
+    axes[0].grid(alpha=0.3)
+    axes[1].axhline(0.1, color="grey", lw=0.6, ls=":")
+    axes[1].axhline(-0.1, color="grey", lw=0.6, ls=":")
+    axes[1].set_ylabel("valve command u [-]")
+    axes[1].set_xlabel("time [s]")
+    axes[1].set_ylim(-1.1, 1.1)
+    axes[1].grid(alpha=0.3)
+    axes[1].legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------ offline controllers
+
+def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, float], float]:
+    """The PID of ``pid_controller`` from ``config/pid.yaml`` as a loop controller."""
+    pid = PidController(load(PidParameters, list(files) or [config_files.path("pid.yaml")],
+                             "pid_controller"))
+    return lambda t, r, y: pid.make_step(r / BAR, y / BAR)
+
+
+def offline_gs_mpc(files: Sequence[str | Path] = (), **overrides
+                   ) -> Callable[[float, float, float], float]:
+    """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller."""
+    from airbrake_ros.gain_schedule import offline_controller
+    gs = offline_controller(files, **overrides)
+    gs.reset(y_measured=0.0, u_applied=0.0)
+    return lambda t, r, y: gs.make_step(y / BAR, r / BAR)
+
+
+OFFLINE_CONTROLLERS = {"pid": offline_pid, "gs_mpc": offline_gs_mpc}
+
+
+def offline_run(controller: str, scenario: str, plant: PlantParameters, *,
+                noise_std_bar: float = 0.0, seed: int = 1
+                ) -> tuple[LoopRecord, list[StepMetrics]]:
+    """One scenario closed around the ROS-free plant, with the metrics of the bench."""
+    from airbrake_ros import experiment
+    ref = ReferenceProfile.from_parameters(load(
+        ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
+    rec = simulate(plant, OFFLINE_CONTROLLERS[controller](), ref, ref.duration_s,
+                   measurement_noise_std_pa=noise_std_bar * BAR, seed=seed)
+    return rec, experiment.analyse(rec, plant)
+
+
+# -------------------------------------------------------------------------- robustness
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    supply_gauge_bar: float | None = None
+    chamber_volume_factor: float = 1.0
+    noise_std_bar: float = 0.0
+
+    def plant(self, base: PlantParameters) -> PlantParameters:
+        p = base
+        if self.supply_gauge_bar is not None:
+            p = replace(p, supply_pressure_gauge_pa=self.supply_gauge_bar * BAR)
+        if self.chamber_volume_factor != 1.0:
+            k = self.chamber_volume_factor
+            # every volume of the chamber times k (dead and full-stroke volume); the
+            # spring rate divided by k keeps the stroke between the same pressures
+            p = replace(p, chamber_dead_volume_m3=p.chamber_dead_volume_m3 * k,
+                        chamber_full_stroke_volume_m3=p.chamber_full_stroke_volume_m3 * k,
+                        chamber_spring_rate_n_per_m=p.chamber_spring_rate_n_per_m / k)
+        p.validate()
+        return p
+
+
+VARIANTS = (
+    Variant("nominal (5.8 bar supply)"),
+    Variant("supply 5.0 bar", supply_gauge_bar=5.0),
+    Variant("supply 7.0 bar", supply_gauge_bar=7.0),
+    Variant("chamber volume -25 %", chamber_volume_factor=0.75),
+    Variant("chamber volume +25 %", chamber_volume_factor=1.25),
+    Variant("sensor noise 0.01 bar", noise_std_bar=0.01),
+)
+
+
+def hold_ripple_bar(rec: LoopRecord, last_s: float = 0.4) -> float:
+    """Largest peak-to-peak pressure over the last ``last_s`` of each reference hold: a
+    limit cycle shows here even when the step metrics look settled."""
+    t, r, y = rec.t_s, rec.reference_pa, rec.pressure_pa
+    edges = [0] + [i for i in range(1, r.size) if r[i] != r[i - 1]] + [r.size]
+    worst = 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        window = (t >= t[b - 1] - last_s) & (np.arange(t.size) >= a) & (
+            np.arange(t.size) < b)
+        if window.sum() > 5 and r[a] > 0.2 * BAR:  # holds above the exhaust floor
+            worst = max(worst, float(np.ptp(y[window])) / BAR)
+    return worst
+
+
+def summarize(rows: list[StepMetrics], rec: LoopRecord) -> dict:
+    charges = [m for m in rows if m.direction == "charge"]
+    discharges = [m for m in rows if m.direction == "discharge"]
+
+    def worst(values):
+        values = [v for v in values if math.isfinite(v)]
+        return max(values) if values else math.nan
+    return {
+        "max_overshoot_percent": worst([m.overshoot_percent for m in charges]),
+        "max_abs_sse_charge_bar": worst([abs(m.steady_state_error_bar) for m in charges]),
+        "max_rise_ratio_charge": worst([m.rise_time_ratio_to_bound for m in charges]),
+        "mean_rise_s_charge": float(np.mean([m.rise_time_s for m in charges])),
+        "mean_fall_s_discharge": float(np.mean([m.rise_time_s for m in discharges])),
+        "unsettled_steps": sum(1 for m in rows if not math.isfinite(m.settling_time_s)),
+        "hold_ripple_bar": hold_ripple_bar(rec),
+    }
+
+
+def robustness(scenario: str = "paper_steps", controllers: Sequence[str] = ("pid", "gs_mpc"),
+               variants: Sequence[Variant] = VARIANTS) -> list[dict]:
+    base = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+    out = []
+    for v in variants:
+        plant = v.plant(base)
+        for c in controllers:
+            rec, rows = offline_run(c, scenario, plant, noise_std_bar=v.noise_std_bar)
+            out.append({"variant": v.name, "controller": c, **summarize(rows, rec)})
+    return out
+
+
+def format_robustness(results: list[dict]) -> str:
+    lines = [f"{'variant':<26} {'ctrl':<7} {'OS% max':>7} {'|sse| max':>9} "
+             f"{'rise/bound':>10} {'rise s':>7} {'fall s':>7} {'unsettled':>9} "
+             f"{'ripple bar':>10}"]
+    for r in results:
+        lines.append(
+            f"{r['variant']:<26} {r['controller']:<7} {_fmt(r['max_overshoot_percent'], '7.2f')} "
+            f"{_fmt(r['max_abs_sse_charge_bar'], '9.3f')} "
+            f"{_fmt(r['max_rise_ratio_charge'], '10.2f')} "
+            f"{_fmt(r['mean_rise_s_charge'], '7.3f')} {_fmt(r['mean_fall_s_discharge'], '7.3f')} "
+            f"{r['unsettled_steps']:>9d} {_fmt(r['hold_ripple_bar'], '10.3f')}")
+    return "\n".join(lines)
+
+
+def write_json(path: Path, doc) -> None:
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+    path.write_text(json.dumps(clean(doc), indent=2) + "\n")

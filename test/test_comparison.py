@@ -1,0 +1,82 @@
+"""GS-MPC against the PID on the nonlinear plant (ROS-free twin of the lockstep bench)."""
+
+import math
+
+import pytest
+
+from airbrake_ros import comparison, config_files
+from airbrake_ros.core.parameters import load
+from airbrake_ros.core.plant import PlantParameters, ValvePlant
+from airbrake_ros.gain_schedule import offline_controller
+
+BAR = 1e5
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+
+
+@pytest.fixture(scope="module")
+def paper_steps(plant):
+    return {c: comparison.offline_run(c, "paper_steps", plant) for c in ("pid", "gs_mpc")}
+
+
+def test_gs_mpc_meets_the_goals_on_the_paper_steps(paper_steps):
+    _rec, rows = paper_steps["gs_mpc"]
+    assert [round(m.target_bar) for m in rows] == [2, 0, 3, 0, 4, 0]
+    for m in rows:
+        assert math.isfinite(m.settling_time_s), m
+        if m.direction == "charge":
+            # measured: 1.75 / 0.96 / 1.64 % overshoot, rise 1.23 / 1.19 / 1.27 x the bound
+            assert m.overshoot_percent < 3.0, m
+            assert abs(m.steady_state_error_bar) < 0.03, m
+            assert m.rise_time_ratio_to_bound < 1.4, m
+
+
+def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_steps):
+    _r, pid = paper_steps["pid"]
+    _r, mpc = paper_steps["gs_mpc"]
+    for p, g in zip(pid, mpc):
+        if p.direction == "discharge" or p.target_bar > 2.5:
+            # the PID's 0 -> 2 bar rise is at the physical bound already (ratio 1.0)
+            assert g.rise_time_s < 0.8 * p.rise_time_s, (p, g)
+            assert g.iae_bar_s < p.iae_bar_s, (p, g)
+
+
+def test_telling_the_models_the_realised_command_removes_the_hold_ripple(plant):
+    """Inside the PWM dead band no air moves; models told the computed command integrate a
+    pilot pressure that is not there and hunt around the target."""
+    ripple = {}
+    for deadband in (0.1, None):
+        gs = offline_controller(pwm_deadband=deadband)
+        gs.reset(y_measured=0.0, u_applied=0.0)
+        from airbrake_ros.core.closed_loop import simulate
+        from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+        ref = ReferenceProfile.from_parameters(load(
+            ScenarioParameters, [config_files.scenario("paper_steps")],
+            "reference_generator"))
+        rec = simulate(plant, lambda t, r, y: gs.make_step(y / BAR, r / BAR), ref,
+                       ref.duration_s)
+        ripple[deadband] = comparison.hold_ripple_bar(rec)
+    assert ripple[0.1] < 0.5 * ripple[None], ripple
+
+
+def test_variants_change_the_plant_as_named(plant):
+    big = comparison.Variant("v", chamber_volume_factor=1.25).plant(plant)
+    a, b = ValvePlant(plant), ValvePlant(big)
+    for gauge_bar in (0.0, 0.3, 2.0, 4.0):
+        p = plant.atmospheric_pressure_pa + gauge_bar * BAR
+        assert b._geom.volume(p) == pytest.approx(1.25 * a._geom.volume(p), rel=1e-9)
+    assert big.full_stroke_pressure_pa == pytest.approx(plant.full_stroke_pressure_pa)
+    low = comparison.Variant("v", supply_gauge_bar=5.0).plant(plant)
+    assert low.supply_pressure_gauge_pa == 5.0e5
+
+
+def test_side_by_side_shows_every_controller(paper_steps):
+    rows = {c: r for c, (_rec, r) in paper_steps.items()}
+    text = comparison.side_by_side(rows)
+    first = rows["pid"][0]
+    assert f"{first.rise_time_s:.3f} / {rows['gs_mpc'][0].rise_time_s:.3f}" in text
+    md = comparison.markdown_side_by_side(rows)
+    assert md.count("\n") == 1 + len(rows["pid"])

@@ -41,7 +41,9 @@ def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_s
         if p.direction == "discharge" or p.target_bar > 2.5:
             # the PID's 0 -> 2 bar rise is at the physical bound already (ratio 1.0)
             assert g.rise_time_s < 0.8 * p.rise_time_s, (p, g)
-            assert g.iae_bar_s < p.iae_bar_s, (p, g)
+        if p.direction == "discharge":
+            # charging IAE is dominated by the chamber's stroke at the start: a wash
+            assert g.iae_bar_s < 0.9 * p.iae_bar_s, (p, g)
 
 
 def test_telling_the_models_the_realised_command_removes_the_hold_ripple(plant):

@@ -20,7 +20,9 @@ demo: env
 demo: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 demo: export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 demo:
-	$(VENV)/bin/airbrake bench --scenario paper_steps --controller pid --out out/demo --overwrite
+	$(VENV)/bin/airbrake compare --scenario paper_steps --controllers pid gs_mpc --out out/demo --overwrite
+	$(VENV)/bin/airbrake compare --scenario complex_profile --controllers pid gs_mpc --out out/demo_complex --overwrite
+	$(VENV)/bin/airbrake robustness --out out/demo
 
 test: env
 test: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp

@@ -10,6 +10,7 @@ in DIR the bag, ``metrics.json`` and ``plot.png``.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -121,13 +122,61 @@ def run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="airbrake", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    bench = sub.add_parser("bench", help="run one experiment on the bench")
+def run_compare(args: argparse.Namespace) -> int:
+    """The same scenario once per controller on the bench, then side by side."""
+    from airbrake_ros import comparison, experiment
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.plant import PlantParameters
+
+    out = Path(args.out).resolve()
+    rows, records = {}, {}
+    for controller in args.controllers:
+        bench_args = argparse.Namespace(**vars(args))
+        bench_args.controller = controller
+        bench_args.out = str(out / controller)
+        code = run_bench(bench_args)
+        if code != 0:
+            return code
+        info = json.loads((out / controller / "metrics.json").read_text())
+        plant = load(PlantParameters, info["params_files"], "plant_sim")
+        records[controller] = experiment.load_record(out / controller / "bag",
+                                                     plant.atmospheric_pressure_pa)
+        rows[controller] = experiment.analyse(records[controller], plant)
+    title = (f"{args.scenario}: " + " vs ".join(args.controllers) +
+             f", supply {plant.supply_pressure_gauge_pa / 1e5:.1f} bar")
+    table = comparison.side_by_side(rows, title) + "\n" + comparison.tracking_errors(records)
+    print("\n" + table)
+    (out / "comparison.txt").write_text(table + "\n")
+    (out / "comparison.md").write_text(comparison.markdown_side_by_side(rows) + "\n")
+    comparison.plot_comparison(records, out / "comparison.png", title)
+    print(f"compare: {out / 'comparison.txt'}, {out / 'comparison.md'}, "
+          f"{out / 'comparison.png'}")
+    return 0
+
+
+def run_robustness(args: argparse.Namespace) -> int:
+    """Both controllers on the ROS-free twin of the bench, for plant variants."""
+    from airbrake_ros import comparison
+    results = comparison.robustness(args.scenario, args.controllers)
+    print(f"robustness ({args.scenario}, offline twin of the lockstep bench):")
+    print(comparison.format_robustness(results))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        comparison.write_json(out / "robustness.json", results)
+        print(f"robustness: {out / 'robustness.json'}")
+    bad = [r for r in results if r["controller"] == "gs_mpc" and (
+        r["unsettled_steps"] or not r["max_overshoot_percent"]
+        < comparison.ROBUST_OVERSHOOT_PERCENT)]
+    for r in bad:
+        print(f"robustness: gs_mpc outside the goal in '{r['variant']}' (overshoot "
+              f"{r['max_overshoot_percent']:.2f} %, {r['unsettled_steps']} unsettled steps)")
+    return 0
+
+
+def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
     bench.add_argument("--scenario", default="paper_steps",
                        help="a name in config/scenarios/ or a scenario parameter file")
-    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid")
     bench.add_argument("--params-file", action="append", default=[],
                        help="extra ROS 2 parameter file overriding any node's parameters "
                             "(repeatable, later files win)")
@@ -144,6 +193,25 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--timeout-factor", type=float, default=20.0,
                        help="lockstep: give up after this many times the scenario "
                             "duration of wall time (plus 60 s)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="airbrake", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    bench = sub.add_parser("bench", help="run one experiment on the bench")
+    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid")
+    _add_bench_arguments(bench)
+    compare = sub.add_parser("compare", help="the same scenario with each controller, "
+                             "side by side (paper Fig. 6 / Fig. 10)")
+    compare.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
+                         default=["pid", "gs_mpc"])
+    _add_bench_arguments(compare)
+    robust = sub.add_parser("robustness", help="both controllers on the offline twin "
+                            "for supply, chamber volume and sensor noise variants")
+    robust.add_argument("--scenario", default="paper_steps")
+    robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
+                        default=["pid", "gs_mpc"])
+    robust.add_argument("--out", default=None, help="directory for robustness.json")
     from airbrake_ros import identification
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
     identification.add_arguments(ident)
@@ -156,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
             return code
         if args.command == "bench":
             return run_bench(args)
+        if args.command == "compare":
+            return run_compare(args)
+        if args.command == "robustness":
+            return run_robustness(args)
         if args.command == "identify":
             return identification.run_identify(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:

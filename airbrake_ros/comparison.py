@@ -62,6 +62,17 @@ def side_by_side(rows: dict[str, list[StepMetrics]], title: str = "") -> str:
     return "\n".join(lines)
 
 
+def tracking_errors(records: dict[str, object]) -> str:
+    """Whole-record IAE and RMS tracking error per controller (ramps and sines too)."""
+    parts = []
+    for name, rec in records.items():
+        e = (rec.reference_pa - rec.pressure_pa) / BAR
+        iae = float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * np.diff(rec.t_s)))
+        parts.append(f"{name}: IAE {iae:.3f} bar s, RMS error {np.sqrt(np.mean(e ** 2)):.3f} "
+                     "bar")
+    return "whole record: " + "; ".join(parts)
+
+
 def markdown_side_by_side(rows: dict[str, list[StepMetrics]]) -> str:
     """The same table in Markdown (for the docs and the closing notes)."""
     names = list(rows)

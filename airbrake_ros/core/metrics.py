@@ -93,7 +93,14 @@ def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
     ends = starts[1:] + [t.size]
     out = []
     for n, (i0, i1) in enumerate(zip(starts, ends)):
+        # a step's window is the hold that follows it: it ends where the reference next
+        # changes at all (a ramp or a sine, not only the next jump)
+        moved = np.flatnonzero(r[i0:i1] != r[i0])
+        if moved.size:
+            i1 = i0 + int(moved[0])
         ts, rs, ys = t[i0:i1], r[i0:i1], y[i0:i1]
+        if ts[-1] - ts[0] < steady_window_s:
+            continue  # not a step to a hold (e.g. the jump into a sine segment)
         y0 = float(y[i0 - 1]) if i0 > 0 else float(ys[0])
         r1 = float(rs[0])
         amplitude = r1 - y0

@@ -174,6 +174,7 @@ class PointResult:
     warnings: list
     fit_prbs_percent: float = math.nan
     fit_steps_percent: float = math.nan
+    fit_ceiling_percent: float = math.nan   # best any Eq. 3 model does on the same data
     identify_s: float = math.nan
 
 
@@ -207,22 +208,40 @@ def _linear_closed_loop(model, kp: float, excitation, reference_dev_bar,
 
     The PWM rule's dead band (section 2.2: |u| <= 0.1 closes both solenoids) is part of
     the known actuator, not of the identified dynamics, so it is applied here too.
+    Plain floats: the loop runs thousands of times inside the fit-ceiling search.
     """
     a, b, c, _d = model.to_state_space()
-    a, b, c = np.asarray(a), np.asarray(b).ravel(), np.asarray(c).ravel()
-    x = np.zeros(a.shape[0])
-    y = np.empty(len(excitation))
-    for k in range(len(excitation)):
-        y[k] = float(c @ x)
-        u = min(max(kp * (reference_dev_bar[k] - y[k]) + excitation[k], -1.0), 1.0)
-        if abs(u) <= pwm_deadband:
+    (a11, a12), (a21, a22) = np.asarray(a, dtype=float).tolist()
+    b1, b2 = np.asarray(b, dtype=float).ravel().tolist()
+    c1, c2 = np.asarray(c, dtype=float).ravel().tolist()
+    x1 = x2 = 0.0
+    out = []
+    for e, r in zip(np.asarray(excitation, dtype=float).tolist(),
+                    np.asarray(reference_dev_bar, dtype=float).tolist()):
+        y = c1 * x1 + c2 * x2
+        out.append(y)
+        u = kp * (r - y) + e
+        u = -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
+        if -pwm_deadband <= u <= pwm_deadband:
             u = 0.0
-        x = a @ x + b * u
-    return y
+        x1, x2 = a11 * x1 + a12 * x2 + b1 * u, a21 * x1 + a22 * x2 + b2 * u
+    return np.array(out)
 
 
-def validate_point(model, plant: PlantParameters, exp: PointExperiment) -> tuple[float, float]:
-    """NRMSE fit (%) of model vs nonlinear plant: fresh PRBS, and excitation steps."""
+@dataclass
+class ValidationData:
+    """The nonlinear plant's answers to the two validation inputs, in the P loop."""
+
+    kp_per_bar: float
+    prbs_excitation: np.ndarray   # fresh PRBS (pre-roll included)
+    prbs_measured_bar: np.ndarray  # y over the scored part (after the pre-roll)
+    preroll: int
+    step_excitation: np.ndarray   # +m, 0, -m, 0 for a second each
+    step_measured_bar: np.ndarray  # y - operating point
+
+
+def validation_data(plant: PlantParameters, exp: PointExperiment) -> ValidationData:
+    """Run the validation inputs on the nonlinear plant (offline twin of the bench)."""
     fresh = PrbsSignal(build(PrbsParameters, {
         "prbs_order": 7, "prbs_magnitude": exp.prbs_magnitude,
         "prbs_period_s": exp.prbs_period_s, "output_period_s": exp.output_period_s,
@@ -238,12 +257,8 @@ def validate_point(model, plant: PlantParameters, exp: PointExperiment) -> tuple
     n = preroll + fresh.period_samples
     rec = simulate(plant, prbs_controller, lambda t: op_pa, (n - 1) * ts,
                    control_period_s=ts, initial_gauge_pa=op_pa)
-    measured = rec.pressure_pa[preroll:] / BAR
+    prbs_measured = rec.pressure_pa[preroll:] / BAR
     e = np.array([fresh(k) for k in range(-preroll, fresh.period_samples)])
-    predicted = _linear_closed_loop(model, kp, e, np.zeros(n))[preroll:]
-    fit_prbs = lpv.nrmse_fit_percent(measured - measured.mean(), predicted - predicted.mean())
-
-    # steps of the excitation in the same loop: +m, 0, -m, 0, one second each
     second = round(1.0 / ts)
     pattern = np.concatenate([np.full(second, v) for v in
                               (0.0, exp.prbs_magnitude, 0.0, -exp.prbs_magnitude, 0.0)])
@@ -251,10 +266,60 @@ def validate_point(model, plant: PlantParameters, exp: PointExperiment) -> tuple
         kp * (r - y) / BAR + pattern[min(round(t / ts), pattern.size - 1)], -1.0), 1.0),
         lambda t: op_pa, (pattern.size - 1) * ts, control_period_s=ts,
         initial_gauge_pa=op_pa)
-    measured = (rec.pressure_pa - op_pa) / BAR
-    predicted = _linear_closed_loop(model, kp, pattern, np.zeros(pattern.size))
-    fit_steps = lpv.nrmse_fit_percent(measured, predicted)
-    return fit_prbs, fit_steps
+    return ValidationData(kp_per_bar=kp, prbs_excitation=e, prbs_measured_bar=prbs_measured,
+                          preroll=preroll, step_excitation=pattern,
+                          step_measured_bar=(rec.pressure_pa - op_pa) / BAR)
+
+
+def _prbs_residual(model, data: ValidationData) -> np.ndarray:
+    predicted = _linear_closed_loop(model, data.kp_per_bar, data.prbs_excitation,
+                                    np.zeros(data.prbs_excitation.size))[data.preroll:]
+    measured = data.prbs_measured_bar
+    return (measured - measured.mean()) - (predicted - predicted.mean())
+
+
+def fit_percent(model, data: ValidationData) -> tuple[float, float]:
+    """NRMSE fit (%) of ``model`` on the fresh PRBS and on the excitation steps."""
+    measured = data.prbs_measured_bar
+    fit_prbs = 100.0 * (1.0 - np.linalg.norm(_prbs_residual(model, data))
+                        / np.linalg.norm(measured - measured.mean()))
+    predicted = _linear_closed_loop(model, data.kp_per_bar, data.step_excitation,
+                                    np.zeros(data.step_excitation.size))
+    fit_steps = lpv.nrmse_fit_percent(data.step_measured_bar, predicted)
+    return float(fit_prbs), float(fit_steps)
+
+
+def validate_point(model, plant: PlantParameters, exp: PointExperiment) -> tuple[float, float]:
+    """NRMSE fit (%) of model vs nonlinear plant: fresh PRBS, and excitation steps."""
+    return fit_percent(model, validation_data(plant, exp))
+
+
+def fit_ceiling_percent(model, data: ValidationData, max_evaluations: int = 1500) -> float:
+    """The best PRBS fit any Eq. 3 model reaches on this validation data.
+
+    Output-error least squares of theta1..theta4 on the validation record itself, started
+    from ``model``: an upper bound on what identification can achieve with a second-order
+    linear model on this plant and input (the rest is nonlinearity), not a model to use.
+    """
+    from scipy.optimize import least_squares
+
+    ts, op = model.sample_time_s, model.operating_point_gauge_pa
+
+    def residual(theta):
+        try:
+            candidate = lpv.SecondOrderModel(*theta, sample_time_s=ts,
+                                             operating_point_gauge_pa=op)
+            r = _prbs_residual(candidate, data)
+        except (ValueError, OverflowError, FloatingPointError):
+            return np.full(data.prbs_measured_bar.size, 1e3)
+        return r if np.isfinite(r).all() else np.full(r.size, 1e3)
+    with np.errstate(all="ignore"):
+        best = least_squares(residual, np.array(model.theta), method="trf", x_scale="jac",
+                             max_nfev=max_evaluations)
+    measured = data.prbs_measured_bar
+    ceiling = 100.0 * (1.0 - np.linalg.norm(best.fun) / np.linalg.norm(
+        measured - measured.mean()))
+    return float(max(ceiling, fit_percent(model, data)[0]))
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -279,8 +344,9 @@ def report_markdown(results: list[PointResult], paper: "lpv.LpvModel",
              "Multirate q-Markov Cover of the P-controlled loop, open-loop plant recovered "
              "with the known P gain (doc/identification.md).", "",
              "| point (bar) | theta1 | theta2 | theta3 | theta4 | poles | DC gain | q | "
-             "D_q PSD | Markov err | response err | fit PRBS % | fit steps % | t (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "D_q PSD | Markov err | response err | fit PRBS % | fit steps % | "
+             "ceiling % | t (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         m, ident = r.model, r.identification
         poles = ", ".join(f"{p:.4f}" if abs(p.imag) < 1e-12 else f"{p:.4f}"
@@ -290,7 +356,8 @@ def report_markdown(results: list[PointResult], paper: "lpv.LpvModel",
             f"| {m.theta3:.6g} | {m.theta4:.6g} | {poles} | {m.dc_gain:.4g} | {ident.q} | "
             f"{'yes' if ident.dq_psd else 'no'} | {ident.markov_error:.3g} | "
             f"{ident.response_error:.3g} | {r.fit_prbs_percent:.1f} | "
-            f"{r.fit_steps_percent:.1f} | {r.identify_s:.3f} |")
+            f"{r.fit_steps_percent:.1f} | {r.fit_ceiling_percent:.1f} | "
+            f"{r.identify_s:.3f} |")
     lines += ["", "## Independent estimate: least-squares ARX on (u, y)", "",
               "| point (bar) | theta1 | theta2 | theta3 | theta4 |", "|---|---|---|---|---|"]
     for r in results:
@@ -442,13 +509,15 @@ def run_identify(args) -> int:
     for bag_dir in bag_dirs:
         record = load_point_record(bag_dir)
         result = identify_point(record, order=args.order, q=args.q)
-        result.fit_prbs_percent, result.fit_steps_percent = validate_point(
-            result.model, plant, record.experiment)
+        data = validation_data(plant, record.experiment)
+        result.fit_prbs_percent, result.fit_steps_percent = fit_percent(result.model, data)
+        result.fit_ceiling_percent = fit_ceiling_percent(result.model, data)
         results.append(result)
         print(f"identify: {record.experiment.operating_point_gauge_bar:g} bar: theta = "
               + ", ".join(f"{v:.6g}" for v in result.model.theta)
               + f"; fit {result.fit_prbs_percent:.1f} % (PRBS), "
-              f"{result.fit_steps_percent:.1f} % (steps); q-Markov {result.identify_s:.3f} s",
+              f"{result.fit_steps_percent:.1f} % (steps), ceiling of any second-order "
+              f"model {result.fit_ceiling_percent:.1f} %; q-Markov {result.identify_s:.3f} s",
               flush=True)
         for w in result.warnings:
             print(f"identify: warning ({record.experiment.operating_point_gauge_bar:g} bar): "
@@ -458,6 +527,7 @@ def run_identify(args) -> int:
         models=[r.model for r in results], source="identified by airbrake identify "
         f"(q-Markov Cover, {time.strftime('%Y-%m-%d %H:%M:%S')})",
         metadata={"fit_prbs_percent": [r.fit_prbs_percent for r in results],
+                  "fit_ceiling_percent": [r.fit_ceiling_percent for r in results],
                   "fit_steps_percent": [r.fit_steps_percent for r in results],
                   "q": [int(r.identification.q) for r in results],
                   "bags": [str(b) for b in bag_dirs]})

@@ -92,3 +92,36 @@ def test_offline_twin_identifies_and_flags_saturation():
 def test_short_record_says_what_to_change():
     with pytest.raises(qmarkov.IdentificationError, match="shorter|longer"):
         qmarkov.identify(np.ones(100), np.zeros(100), hold_samples=12, sequence_period=63)
+
+
+def test_fit_ceiling_is_reached_when_the_plant_is_second_order():
+    """On data from a second-order model in the same P loop, the output-error search
+    nearly recovers it from a perturbed start (ceiling ~99 %); it never reports less than the
+    model's own fit."""
+    truth = lpv.SecondOrderModel(0.02, 0.11, -1.85, 0.85, sample_time_s=0.01,
+                                 operating_point_gauge_pa=3e5)
+    rng = np.random.default_rng(3)
+    e = np.repeat(rng.choice([-0.3, 0.3], size=200), 12)
+    steps = np.concatenate([np.full(100, v) for v in (0.0, 0.3, 0.0, -0.3, 0.0)])
+    data = ident.ValidationData(
+        kp_per_bar=0.3, prbs_excitation=e, preroll=300,
+        prbs_measured_bar=ident._linear_closed_loop(truth, 0.3, e, np.zeros(e.size))[300:],
+        step_excitation=steps,
+        step_measured_bar=ident._linear_closed_loop(truth, 0.3, steps, np.zeros(steps.size)))
+    start = lpv.SecondOrderModel(0.03, 0.09, -1.80, 0.80, sample_time_s=0.01,
+                                 operating_point_gauge_pa=3e5)
+    fit_start, _ = ident.fit_percent(start, data)
+    assert fit_start < 90.0
+    assert ident.fit_ceiling_percent(start, data) > 98.0  # local search, dead band kinks
+    assert ident.fit_percent(truth, data)[0] == pytest.approx(100.0)
+
+
+def test_fit_ceiling_bounds_the_q_markov_model_on_the_nonlinear_plant():
+    plant = load(PlantParameters, [config_dir() / "plant.yaml"], "plant_sim")
+    exp = ident.PointExperiment(3.0, 0.3, 1.0, 2.0, 1, 7, 0.3, 0.12, 0.01,
+                                "inverse_repeat", 1)
+    result = ident.identify_point(ident.simulate_point_record(plant, exp))
+    data = ident.validation_data(plant, exp)
+    fit, _ = ident.fit_percent(result.model, data)
+    assert fit == pytest.approx(ident.validate_point(result.model, plant, exp)[0])
+    assert fit <= ident.fit_ceiling_percent(result.model, data) <= 100.0

@@ -434,19 +434,22 @@ def _run_point_experiment(job) -> tuple[Path, float]:
     run_session(
         [NodeSpec("plant_sim", "plant_sim", [
             "-p", "clock_mode:=lockstep", "-p", "autostart:=false",
-            "-p", "start_min_subscribers:=2",
+            "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
             "-p", f"initial_chamber_pressure_gauge_pa:={point * BAR}",
             "-p", "state_publish_every:=10"]),
-         NodeSpec("prbs_exciter", "prbs_exciter", exp.exciter_args())],
+         # the exciter runs on the samples' stamps alone: without sim time it does not
+         # wake for every /clock message (one per sample), which lockstep waits for
+         NodeSpec("prbs_exciter", "prbs_exciter",
+                  exp.exciter_args() + ["-p", "use_sim_time:=false"])],
         out=out / "runs" / name, bag_dir=bag_dir, params_files=plant_files,
         lockstep=True, duration_s=exp.duration_s,
-        recorded_topics=["/brake/chamber_pressure", "/brake/valve_command",
-                         "/brake/controller_status"],
+        recorded_topics=["/brake/controller_status"],
         start_service="/plant_sim/start", domain_id=domain,
-        # only what the identification reads (and diagnostics): the recorder shares the
-        # two cores with the loop, and lockstep runs at the pace of the slowest process
-        recorder_args=["-p", "topics:=[/brake/chamber_pressure,/brake/valve_command,"
-                       "/brake/controller_status,/diagnostics]",
+        # only what the identification reads (each status carries the sample it answered,
+        # the reference, the excitation and the command) and diagnostics: the recorder
+        # shares the two cores with the loop, and lockstep runs at the pace of the slowest
+        # process
+        recorder_args=["-p", "topics:=[/brake/controller_status,/diagnostics]",
                        "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"],
         log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
     return bag_dir, time.monotonic() - t0

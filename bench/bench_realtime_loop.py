@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import tempfile
@@ -233,7 +234,6 @@ def run_loop(controller: str, duration_s: float, executor: str, rt_priority: int
         procs.start(name, [find_executable(name), "--ros-args", *fargs, *extra])
 
     # the bench process: its observer must see every message of the window
-    import os
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "RMW_IMPLEMENTATION")})
     context = rclpy.Context()
@@ -290,7 +290,15 @@ def run_loop(controller: str, duration_s: float, executor: str, rt_priority: int
                                        / max(host1[1] - host0[1], 1), 1),
                process_cpu_percent={k: round(100 * (cpu1[k] - cpu0.get(k, 0.0)) / (w1 - w0), 1)
                                     for k in cpu1})
+    # what the rest of the machine used meanwhile (the bench process itself included)
+    ours = sum(out["process_cpu_percent"].values()) / (os.cpu_count() or 1)
+    out["others_busy_percent"] = round(max(out["host_busy_percent"] - ours, 0.0), 1)
     return out
+
+
+def loop_name(r: dict) -> str:
+    solver = f"/{r['gs_solver']}" if "gs_solver" in r else ""
+    return f"{r['controller']}{solver} {r['executor']}"
 
 
 def print_tables(loops: list[dict], floors: dict[str, dict]) -> None:
@@ -300,9 +308,7 @@ def print_tables(loops: list[dict], floors: dict[str, dict]) -> None:
           f"{'':>7}{'cmd':>5}{'late':>6}")
     for r in loops:
         a, b, c = r["latency_pub_pub"], r["latency_pub_recv"], r["latency_tick_cb"]
-        name = f"{r['controller']} {r['executor']}"
-        if "gs_solver" in r:
-            name = f"gs_mpc/{r['gs_solver']} {r['executor']}"
+        name = loop_name(r)
         print(f"{name:<27}{r['samples']:>6}{a['median_ms']:>8.3f}/{a['p99_ms']:<7.3f}"
               f"{b['median_ms']:>8.3f}/{b['p99_ms']:.3f}/{b['max_ms']:<6.2f}"
               f"{c['median_ms']:>8.3f}/{c['p99_ms']:<7.3f}{r['missed_periods']:>7}"
@@ -317,19 +323,20 @@ def print_tables(loops: list[dict], floors: dict[str, dict]) -> None:
         r["ratio_to_one_way"] = {"median": round(rm, 2), "p99": round(rp, 2),
                                  "median_per_hop": round(rm / hops, 2), "hops": hops}
         ok = "yes" if b["p99_ms"] < TARGET_P99_MS and r["missed_periods"] == 0 else "NO"
-        name = f"{r['controller']} {r['executor']}"
+        name = loop_name(r)
         print(f"{name:<27}{f['median_ms']:>8.3f}/{f['p99_ms']:<7.3f}{rm:>15.2f}{rp:>7.2f}"
               f"{rm / hops:>13.2f}{ok:>12}  {r['loadavg_before']}")
     stages = [r for r in loops if "stage_estimator_pub_pub" in r]
     for r in stages:
         e, m, cc = r["stage_estimator_pub_pub"], r["stage_mpc_pub_pub"], r["controller_compute"]
-        print(f"gs_mpc {r['executor']} stages (med/p99 ms): sample->estimate "
+        print(f"{loop_name(r)} stages (med/p99 ms): sample->estimate "
               f"{e['median_ms']:.3f}/{e['p99_ms']:.3f}, estimate->command {m['median_ms']:.3f}/"
               f"{m['p99_ms']:.3f}; MPC compute {cc['median_ms']:.3f}/{cc['p99_ms']:.3f}; "
               f"estimator missed commands {r.get('estimator_missed_commands', '-')}")
     for r in loops:
-        print(f"{r['controller']} {r['executor']}: CPU % {r['process_cpu_percent']}, host busy "
-              f"{r['host_busy_percent']} %, unanswered {r['unanswered']}, unmatched "
+        print(f"{loop_name(r)}: CPU % {r['process_cpu_percent']}, host busy "
+              f"{r['host_busy_percent']} % (others {r['others_busy_percent']} %), unanswered "
+              f"{r['unanswered']}, unmatched "
               f"{r['unmatched_commands']}, tick interval p99/max "
               f"{r['tick_interval']['p99_ms']:.2f}/{r['tick_interval']['max_ms']:.2f} ms")
 

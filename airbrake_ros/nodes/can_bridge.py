@@ -43,6 +43,21 @@ from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
 from airbrake_ros.nodes import common
 
+import os as _os
+import threading as _th
+def _DIAG_SS():
+    with open(f"/proc/self/task/{_th.get_native_id()}/schedstat") as f:
+        a = f.read().split()
+    return int(a[0]), int(a[1])
+def _diag_ticker():
+    last = time.perf_counter()
+    while True:
+        time.sleep(0.002)
+        now = time.perf_counter()
+        if now - last > 0.03:
+            print(f"DIAG ticker gap {(now-last)*1e3:.1f} ms at {time.time():.3f}", flush=True)
+        last = now
+_th.Thread(target=_diag_ticker, daemon=True).start()
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
 
@@ -212,6 +227,8 @@ class CanBridgeNode(Node):
                 continue
             publisher, msg = item
             t0 = time.perf_counter()
+            _ss0 = _DIAG_SS()
+            _c0 = time.thread_time()
             try:
                 publisher.publish(msg)
             except Exception:  # noqa: BLE001 - a dead context during shutdown
@@ -219,6 +236,9 @@ class CanBridgeNode(Node):
                     return
                 raise
             dt = time.perf_counter() - t0
+            if dt > 0.02:
+                _ss1 = _DIAG_SS()
+                print(f"DIAG publish {publisher.topic_name} {dt*1e3:.1f} ms wall, cpu {(time.thread_time()-_c0)*1e3:.1f} ms, oncpu {(_ss1[0]-_ss0[0])/1e6:.1f} runq {(_ss1[1]-_ss0[1])/1e6:.1f} ms at {time.time():.3f}", flush=True)
             if dt > self._publish_max_s:
                 self._publish_max_s = dt
             if dt > 0.01:

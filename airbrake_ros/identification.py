@@ -363,6 +363,18 @@ def report_markdown(results: list[PointResult], paper: "lpv.LpvModel",
     for r in results:
         lines.append(f"| {r.experiment.operating_point_gauge_bar:g} | "
                      + " | ".join(f"{v:.6g}" for v in r.arx_theta) + " |")
+    lines += ["", "## Eq. 4: the ratios and the scheduling functions", "",
+              "The paper's simplification rests on theta1/theta3 ~ -0.0078 and "
+              "theta4/theta3 ~ -0.48 at every point; alpha1(p) = theta3(p), "
+              "alpha2(p) = theta2(p), piecewise linear between the points (Eq. 5).", "",
+              "| point (bar) | theta1/theta3 | theta4/theta3 | alpha1 | alpha2 | "
+              "Eq. 4 model poles |", "|---|---|---|---|---|---|"]
+    for r in results:
+        m = r.model
+        ratio1, ratio4 = lpv.eq4_ratios(m)
+        poles = ", ".join(f"{p:.4f}" for p in np.asarray(lpv.simplified(m).poles))
+        lines.append(f"| {r.experiment.operating_point_gauge_bar:g} | {ratio1:.4f} | "
+                     f"{ratio4:.4f} | {m.theta3:.6g} | {m.theta2:.6g} | {poles} |")
     lines += ["", "## The paper's Table 1 (config/lpv_paper.yaml)", "",
               "| point (bar) | theta1 | theta2 | theta3 | theta4 | poles | DC gain |",
               "|---|---|---|---|---|---|---|"]

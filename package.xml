@@ -25,7 +25,7 @@
     them; tools/setup_env.sh installs them into .venv). The rosdep keys below are
     best judgement and were not checked against a rosdep database from this
     machine: python3-can is a long-standing key; python3-cantools maps to the
-    Debian/Ubuntu package of that name; osqp, mcap and rosbags follow the
+    Debian/Ubuntu package of that name; osqp, quadprog, mcap and rosbags follow the
     "<name>-pip" convention of rosdep's python.yaml. If `rosdep resolve` does not
     know one of them on your system, run `rosdep install -r ...` (continue on
     errors) and `pip install -r requirements.txt` for the rest.
@@ -33,10 +33,13 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-cantools</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
+  <exec_depend>python3-quadprog-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- bench/bench_controllers.py compares with python-control's MPC -->
+  <test_depend>python3-control-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

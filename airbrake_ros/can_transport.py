@@ -45,6 +45,9 @@ from airbrake_ros.core.valve_driver import (MODE_HOLD, MODE_VENT, ValveCommand,
 log = logging.getLogger("airbrake_ros.can_transport")
 
 SOCKETCAND_DEFAULT_PORT = 29536
+#: python-can's slcan client reads its serial line byte by byte with this time-out while
+#: it waits for a frame (its default, 1 ms, costs a core's fifth at idle)
+SLCAN_POLL_S = 0.002
 
 
 # ------------------------------------------------------------------------ bus settings
@@ -68,6 +71,9 @@ class CanBusSettings:
                                   high=1.0)
     connect_timeout_s: float = param(0.2, "socketcand/remote: TCP reachability probe "
                                      "before opening the bus", low=0.01, high=10.0)
+    serial_open_delay_s: float = param(0.0, "slcan: wait after opening the serial device "
+                                       "(adapters that reset when opened, e.g. Arduino "
+                                       "based: 2 s)", low=0.0, high=10.0)
 
 
 def _probe_tcp(host: str, port: int, timeout_s: float) -> None:
@@ -99,6 +105,15 @@ def open_bus(s: CanBusSettings):
         return can.Bus(interface="remote", channel=url, bitrate=s.bitrate)
     if s.interface in ("socketcan", "virtual"):
         return can.Bus(interface=s.interface, channel=s.channel)
+    if s.interface == "slcan":
+        device = s.channel.split("@", 1)[0]
+        if not device.startswith(("socket://", "rfc2217://", "loop://")) and \
+                not os.path.exists(device):
+            raise FileNotFoundError(f"no serial device {device}")
+        # no 2 s settling wait (python-can's default, for adapters that reset on open);
+        # the serial read timeout is python-can's polling step while waiting for a frame
+        return can.Bus(interface="slcan", channel=s.channel, bitrate=s.bitrate,
+                       sleep_after_open=s.serial_open_delay_s, timeout=SLCAN_POLL_S)
     return can.Bus(interface=s.interface, channel=s.channel, bitrate=s.bitrate)
 
 
@@ -164,6 +179,138 @@ class _Client:
         self.live_from = float("inf")
 
 
+class SlcanPort:
+    """The hub's end of a pseudo-terminal that plays a USB-CAN adapter speaking slcan.
+
+    slcan (the Lawicel ASCII protocol of cheap USB-CAN adapters, python-can's ``slcan``
+    interface) runs over a serial line; here the line is a pseudo-terminal whose other end
+    (``path``, and the symbolic link ``link`` to it) a client opens as its serial device.
+    The adapter answers the set-up commands (``C`` close, ``S0``-``S8``/``s`` bit rate,
+    ``O``/``L`` open, ``V``/``N``/``F`` queries: ``\r`` or, unknown, ``\a``), and while
+    open puts the client's ``t``/``T`` frames on the hub's bus (answered ``z``/``Z``) and
+    writes the bus's frames as ``t``/``T`` lines. It keeps the terminal's other end open
+    itself, so that a client that closes and reopens finds the same device; a reopened
+    client does not get the frames that waited while it was away (flushed on ``O``).
+    Writes never block: what the client does not read is dropped beyond ``max_buffer``.
+    """
+
+    def __init__(self, link: str = "", max_buffer: int = 1 << 16):
+        import termios
+        import tty
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave, termios.TCSANOW)   # no echo, no line editing
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self.slave)
+        self.link = link
+        self.max_buffer = max_buffer
+        self.inbuf = bytearray()
+        self.outbuf = bytearray()
+        self.is_open = False
+        self.channel = ""           # the hub channel it is on (set by the hub)
+        if link:
+            tmp = f"{link}.{os.getpid()}.tmp"
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            os.symlink(self.path, tmp)
+            os.replace(tmp, link)
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self.link:
+            try:
+                if os.readlink(self.link) == self.path:
+                    os.unlink(self.link)
+            except OSError:
+                pass
+
+    def fileno(self) -> int:
+        return self.master
+
+    def frame_line(self, can_id: str, hexdata: str) -> bytes | None:
+        """An slcan line for a frame of the hub (id: 3 or 8 hex digits); None for CAN FD."""
+        dlc = len(hexdata) // 2
+        if dlc > 8:
+            return None
+        kind = "T" if len(can_id) == 8 else "t"
+        return f"{kind}{can_id}{dlc}{hexdata}\r".encode("ascii")
+
+    def commands(self, data: bytes):
+        """Parse what the client wrote: yields (reply bytes, frame (id, hex) or None)."""
+        self.inbuf += data
+        while True:
+            end = -1
+            for i, b in enumerate(self.inbuf):
+                if b in (0x0D, 0x07):
+                    end = i
+                    break
+            if end < 0:
+                if len(self.inbuf) > 256:       # garbage without a terminator
+                    self.inbuf.clear()
+                return
+            line = bytes(self.inbuf[:end]).decode("ascii", "replace").strip()
+            del self.inbuf[:end + 1]
+            yield self._command(line)
+
+    def _command(self, line: str):
+        if not line:
+            return b"\r", None
+        c = line[0]
+        if c in "tTrR":
+            frame = self._parse_frame(line)
+            if frame is None or not self.is_open:
+                return b"\a", None
+            return (b"Z\r" if c in "TR" else b"z\r"), frame
+        if c == "C":
+            self.is_open = False
+            return b"\r", None
+        if c in "OL":
+            self.is_open = True
+            self.outbuf.clear()
+            try:
+                import termios
+                termios.tcflush(self.slave, termios.TCIFLUSH)  # what waited meanwhile
+            except OSError:
+                pass
+            return b"\r", None
+        if (c == "S" and line[1:] in tuple("012345678")) or c in "sZXWMm":
+            return b"\r", None
+        if c == "V":
+            return b"V0101\r", None
+        if c == "v":
+            return b"v0101\r", None
+        if c == "N":
+            return b"NAB01\r", None
+        if c == "F":
+            return b"F00\r", None
+        return b"\a", None
+
+    @staticmethod
+    def _parse_frame(line: str) -> tuple[str, str] | None:
+        try:
+            ext = line[0] in "TR"
+            n = 8 if ext else 3
+            can_id = line[1:1 + n].upper()
+            value = int(can_id, 16)
+            dlc = int(line[1 + n])
+            if len(can_id) != n or value > (0x1FFFFFFF if ext else 0x7FF) or dlc > 8:
+                return None
+            if line[0] in "rR":
+                return None          # remote frames: not on this bus
+            hexdata = line[2 + n:2 + n + 2 * dlc].upper()
+            if len(hexdata) != 2 * dlc or len(line) != 2 + n + 2 * dlc:
+                return None
+            bytes.fromhex(hexdata)
+        except (ValueError, IndexError):
+            return None
+        return can_id, hexdata
+
+
 class SocketcandHub:
     """A loopback CAN bus: socketcand protocol (raw mode) over TCP, one thread.
 
@@ -196,6 +343,16 @@ class SocketcandHub:
         self._sel.register(self._wake_r, selectors.EVENT_READ, "wake")
         self.stats = Counter()
         self._thread: threading.Thread | None = None
+        self._slcan: list[SlcanPort] = []
+
+    def add_slcan_port(self, link: str = "", channel: str = "can0") -> SlcanPort:
+        """Serve an slcan adapter on a new pseudo-terminal (linked at ``link``), on
+        ``channel`` of this bus; before :meth:`start`/:meth:`serve_forever`."""
+        port = SlcanPort(link)
+        port.channel = channel
+        self._slcan.append(port)
+        self._sel.register(port.master, selectors.EVENT_READ, port)
+        return port
 
     # --- life cycle
     def start(self) -> "SocketcandHub":
@@ -214,6 +371,8 @@ class SocketcandHub:
             self._thread.join(timeout=2.0)
         for c in list(self._clients.values()):
             self._drop(c)
+        for port in self._slcan:
+            port.close()
         for s in (self._listener, self._wake_r, self._wake_w):
             try:
                 s.close()
@@ -244,6 +403,12 @@ class SocketcandHub:
                     self._accept()
                     continue
                 client = key.data
+                if isinstance(client, SlcanPort):
+                    if events & selectors.EVENT_READ:
+                        self._read_slcan(client)
+                    if events & selectors.EVENT_WRITE:
+                        self._flush_slcan(client)
+                    continue
                 if events & selectors.EVENT_READ:
                     self._read(client)
                 if events & selectors.EVENT_WRITE and client.sock.fileno() >= 0:
@@ -326,12 +491,15 @@ class SocketcandHub:
         if frame is None:
             self.stats["malformed"] += 1
             return
-        can_id, hexdata = frame
+        self._forward(client, client.channel, *frame)
+
+    def _forward(self, sender, channel: str, can_id: str, hexdata: str) -> None:
+        """A frame from ``sender`` (a TCP client or an slcan port) to everyone else."""
         self.stats["frames_in"] += 1
         line = f"< frame {can_id} {time.time():.6f} {hexdata} >".encode("ascii")
         now = time.monotonic()
         for other in list(self._clients.values()):
-            if other is client or other.state != "raw" or other.channel != client.channel:
+            if other is sender or other.state != "raw" or other.channel != channel:
                 continue
             if now < other.live_from:
                 continue
@@ -340,6 +508,50 @@ class SocketcandHub:
                 continue
             self._queue(other, line)
             self.stats["frames_out"] += 1
+        for port in self._slcan:
+            if port is sender or not port.is_open or port.channel != channel:
+                continue
+            text = port.frame_line(can_id, hexdata)
+            if text is None:
+                continue
+            if len(port.outbuf) > port.max_buffer:
+                self.stats["dropped"] += 1
+                continue
+            self._queue_slcan(port, text)
+            self.stats["frames_out"] += 1
+
+    # --- slcan ports
+    def _read_slcan(self, port: SlcanPort) -> None:
+        try:
+            data = os.read(port.master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:   # EIO: nobody has the other end open (we keep it: not here)
+            return
+        for reply, frame in port.commands(data):
+            self._queue_slcan(port, reply)
+            if frame is not None:
+                self._forward(port, port.channel, *frame)
+
+    def _queue_slcan(self, port: SlcanPort, data: bytes) -> None:
+        was_empty = not port.outbuf
+        port.outbuf += data
+        if was_empty:
+            self._flush_slcan(port)
+
+    def _flush_slcan(self, port: SlcanPort) -> None:
+        try:
+            sent = os.write(port.master, port.outbuf)
+            del port.outbuf[:sent]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            port.outbuf.clear()
+        try:
+            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if port.outbuf else 0)
+            self._sel.modify(port.master, events, port)
+        except (KeyError, ValueError, OSError):
+            pass
 
     @staticmethod
     def _parse_send(token: list[str]) -> tuple[str, str] | None:
@@ -447,6 +659,11 @@ class CanBridgeEngine:
         self._module_rejected_raw: int | None = None
         self.last_brakes: cc.VehicleBrakes | None = None
         self.last_state: cc.ValveStatus | None = None
+        # the receive loop comes round at least every 50 ms (its longest wait): a longer
+        # gap is this process standing still (CPU, the GIL held by a blocked call)
+        self.rx_gap_max_s = 0.0
+        self.rx_stalls = 0           # gaps over RX_STALL_S
+        self.rx_last_stall: tuple[float, float] | None = None   # (gap s, wall time)
 
     # --- life cycle --------------------------------------------------------------
     def start(self) -> "CanBridgeEngine":
@@ -524,11 +741,22 @@ class CanBridgeEngine:
         return None
 
     # --- threads -----------------------------------------------------------------
+    RX_STALL_S = 0.1
+
     def _rx_loop(self) -> None:
         set_timer_slack_ns(1)
+        last: float | None = None    # start of the previous pass with a bus
         while not self._stop.is_set():
             now = self._clock()
             bus = self._bus
+            if bus is not None and last is not None:
+                gap = now - last
+                if gap > self.rx_gap_max_s:
+                    self.rx_gap_max_s = gap
+                if gap > self.RX_STALL_S:
+                    self.rx_stalls += 1
+                    self.rx_last_stall = (gap, time.time())
+            last = now if bus is not None else None
             if bus is None:
                 self._maybe_connect(now)
                 self._emit()
@@ -680,6 +908,8 @@ class CanBridgeEngine:
             out.update({f"command_rejected_{k}": v
                         for k, v in sorted(self.command_rejected.items())})
             out["module_rejected_commands"] = self.module_rejected_total
+            out["rx_loop_gap_max_ms"] = round(self.rx_gap_max_s * 1e3, 1)
+            out["rx_loop_stalls_over_100ms"] = self.rx_stalls
             if self._echo_ms:
                 out["command_echo_ms_median"] = round(statistics.median(self._echo_ms), 3)
             if self.last_state is not None:
@@ -710,6 +940,9 @@ def set_realtime_priority(priority: int) -> str | None:
 
 def _hub_main(args) -> int:
     hub = SocketcandHub(args.host, args.port)
+    for link in args.slcan_link:
+        port = hub.add_slcan_port(link)
+        print(f"can hub: slcan adapter on {port.path} (link {link})", flush=True)
     why = set_realtime_priority(args.rt_priority)
     if why:
         print(f"can hub: {why}", flush=True)
@@ -743,6 +976,10 @@ def main(argv: list[str] | None = None) -> int:
     hub.add_argument("--port", type=int, default=SOCKETCAND_DEFAULT_PORT,
                      help="TCP port (0: any free port, see --port-file)")
     hub.add_argument("--port-file", default="", help="write the bound port to this file")
+    hub.add_argument("--slcan-link", action="append", default=[], metavar="PATH",
+                     help="also serve an slcan (Lawicel) USB-CAN adapter on a new "
+                          "pseudo-terminal, symbolically linked at PATH (a client opens "
+                          "PATH as its serial device: python-can interface slcan)")
     hub.add_argument("--rt-priority", type=int, default=0,
                      help="SCHED_FIFO priority (needs root; 0: normal scheduling): the "
                           "bus's timing should not depend on the bench computer's load")

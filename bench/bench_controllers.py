@@ -26,7 +26,9 @@ realistic.
   ``(C_a x - r)^2 + r1 du^2`` adds the constant ``(C_a x_0 - r)^2``. Two variants:
   unconstrained (scipy's default, BFGS) against Eq. 15, and a move bound
   ``|du| <= 0.2`` (``input_range_constraint``, SLSQP) against our OSQP with the same
-  bound (command range [-1, 1] not reached in this loop; checked). The loop stops after
+  bound (command range [-1, 1] not reached in this loop; checked). Ours is timed again on
+  the same inputs in a loop of its own (interleaved with python-control's 80 ms solves it
+  runs with cold caches, ~5x slower; both are reported). The loop stops after
   ``--pc-steps`` steps per variant or ``--duration`` seconds in all.
 
 Prints a table and one JSON line.
@@ -237,6 +239,7 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
         x = np.zeros(Aa.shape[0])
         xc = np.zeros(ctrl.nstates)
         t_pc, t_ours, diffs, moves, not_converged, u_abs = [], [], [], [], 0, []
+        inputs = []   # (state, reference) of every step, replayed below
         perf = time.perf_counter_ns
         k = 0
         while k < steps + warmup and time.perf_counter() < deadline:
@@ -248,6 +251,7 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
                 xc = ctrl.dynamics(0.0, xc, x)   # one solve; shifted plan = warm start
                 t1 = perf()
             not_converged += any("unable to solve" in str(w.message) for w in caught)
+            inputs.append((x.copy(), r))
             t2 = perf()
             res = ours.step(x, r)
             t3 = perf()
@@ -259,9 +263,19 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
                 u_abs.append(abs(res.u))
             x = Aa @ x + Ba.reshape(-1) * res.delta_u
             k += 1
-        pc, mine = percentiles(t_pc), percentiles(t_ours)
+        # interleaved with 80 ms solves ours runs with cold caches: time it again on the
+        # same inputs in a loop of its own (a fresh controller: same u_prev, same plans)
+        again = MpcController(A, B, C, build(MpcParameters, params))
+        t_warm = []
+        for i, (xi, ri) in enumerate(inputs):
+            t2 = perf()
+            again.step(xi, ri)
+            t3 = perf()
+            if i >= warmup:
+                t_warm.append(t3 - t2)
+        pc, mine = percentiles(t_pc), percentiles(t_warm)
         out[variant] = {
-            "python_control": pc, "ours": mine,
+            "python_control": pc, "ours": mine, "ours_interleaved": percentiles(t_ours),
             "ours_solver": "eq15" if variant == "unconstrained" else "osqp",
             "python_control_method": "BFGS" if variant == "unconstrained" else "SLSQP",
             "ratio_p50": pc["p50_us"] / mine["p50_us"],
@@ -284,7 +298,8 @@ def print_python_control(pc: dict) -> None:
               f"{r['python_control']['p99_us']:>10.0f}{r['ours']['p50_us']:>13.1f}"
               f"{r['ours']['p99_us']:>8.1f}{r['ratio_p50']:>11.0f}"
               f"{r['first_move_max_abs_diff']:>15.1e}")
-        print(f"  {name}: largest move {r['first_move_max_abs']:.3f}, max |u| "
+        print(f"  {name}: ours interleaved with theirs p50 {r['ours_interleaved']['p50_us']:.1f}"
+              f" us (cold caches); largest move {r['first_move_max_abs']:.3f}, max |u| "
               f"{r['max_abs_u']:.3f}, python-control 'unable to solve' warnings "
               f"{r['python_control_not_converged']}")
 

@@ -40,13 +40,15 @@ the gs_mpc loop 3 (plant -> estimator -> MPC -> plant).
 
 ``--executor single,events`` repeats everything with ``AIRBRAKE_EXECUTOR=events``
 (rclpy's EventsExecutor in ``common.run``); ``--rt-priority N`` starts every process of
-the loop (not the recorder) SCHED_FIFO N (needs root; the notes' 1 kHz figures);
+the loop (not the recorder) and the observer SCHED_FIFO N (needs root; the notes' 1 kHz
+figures);
 ``--timer-slack-ns 1`` sets the timer slack of every process. ``--gs-solver`` overrides
 ``gs_mpc``'s solver (default: what ``config/gs_mpc.yaml`` says).
 
 Run: ``.venv/bin/python bench/bench_realtime_loop.py [--duration 60]
-[--controllers gs_mpc,gs_mpc:closed_form,pid] [--executor single,events]``; prints a table and one JSON line,
-exits 0 (``--strict``: exit 1 if a target is missed).
+[--controllers gs_mpc,gs_mpc:closed_form,pid] [--executor single,events]
+[--rt-priority 50]``; prints a table and one JSON line, exits 0 (``--strict``: exit 1 if
+a target is missed). About 75 s per loop and 25 s per ping-pong.
 """
 
 from __future__ import annotations
@@ -236,8 +238,10 @@ def run_loop(controller: str, duration_s: float, executor: str, rt_priority: int
     # the bench process: its observer must see every message of the window
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "RMW_IMPLEMENTATION")})
+    if rt_priority:  # the observer is the valve side's stand-in: same priority as the loop
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
     context = rclpy.Context()
-    rclpy.init(args=[], context=context)
+    rclpy.init(args=[], context=context)   # its DDS threads inherit the policy
     obs = Observer(context)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(obs.node)
@@ -278,6 +282,8 @@ def run_loop(controller: str, duration_s: float, executor: str, rt_priority: int
         ex.shutdown()
         obs.node.destroy_node()
         rclpy.try_shutdown(context=context)
+        if rt_priority:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     out = analyse(obs, t_begin, t_end, controller)
     if controller == "gs_mpc":   # the solver gs_mpc says it uses (its start-up line)
         import re

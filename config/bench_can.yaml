@@ -14,3 +14,5 @@ airbrake_bench:
                                 # and the I/O module have their own hardware on a real bench, so
                                 # their timing must not depend on this computer's load
     start_valve_emulator: true
+    bridge_transport: socketcand  # or slcan: the bridge through python-can's slcan interface on a
+                                # pseudo-terminal the hub serves as a USB-CAN adapter (logs/slcan0)

@@ -7,8 +7,8 @@ kalman_estimator:
   ros__parameters:
     lpv_model_path: lpv_identified.yaml     # in config/; lpv_paper.yaml = Table 1
     design_points_bar: [2.0, 3.0, 4.0]      # section 4.3
-    prediction_horizons: [50.0, 60.0, 68.0] # Table 2 (unused by the estimator)
-    control_horizons: [10.0, 12.0, 14.0]    # Table 2 (unused by the estimator)
+    prediction_horizons: [50.0, 60.0, 68.0] # as gs_mpc (unused by the estimator)
+    control_horizons: [2.0, 2.0, 2.0]       # as gs_mpc (unused by the estimator)
     scheduling_variable: reference          # the paper's; or estimate
     blending: convex
     bumpless: true
@@ -23,14 +23,19 @@ gs_mpc:
     lpv_model_path: lpv_identified.yaml
     design_points_bar: [2.0, 3.0, 4.0]
     prediction_horizons: [50.0, 60.0, 68.0] # Table 2
-    control_horizons: [10.0, 12.0, 14.0]    # Table 2
+    # Table 2 has M = 10/12/14; on this valve two moves (then held) overshoot 1.2 %
+    # against 4.5 % and stay below 5 % in every robustness variant (doc/mpc.md, 8)
+    control_horizons: [2.0, 2.0, 2.0]
     scheduling_variable: reference
     blending: convex
     bumpless: true
     # r1 of Eq. 8. Small: the plant integrates the command (pilot chamber), so the
     # command of a step is a pulse; a heavy move weight slows its end and overshoots.
     move_weight: 0.001
-    solver: osqp                            # constrained QP; closed_form = Eq. 15
+    # the constrained QP, solved exactly by the dual active-set method (0.07 ms median);
+    # osqp solves the same QP by ADMM, inexactly at its tolerances on this ill-conditioned
+    # Hessian; closed_form = Eq. 15, clamped
+    solver: active_set
     u_min: -1.0                             # exhaust fully open
     # Supply duty limit: 0.15 fills the pilot at about the rate the relay can fill the
     # chamber (~15 bar/s). At full duty the pilot reaches supply pressure in 60 ms while

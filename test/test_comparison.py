@@ -28,7 +28,7 @@ def test_gs_mpc_meets_the_goals_on_the_paper_steps(paper_steps):
     for m in rows:
         assert math.isfinite(m.settling_time_s), m
         if m.direction == "charge":
-            # measured: 1.75 / 0.96 / 1.64 % overshoot, rise 1.23 / 1.19 / 1.27 x the bound
+            # measured: 1.23 / 1.04 / 1.10 % overshoot, rise 1.24 / 1.16 / 1.25 x the bound
             assert m.overshoot_percent < 3.0, m
             assert abs(m.steady_state_error_bar) < 0.03, m
             assert m.rise_time_ratio_to_bound < 1.4, m
@@ -46,22 +46,33 @@ def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_s
             assert g.iae_bar_s < 0.9 * p.iae_bar_s, (p, g)
 
 
-def test_telling_the_models_the_realised_command_removes_the_hold_ripple(plant):
-    """Inside the PWM dead band no air moves; models told the computed command integrate a
-    pilot pressure that is not there and hunt around the target."""
-    ripple = {}
+def test_telling_the_estimators_the_realised_command_halves_the_overshoot(plant):
+    """Inside the PWM dead band no air moves; filters told the computed command integrate
+    a pilot pressure that is not there (measured: 4.05 % overshoot and an unsettled step,
+    against 1.23 %)."""
+    from airbrake_ros import experiment
+    from airbrake_ros.core.closed_loop import simulate
+    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+    ref = ReferenceProfile.from_parameters(load(
+        ScenarioParameters, [config_files.scenario("paper_steps")], "reference_generator"))
+    worst = {}
     for deadband in (0.1, None):
         gs = offline_controller(pwm_deadband=deadband)
         gs.reset(y_measured=0.0, u_applied=0.0)
-        from airbrake_ros.core.closed_loop import simulate
-        from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-        ref = ReferenceProfile.from_parameters(load(
-            ScenarioParameters, [config_files.scenario("paper_steps")],
-            "reference_generator"))
         rec = simulate(plant, lambda t, r, y: gs.make_step(y / BAR, r / BAR), ref,
                        ref.duration_s)
-        ripple[deadband] = comparison.hold_ripple_bar(rec)
-    assert ripple[0.1] < 0.5 * ripple[None], ripple
+        worst[deadband] = comparison.summarize(experiment.analyse(rec, plant), rec)
+    assert worst[0.1]["max_overshoot_percent"] < 0.5 * worst[None]["max_overshoot_percent"]
+    assert worst[0.1]["unsettled_steps"] == 0
+
+
+def test_gs_mpc_stays_stable_under_5_percent_in_every_robustness_variant():
+    """Supply 5 / 7 bar, chamber volume -/+25 %, 0.01 bar sensor noise (measured worst:
+    4.08 %, chamber +25 %). Deterministic: the noise is seeded."""
+    for r in comparison.robustness(controllers=("gs_mpc",)):
+        assert r["unsettled_steps"] == 0, r
+        assert r["max_overshoot_percent"] < comparison.ROBUST_OVERSHOOT_PERCENT, r
+        assert r["max_abs_sse_charge_bar"] < 0.03, r
 
 
 def test_variants_change_the_plant_as_named(plant):

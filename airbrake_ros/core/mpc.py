@@ -123,8 +123,9 @@ class MpcParameters:
         1000.0, "linear penalty on the pressure-bound slack (per bar)", low=0.0)
     soft_constraint_quadratic_weight: float = param(
         1.0e4, "quadratic penalty on the pressure-bound slack (per bar^2)", low=0.0)
-    solver: str = param("closed_form", "Eq. 15 in closed form, or the constrained QP",
-                        choices=("closed_form", "osqp"))
+    solver: str = param("closed_form", "Eq. 15 in closed form, or the constrained QP: "
+                        "osqp (ADMM, sparse) or active_set (dense dual active set, exact)",
+                        choices=("closed_form", "osqp", "active_set"))
     osqp_eps_abs: float = param(1e-4, "OSQP absolute tolerance (polishing then makes "
                                 "the solution exact on its active set)", low=0.0,
                                 low_open=True, high=1.0)
@@ -335,8 +336,11 @@ class MpcController:
         self._u_lo = params.u_min
         self._u_hi = params.u_max
         self._osqp = None
+        self._dense = None
         if params.solver == "osqp":
             self._setup_osqp(hessian)
+        elif params.solver == "active_set":
+            self._setup_active_set(hessian)
         self.reset(u_initial)
 
     # ----------------------------------------------------------------------- state
@@ -406,6 +410,8 @@ class MpcController:
             return self._safe(t0, STATUS_ERROR,
                               "non-finite state or reference; safe command",
                               allow_closed_form=False)
+        if self._dense is not None:
+            return self._solve_active_set(t0, x, r)
         if self._osqp is None:
             du_seq = self._closed_form(x, r)
             return self._apply(t0, x, du_seq, -1, "", 0.0)
@@ -580,3 +586,76 @@ class MpcController:
             message = (message + "; " if message else "") + \
                 f"pressure bound exceeded by {slack:.4g} bar in the prediction"
         return self._apply(t0, x, z[:m], iterations, message, slack)
+
+    # ------------------------------------------------------------------ active set
+    def _setup_active_set(self, hessian: np.ndarray) -> None:
+        """The QP of :meth:`_setup_osqp`, dense, for the Goldfarb-Idnani dual active-set
+        method (``quadprog``): exact on its active set in a few iterations, where ADMM
+        needs hundreds on this ill-conditioned Hessian. Constraints as C^T z >= b:
+        command bounds (two rows each), move bounds (only if du_max < 2, the full range),
+        pressure rows, s >= 0.
+        """
+        import quadprog  # noqa: F401 - fail at construction, not at the first step
+
+        p, m = self.P, self.M
+        prm = self.params
+        g = np.zeros((m + 1, m + 1))
+        g[:m, :m] = 2.0 * hessian
+        # a strictly convex QP is required: a purely linear slack penalty gets a tiny
+        # quadratic term (1e-8 per bar^2, far below any weight that matters)
+        g[m, m] = max(2.0 * prm.soft_constraint_quadratic_weight, 1e-8)
+        lower = np.tril(np.ones((m, m)))
+        rows = [np.hstack([lower, np.zeros((m, 1))]),          # cum >= u_min - u_prev
+                np.hstack([-lower, np.zeros((m, 1))])]         # -cum >= u_prev - u_max
+        self._dense_move = prm.du_max < 2.0
+        if self._dense_move:
+            rows += [np.hstack([np.eye(m), np.zeros((m, 1))]),
+                     np.hstack([-np.eye(m), np.zeros((m, 1))])]
+        rows += [np.hstack([-self.H, np.ones((p, 1))]),        # s - H dU >= F x - y_max
+                 np.hstack([np.zeros((1, m)), np.ones((1, 1))])]
+        self._dense_C = np.ascontiguousarray(np.vstack(rows).T)
+        self._dense_G = g
+        self._dense_b = np.zeros(self._dense_C.shape[1])
+        self._dense_a = np.zeros(m + 1)
+        self._dense_a[m] = -prm.soft_constraint_linear_weight
+        self._q_x = 2.0 * self.H.T @ self.F
+        self._q_r = 2.0 * self.H.T
+        self._q_r_sum = self._q_r.sum(axis=1)
+        self._reach = prm.du_max * np.arange(1, m + 1, dtype=float)
+        self._y_max_dev = prm.pressure_max_bar - self.y_op_bar
+        self._dense = True
+
+    def _solve_active_set(self, t0: float, x: np.ndarray, r: float | np.ndarray
+                          ) -> MpcResult:
+        import quadprog
+
+        m, p = self.M, self.P
+        a = self._dense_a
+        if isinstance(r, float):
+            a[:m] = self._q_r_sum * r - self._q_x @ x
+        else:
+            a[:m] = self._q_r @ r - self._q_x @ x
+        b = self._dense_b
+        u_prev = self.u_prev
+        # the same relaxation of the command bounds as the OSQP form (u_prev outside)
+        b[:m] = np.minimum(self._u_lo - u_prev, self._reach)
+        b[m:2 * m] = -np.maximum(self._u_hi - u_prev, -self._reach)
+        k = 2 * m
+        if self._dense_move:
+            b[k:k + 2 * m] = -self._du_max
+            k += 2 * m
+        b[k:k + p] = self.F @ x - self._y_max_dev
+        b[k + p] = 0.0
+        try:
+            z, _f, _xu, iterations, _lagr, _active = quadprog.solve_qp(
+                self._dense_G, a, self._dense_C, b, 0)
+        except ValueError as exc:
+            return self._safe(t0, STATUS_FALLBACK, f"active-set QP failed: {exc}", x=x,
+                              r=r)
+        if not np.isfinite(z).all():
+            return self._safe(t0, STATUS_FALLBACK, "active-set QP returned a non-finite "
+                              "solution", x=x, r=r)
+        slack = max(float(z[m]), 0.0)
+        message = (f"pressure bound exceeded by {slack:.4g} bar in the prediction"
+                   if slack > 1e-6 else "")
+        return self._apply(t0, x, np.array(z[:m]), int(iterations[0]), message, slack)

@@ -51,10 +51,9 @@ def realised_command(u: float, deadband: float = DEFAULT_DEADBAND) -> float:
     """The signed duty the solenoids realise for ``u``: supply duty minus exhaust duty.
 
     Equal to ``u`` (clamped to [-1, 1]) outside the dead band and 0 inside it. A
-    model-based controller tells its estimator and its incremental MPC this value, not
-    ``u``: a command inside the dead band moves no air, and a model told that it did
-    integrates a pilot pressure that does not exist (the limit cycle of a linear MPC on
-    this valve).
+    model-based estimator is told this value, not ``u``: a command inside the dead band
+    moves no air, and a model told that it did integrates a pilot pressure that does not
+    exist.
     """
     supply, exhaust = duties_from_u(u, deadband)
     return supply - exhaust

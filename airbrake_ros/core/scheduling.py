@@ -354,9 +354,10 @@ class GainScheduledMpc:
         ``weights(p) -> sequence`` replacing the built-in rule (same semantics as
         :func:`interpolation_weights`, e.g. an LPV model's ``weights``).
     pwm_deadband : float or None
-        Dead band of the valve's PWM rule (section 2.2). Estimators and MPCs are told the
+        Dead band of the valve's PWM rule (section 2.2). The estimators are told the
         command the solenoids realise (:func:`~airbrake_ros.core.pwm.realised_command`:
-        0 inside the dead band); None tells them the command as computed.
+        0 inside the dead band), the MPCs the blended command they computed; None tells
+        the estimators the computed command too.
     """
 
     def __init__(self, designs: Sequence[Any], params: SchedulingParameters | None = None,
@@ -395,9 +396,12 @@ class GainScheduledMpc:
             y_measured, reference, scheduling_value)
         u, statuses, results, status, more = self.controllers.step(
             estimates, reference, w, measured_ok=math.isfinite(float(y_measured)))
-        applied = u if self.pwm_deadband is None else realised_command(u, self.pwm_deadband)
-        self.estimators.predict(applied, w)
-        self.controllers.set_applied_input(applied, w, self.params.bumpless)
+        # the filters model the air that moves: they get the realised command (0 inside
+        # the PWM dead band); the incremental MPCs continue from the command they computed,
+        # so that their integral action accumulates through the dead band
+        realised = u if self.pwm_deadband is None else realised_command(u, self.pwm_deadband)
+        self.estimators.predict(realised, w)
+        self.controllers.set_applied_input(u, w, self.params.bumpless)
         self.u_prev = u
         return GainScheduledResult(
             u=u, weights=w, scheduling_value=rho, statuses=statuses, results=results,

@@ -22,7 +22,9 @@ received from the bus can make it raise; failed sends are counted, not raised.
 from __future__ import annotations
 
 import math
+import os
 import queue
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -34,7 +36,7 @@ from std_msgs.msg import Header
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
-from airbrake_ros import ros_params
+from airbrake_ros import dds_transport, ros_params
 from airbrake_ros.can_transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
 from airbrake_ros.core import can_codec as cc
 from airbrake_ros.core import can_link
@@ -43,21 +45,6 @@ from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
 from airbrake_ros.nodes import common
 
-import os as _os
-import threading as _th
-def _DIAG_SS():
-    with open(f"/proc/self/task/{_th.get_native_id()}/schedstat") as f:
-        a = f.read().split()
-    return int(a[0]), int(a[1])
-def _diag_ticker():
-    last = time.perf_counter()
-    while True:
-        time.sleep(0.002)
-        now = time.perf_counter()
-        if now - last > 0.03:
-            print(f"DIAG ticker gap {(now-last)*1e3:.1f} ms at {time.time():.3f}", flush=True)
-        last = now
-_th.Thread(target=_diag_ticker, daemon=True).start()
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
 
@@ -83,6 +70,13 @@ class BridgeSettings:
     diagnostics_period_s: float = param(1.0, "period of /diagnostics (also published at "
                                         "every change of the link state)", low=0.05,
                                         high=60.0)
+    dds_transport: str = param(
+        "udp_loopback", "DDS transport of this node with Fast DDS and "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: udp_loopback (UDP on 127.0.0.1 only, no "
+        "shared memory: Fast DDS blocks a publish ~333 ms when it opens another process's "
+        "shared-memory port, see doc/can.md) or rmw_default (what the rmw chooses: shared "
+        "memory and UDP). Read before the node starts, from the command line",
+        choices=("udp_loopback", "rmw_default"))
 
 
 class CanBridgeNode(Node):
@@ -118,6 +112,7 @@ class CanBridgeNode(Node):
         self._publish_max_s = 0.0
         self._publish_dropped = 0
         self._publish_slow = 0
+        self._stalls_logged = 0
         self._last_sample_ns = 0
         self._outbox: queue.Queue = queue.Queue(maxsize=1000)   # 5 s of samples
         self._publisher = threading.Thread(target=self._publisher_loop, name="ros-publish",
@@ -143,7 +138,8 @@ class CanBridgeNode(Node):
         self.get_logger().info(
             f"can_bridge ready: {b.interface} {b.channel}{where}, status timeout "
             f"{self.link_params.status_timeout_s * 1e3:.0f} ms, safe state "
-            f"{self.driver_params.safe_state}")
+            f"{self.driver_params.safe_state}; "
+            f"{dds_transport.last_note or 'DDS transport: rmw default'}")
         self.engine.start()
 
     def close(self) -> None:
@@ -153,6 +149,11 @@ class CanBridgeNode(Node):
         except queue.Full:
             pass
         self._publisher.join(timeout=2.0)
+        e = self.engine
+        print(f"[can_bridge] stopped: receive loop longest gap {e.rx_gap_max_s * 1e3:.1f} ms "
+              f"({e.rx_stalls} over {e.RX_STALL_S * 1e3:.0f} ms), longest publish "
+              f"{self._publish_max_s * 1e3:.1f} ms ({self._publish_slow} over 10 ms), "
+              f"{self._commands} controller commands", flush=True)
 
     # --- ROS -> CAN ---------------------------------------------------------------
     def _on_command(self, msg: ValveCommandMsg) -> None:
@@ -227,8 +228,6 @@ class CanBridgeNode(Node):
                 continue
             publisher, msg = item
             t0 = time.perf_counter()
-            _ss0 = _DIAG_SS()
-            _c0 = time.thread_time()
             try:
                 publisher.publish(msg)
             except Exception:  # noqa: BLE001 - a dead context during shutdown
@@ -236,9 +235,6 @@ class CanBridgeNode(Node):
                     return
                 raise
             dt = time.perf_counter() - t0
-            if dt > 0.02:
-                _ss1 = _DIAG_SS()
-                print(f"DIAG publish {publisher.topic_name} {dt*1e3:.1f} ms wall, cpu {(time.thread_time()-_c0)*1e3:.1f} ms, oncpu {(_ss1[0]-_ss0[0])/1e6:.1f} runq {(_ss1[1]-_ss0[1])/1e6:.1f} ms at {time.time():.3f}", flush=True)
             if dt > self._publish_max_s:
                 self._publish_max_s = dt
             if dt > 0.01:
@@ -305,6 +301,12 @@ class CanBridgeNode(Node):
 
     # --- diagnostics ----------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        stall = self.engine.rx_last_stall
+        if stall is not None and self.engine.rx_stalls != self._stalls_logged:
+            self._stalls_logged = self.engine.rx_stalls
+            self.get_logger().warning(
+                f"the CAN receive loop stood still {stall[0] * 1e3:.0f} ms at "
+                f"{stall[1]:.3f} (this process got no CPU, or a call held the GIL)")
         snap = self.engine.snapshot()
         now = self.engine.clock()
         state = snap["state"]
@@ -342,7 +344,50 @@ class CanBridgeNode(Node):
                     raise
 
 
+# --- the DDS transport (chosen before rclpy.init: the participant is made there) ---------
+
+def _ros_args(argv: list[str]) -> list[str]:
+    """The tokens of every ``--ros-args ... [--]`` block of a command line."""
+    out, inside = [], False
+    for a in argv:
+        if a == "--ros-args":
+            inside = True
+        elif a == "--":
+            inside = False
+        elif inside:
+            out.append(a)
+    return out
+
+
+def requested_dds_transport(argv: list[str], environ=os.environ) -> str:
+    """``dds_transport`` as the command line's parameter files and ``-p`` give it (else
+    ``AIRBRAKE_DDS_TRANSPORT``, else udp_loopback). A malformed command line gives the
+    default here: the node reports it properly."""
+    from airbrake_ros.core import parameters as core_params
+    from airbrake_ros.nodes.valve_emulator import parse_ros_args
+    default = environ.get(dds_transport.ENV, "") or BridgeSettings.dds_transport
+    try:
+        files, overrides = parse_ros_args(_ros_args(argv))
+        values = core_params.read_params_files([f for f in files if os.path.isfile(f)],
+                                               "can_bridge")
+    except Exception:  # noqa: BLE001 - ParameterError, OSError, YAML: the node reports it
+        return default
+    values.update(overrides)
+    value = values.get("dds_transport", default)
+    return value if value in dds_transport.CHOICES else default
+
+
+def configure_dds_transport(argv: list[str], environ=os.environ) -> str:
+    """The bridge's DDS transport (:mod:`airbrake_ros.dds_transport`), from its
+    ``dds_transport`` parameter; what was done, one line. The bridge is where the
+    shared-memory stall hurt most: it froze the CAN receive thread (doc/can.md)."""
+    choice = requested_dds_transport(argv, environ)
+    environ[dds_transport.ENV] = choice      # and common.run does the same, not more
+    return dds_transport.configure(choice, environ)
+
+
 def main(args=None) -> int:
+    configure_dds_transport(list(sys.argv if args is None else args))
     return common.run(CanBridgeNode, args)
 
 

@@ -97,9 +97,11 @@ class Diagnostics:
 def make_executor(node: Node):
     """A SingleThreadedExecutor; ``AIRBRAKE_EXECUTOR=events`` selects the EventsExecutor.
 
-    The EventsExecutor has lower latency (see the shared notes), but in rclpy 7.1.x a node
-    with a timer makes it spin one core at 100 % and ignore SIGINT (measured here), so it
-    is not the default.
+    The EventsExecutor has lower latency and CPU use (shared notes; bench/
+    bench_realtime_loop.py), but in rclpy 7.1.x its ``spin()`` keeps a core at 100 % and
+    ignores SIGINT (with or without timers), so :func:`run` drives it with ``spin_once``;
+    it is experimental and rejects subscription callbacks that take the message info, so
+    it is not the default.
     """
     executor = None
     if os.environ.get("AIRBRAKE_EXECUTOR", "single") == "events":
@@ -117,6 +119,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     A bad parameter ends the process with code 2 and one line that names the parameter and
     the accepted range, not a traceback.
     """
+    from airbrake_ros import dds_transport
+    dds_transport.configure()   # before rclpy.init: UDP on loopback, no shared memory
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     code = 0

@@ -25,7 +25,6 @@ from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
 from airbrake_ros import ros_params
 from airbrake_ros.core.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
 from airbrake_ros.core.parameters import param
-from airbrake_ros.core.pwm import realised_command
 from airbrake_ros.core.scheduling import ControllerBank
 from airbrake_ros.nodes import common
 from airbrake_ros.nodes.control_loop import ControlLoopNode, ControlResult
@@ -103,9 +102,9 @@ class GsMpcNode(ControlLoopNode):
         finite = ok and all(math.isfinite(v) for v in msg.state)
         u, statuses, results, status, messages = self.bank.step(
             states, reference_gauge_pa / BAR, weights, measured_ok=finite)
-        # told what the solenoids realise, as the estimator is (0 inside the dead band)
-        self.bank.set_applied_input(realised_command(u, self.loop.pwm_deadband), weights,
-                                    self.sched.bumpless)
+        # the MPCs continue from the command they computed (integral action through the
+        # dead band); the estimator takes the realised one from the ValveCommand duties
+        self.bank.set_applied_input(u, weights, self.sched.bumpless)
         iterations = sum(r.iterations for r in results if r is not None and r.iterations > 0)
         if not ok:
             messages.append(f"estimate of {len(msg.state)} values / {len(msg.weights)} "

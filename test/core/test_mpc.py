@@ -171,6 +171,66 @@ def test_osqp_without_active_constraints_equals_eq15(model, horizons):
         qp.reset()
 
 
+@pytest.mark.parametrize("model,horizons", [(PAPER_4BAR, (68, 14)), (STABLE, (20, 5))])
+def test_active_set_without_active_constraints_equals_eq15(model, horizons):
+    P, M = horizons
+    cf = mpc(model, prediction_horizon=P, control_horizon=M, move_weight=2.0)
+    qp = mpc(model, prediction_horizon=P, control_horizon=M, move_weight=2.0,
+             solver="active_set")
+    rng = np.random.default_rng(4)
+    for i in range(10):
+        x = rng.normal(scale=0.01, size=3)
+        ref = 0.05 * rng.normal() if i % 2 else list(0.05 * rng.normal(size=P))
+        a, b = cf.step(x, ref), qp.step(x, ref)
+        assert b.status == STATUS_OK, b.message
+        np.testing.assert_allclose(b.delta_u_sequence, a.delta_u_sequence, atol=1e-9)
+        cf.reset()
+        qp.reset()
+
+
+def test_active_set_is_the_exact_solution_that_tight_osqp_approaches():
+    """With bounds active, the dual active-set QP and OSQP at 1e-10 agree to 1e-5."""
+    kw = dict(u_min=-0.3, u_max=0.15, du_max=0.1, move_weight=0.001,
+              pressure_max_bar=1.05, prediction_horizon=40, control_horizon=6)
+    exact = mpc(PAPER_4BAR, solver="active_set", **kw)
+    tight = mpc(PAPER_4BAR, **{**TIGHT, **kw})
+    rng = np.random.default_rng(5)
+    active = 0
+    for _ in range(20):
+        x = rng.normal(scale=0.05, size=3)
+        ref = float(rng.uniform(-1.0, 2.0))
+        a, b = exact.step(x, ref), tight.step(x, ref)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.delta_u_sequence, b.delta_u_sequence, atol=1e-5)
+        active += a.status == STATUS_SATURATED
+        exact.reset()
+        tight.reset()
+    assert active >= 5   # the bounds mattered in a good part of the cases
+
+
+def test_active_set_respects_command_and_move_bounds_in_closed_loop():
+    kw = dict(solver="active_set", u_min=-0.3, u_max=0.5, du_max=0.05, move_weight=0.01)
+    ys, us, results = closed_loop(PAPER_4BAR, PAPER_4BAR, steps=400,
+                                  reference=lambda k: 2.0 if k < 200 else 0.2, **kw)
+    assert all(r.ok for r in results)
+    du = np.diff(np.concatenate([[0.0], us]))
+    assert us.max() == pytest.approx(0.5, abs=1e-9) and us.min() >= -0.3 - 1e-9
+    assert np.abs(du).max() <= 0.05 + 1e-9
+    u_prev = 0.0
+    for r, u in zip(results, us):   # exact: the whole plan is inside the bounds
+        plan = u_prev + np.cumsum(r.delta_u_sequence)
+        assert plan.max() <= 0.5 + 1e-9 and plan.min() >= -0.3 - 1e-9
+        u_prev = u
+    assert abs(ys[-1] - 0.2) < 1e-3
+    assert max(r.iterations for r in results) < 60
+
+
+def test_active_set_soft_bound_stays_feasible_when_it_cannot_be_met():
+    ctrl = mpc(STABLE, solver="active_set", pressure_max_bar=0.5)
+    res = ctrl.step(np.array([0.0, 0.0, 1.0]), 1.0)
+    assert res.ok and res.slack_bar > 0.25 and "pressure bound" in res.message
+
+
 def closed_loop(model_ctrl, plant, kf_params=None, steps=800, reference=1.0,
                 input_disturbance=0.0, noise=0.0, seed=0, **mpc_kw):
     A, B, C = plant

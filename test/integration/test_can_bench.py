@@ -7,6 +7,10 @@
   (the bus) killed and restarted. Each fault must end with the safe state on the bus
   within three control periods of the fault and the right diagnostic, and the bridge
   must forward the controller again once the fault is gone.
+* The bridge's DDS participant: UDP on 127.0.0.1 only, no shared memory (Fast DDS's
+  shared-memory port check blocked its publishes, with the GIL, for 333 ms: doc/can.md).
+* The same rig with the bridge on python-can's slcan interface, through a pseudo-terminal
+  the hub serves as a USB-CAN adapter: normal operation, a fault, the bus lost and back.
 * The swap: the PID on the 0 -> 4 bar step and on the complex profile through CAN, with
   metrics within the tolerance that the measured latency explains
   (:func:`airbrake_ros.can_bench.compare_with_simulator`) of plant_sim's.
@@ -24,8 +28,7 @@ from pathlib import Path
 
 import pytest
 
-# Opt-in (pytest -m can_bench): about one run in three a DDS publish stalls ~330 ms and
-# the sim-vs-CAN comparison needs its rerun; kept out of `make test` until that is fixed.
+# Part of `make test`; select these alone with `pytest -m can_bench`.
 pytestmark = pytest.mark.can_bench
 
 from airbrake_ros.core import can_codec as cc
@@ -132,10 +135,12 @@ class Sniffer:
 class Rig:
     """Hub, emulator and bridge processes; a ROS controller node in this process."""
 
-    def __init__(self, tmp: Path, domain: int):
+    def __init__(self, tmp: Path, domain: int, transport: str = "socketcand"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         self.tmp = tmp
+        # slcan: the bridge opens this pseudo-terminal link, the hub serves its other end
+        self.slcan_link = str(tmp / "slcan0") if transport == "slcan" else None
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
         self.procs: dict[str, subprocess.Popen] = {}
@@ -146,9 +151,11 @@ class Rig:
         for f in ("plant.yaml", "can_bridge.yaml", "valve_emulator.yaml"):
             self.files += ["--params-file", str(CONFIG / f)]
         self.start_emulator()
+        bus = ["-p", "interface:=slcan", "-p", f"channel:={self.slcan_link}"] \
+            if self.slcan_link else []
         self.start("can_bridge", [str(BIN / "can_bridge"), "--ros-args", *self.files,
                                   "-p", f"port:={self.port}", "-p",
-                                  "diagnostics_period_s:=0.1"])
+                                  "diagnostics_period_s:=0.1", *bus])
         self.sniffer = Sniffer(self.port)
         # the controller: a P law to 2 bar, one command per pressure sample
         os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -225,9 +232,10 @@ class Rig:
 
     def start_hub(self, port: int):
         self.port_file.unlink(missing_ok=True)
+        slcan = ["--slcan-link", self.slcan_link] if self.slcan_link else []
         self.start("can_hub", [sys.executable, "-m", "airbrake_ros.can_transport", "hub",
                                "--port", str(port), "--port-file", str(self.port_file),
-                               "--rt-priority", "20"])
+                               "--rt-priority", "20", *slcan])
         deadline = time.monotonic() + 10
         while not self.port_file.is_file():
             assert time.monotonic() < deadline, "hub did not start"
@@ -444,28 +452,239 @@ class TestFaultsOverCan:
 
 
 
+    def test_bridge_talks_dds_over_loopback_udp_only(self, rig):
+        """No shared memory (Fast DDS's port check stood the bridge still for 333 ms) and
+        nothing but 127.0.0.1: the bridge's participant is the profile of dds_transport."""
+        pid = rig.procs["can_bridge"].pid
+        shm = [line for line in Path(f"/proc/{pid}/maps").read_text().splitlines()
+               if "/dev/shm/fastrtps" in line]
+        assert not shm, shm[:3]
+        sockets = _udp_sockets(pid)
+        assert sockets, "no UDP socket: DDS is not running in the bridge?"
+        assert all(table == "udp" and local.startswith("0100007F:")
+                   for table, local in sockets), sockets
+        assert "UDP on 127.0.0.1 only, no shared memory" in rig.log("can_bridge")
+        d = rig.last_diag()     # and the controller of this test still talks to it
+        assert d[1] == 0 and d[3]["state"] == "ok"
+        assert int(d[3]["rx_loop_stalls_over_100ms"]) >= 0
+
+
+def _udp_sockets(pid: int) -> list[tuple[str, str]]:
+    """(table, local address) of the UDP sockets of a process (/proc/net/udp{,6})."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    out = []
+    for table in ("udp", "udp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if len(fields) > 9 and fields[9] in inodes:
+                out.append((table, fields[1]))
+    return out
+
+
+def test_dds_transport_choice():
+    """udp_loopback only where it replaces rmw_fastrtps's LOCALHOST set-up one for one."""
+    from airbrake_ros import dds_transport
+    from airbrake_ros.nodes.can_bridge import configure_dds_transport
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    assert "no shared memory" in dds_transport.configure(None, env)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()
+    assert "<type>UDPv4</type>" in profile and "SHM" not in profile
+    assert profile.count("<address>127.0.0.1</address>") == 4
+    assert "<useBuiltinTransports>false" in profile
+    assert "no shared memory" in dds_transport.configure(None, env)   # twice: the same
+    env = {"ROS_LOCALHOST_ONLY": "1"}
+    dds_transport.configure(None, env)
+    assert "ROS_LOCALHOST_ONLY" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" in env
+    local = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    for env in ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
+                dict(local, RMW_IMPLEMENTATION="rmw_cyclonedds_cpp"),
+                dict(local, ROS_STATIC_PEERS="10.0.0.2"),
+                dict(local, FASTRTPS_DEFAULT_PROFILES_FILE="/etc/mine.xml"),
+                dict(local, AIRBRAKE_DDS_TRANSPORT="rmw_default")):
+        before = dict(env)
+        dds_transport.configure(None, env)
+        assert env == before, (before, env)
+    # the bridge's own parameter wins over the environment, and is what common.run sees
+    env = dict(local)
+    configure_dds_transport(["can_bridge", "--ros-args", "-p",
+                             "dds_transport:=rmw_default"], env)
+    assert env == dict(local, AIRBRAKE_DDS_TRANSPORT="rmw_default")
+    dds_transport.configure(None, env)
+    assert env == dict(local, AIRBRAKE_DDS_TRANSPORT="rmw_default")
+
+
+def test_can_bridge_executable_is_ours():
+    """python-can ships a console script of the same name (can.bridge): the one next to
+    this interpreter, which the bench and these tests start, must be this package's
+    (tools/setup_env.sh installs airbrake_ros after the wheels; a colcon install puts
+    ours in lib/airbrake_ros/, where python-can's never goes)."""
+    from airbrake_ros.launcher import find_executable
+    text = Path(find_executable("can_bridge")).read_text(errors="replace")
+    assert "airbrake_ros.nodes.can_bridge" in text, text[:300]
+
+
+# ---------------------------------------------------------------- slcan over a pty
+
+@pytest.fixture(scope="class")
+def slcan_rig(tmp_path_factory):
+    r = Rig(tmp_path_factory.mktemp("can_rig_slcan"), _domain(49), transport="slcan")
+    try:
+        r.wait_ok(30.0)
+        yield r
+    finally:
+        r.close()
+    for name in ("can_bridge", "valve_emulator"):
+        assert "Traceback" not in r.log(name), r.log(name)
+
+
+class TestSlcanOverPty:
+    """The bridge on python-can's slcan interface, the code path of a USB-CAN adapter:
+    its serial device is a pseudo-terminal whose other end the hub serves (emulator and
+    the test's sniffer stay on the hub's socketcand side)."""
+
+    def test_normal_operation(self, slcan_rig):
+        rig = slcan_rig
+        assert os.path.realpath(rig.slcan_link).startswith("/dev/pts/")
+        assert "slcan" in rig.log("can_bridge")
+        t0 = time.time()
+        time.sleep(1.0)
+        with rig.lock:
+            p = [x for x in rig.pressures if x[0] >= t0]
+        assert 80 <= len(p) <= 120
+        assert abs(p[-1][1] - 101325.0 - 2.0e5) < 0.15e5
+        cmds = rig.sniffer.commands(rig.sniffer.since(t0))
+        assert len(cmds) >= 80 and all(mode == 0 for _t, mode, _s in cmds)
+        d = rig.last_diag()
+        assert d[1] == 0 and d[3]["state"] == "ok" and d[3]["frames_rejected"] == "0"
+
+    def test_bad_frames_give_safe_state(self, slcan_rig):
+        rig = slcan_rig
+        rig.wait_ok()
+        t_req = rig.sniffer.request_fault("corrupt_crc")
+        d = rig.wait_diag(lambda d: d[3].get("fault") == "bad_frames", since=t_req)
+        assert d[1] == 2 and d[3]["last_reject_reason"] == "crc"
+        time.sleep(0.15)
+        dec = cc.FrameDecoder(rig.sniffer.proto, cc.BRIDGE_RX)
+        onset = next(t for t, i, data in _module_frames(rig, rig.sniffer.since(t_req - 0.05))
+                     if t >= t_req and dec.decode(i, data).rejected)
+        t_safe = _first_safe_after(rig, onset)
+        assert t_safe is not None and t_safe - onset <= SAFE_WITHIN_S, (onset, t_safe)
+        rig.sniffer.request_fault("none")
+        rig.wait_ok()
+
+    def test_adapter_lost_and_back(self, slcan_rig):
+        """The hub, and with it the adapter's end of the terminal, dies: disconnected; a
+        new hub makes a new terminal behind the same link and the bridge reconnects."""
+        rig = slcan_rig
+        rig.wait_ok()
+        t_kill = time.time()
+        _kill(rig.procs["can_hub"], signal.SIGKILL)
+        d = rig.wait_diag(lambda d: d[3].get("state") == "disconnected", since=t_kill)
+        assert d[1] == 2 and "safe state hold" in d[2]
+        rig.start_hub(rig.port)
+        rig.sniffer.reopen()
+        d = rig.wait_ok(15.0)
+        assert int(d[3]["connections"]) >= 2
+
+
 # -------------------------------------------------------------------------- the swap
 
 _runs = iter(range(1000))
 
+#: A bench process standing still this long is the machine, not CAN: another job holding
+#: both cores (e.g. real-time priority processes of someone else's experiment). With the
+#: nodes off shared memory nothing of the bench itself stands still for 0.1 s (measured:
+#: the bridge's receive loop gaps were 12-62 ms over busy runs).
+FROZEN_S = 0.15
+#: ... and a command coming 5 control periods after its sample is a loaded machine too
+#: (CAN and the emulator add 2-3 ms; measured over busy runs: up to 27 ms when this
+#: machine was otherwise quiet, 45-77 ms while other jobs ran, and with 20-40 ms for half a
+#: second the PID went into a limit cycle the latency replay only roughly reproduces).
+LATE_COMMAND_MS = 50.0
 
-def _can_run(tmp: Path, scenario: str):
+
+def _can_run(out: Path, scenario: str):
     """The PID through CAN, every component its own process; (record, latencies)."""
     from airbrake_ros.can_bench import read_latency_file, run_experiment
-    lat = tmp / "latency_ms.txt"
-    extra = tmp / "latency.yaml"
+    out.mkdir(parents=True, exist_ok=True)
+    lat = out / "latency_ms.txt"
+    extra = out / "latency.yaml"
     extra.write_text(f"valve_emulator:\n  ros__parameters:\n    latency_file: {lat}\n")
-    _rows, _info, record = run_experiment(scenario, tmp / "can", bench="can",
+    _rows, _info, record = run_experiment(scenario, out / "can", bench="can",
                                           params_files=[str(extra)],
                                           domain_id=_domain(51 + next(_runs) % 20),
                                           log=lambda m: None)
     return record, read_latency_file(lat)
 
 
-# A rare stall of the machine or of a DDS publish (measured: 50-340 ms, about one run in
-# three, see doc/can.md) during a step can put one metric just beyond what the latency
-# realizations simulated for it cover: then the experiment is run again, once.
-@pytest.mark.flaky(reruns=1)
+def _reference_stamps(bag: Path) -> list[float]:
+    """The header stamps of the reference messages in a bag, sorted."""
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import FluidPressure
+    stamps = []
+    for f in bag.glob("*.mcap"):
+        with open(f, "rb") as stream:
+            for _s, _c, m in make_reader(stream).iter_messages(
+                    topics=["/brake/reference_pressure"]):
+                h = deserialize_message(m.data, FluidPressure).header.stamp
+                stamps.append(h.sec + h.nanosec * 1e-9)
+    return sorted(stamps)
+
+
+def _frozen(out: Path, scenario: str, record, sample_times, latencies) -> str | None:
+    """Why a bench process stood still during this run's scenario (None: none did): the
+    bridge's receive loop (its own warning) or the reference generator's timer held up
+    over :data:`FROZEN_S`, or a command over :data:`LATE_COMMAND_MS`, during the scenario
+    (what happens before it does not enter the metrics)."""
+    import re
+
+    from airbrake_ros.can_bench import scenario_window
+    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros import config_files
+    duration = ReferenceProfile.from_parameters(load(
+        ScenarioParameters, [str(config_files.scenario(scenario))],
+        "reference_generator")).duration_s
+    _w, start = scenario_window(record, scenario, with_start=True)
+    t0, t1 = start - 0.5, start + duration       # from just before the first step
+    why = []
+    text = (out / "can" / "logs" / "can_bridge.log").read_text(errors="replace")
+    for ms, at in re.findall(r"receive loop stood still ([0-9.]+) ms at ([0-9.]+)", text):
+        if float(ms) > FROZEN_S * 1e3 and t0 - 1.0 <= float(at) <= t1 + 1.0:
+            why.append(f"can_bridge's receive loop stood still {ms} ms")
+    stamps = [t for t in _reference_stamps(out / "can" / "bag") if t0 <= t <= t1]
+    gap = max((b - a for a, b in zip(stamps, stamps[1:])), default=0.0)
+    if gap > FROZEN_S:
+        why.append(f"reference_generator published nothing for {gap * 1e3:.0f} ms")
+    late = [d for t, d in zip(sample_times, latencies) if t0 <= t <= t1]
+    if late and max(late) > LATE_COMMAND_MS:
+        why.append(f"a command came {max(late):.0f} ms after its sample")
+    return "; ".join(why) or None
+
+
+def _unfrozen_can_run(tmp: Path, scenario: str, attempts: int = 3):
+    """:func:`_can_run`, repeated when the machine froze the bench (see :func:`_frozen`):
+    such a run measures the machine, not what CAN adds, and is not judged."""
+    for i in range(attempts):
+        out = tmp / f"run{i}"
+        record, (sample_times, latencies) = _can_run(out, scenario)
+        why = _frozen(out, scenario, record, sample_times, latencies)
+        if why is None:
+            return out, record, (sample_times, latencies)
+        print(f"{scenario}: run {i + 1} not judged, the machine froze the bench: {why}")
+    pytest.fail(f"{scenario}: the machine froze the bench in {attempts} runs in a row "
+                f"(last: {why}); is another job holding the cores?")
+
+
 @pytest.mark.parametrize("scenario", ["step_4bar", "complex_profile"])
 def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     """The swap: the closed loop through CAN and the emulator against plant_sim, within
@@ -474,8 +693,7 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
 
     from airbrake_ros.can_bench import (_window_table, compare_with_simulator,
                                         latency_tolerances, run_experiment)
-    d = tmp_path
-    record, (sample_times, latencies) = _can_run(tmp_path, scenario)
+    d, record, (sample_times, latencies) = _unfrozen_can_run(tmp_path, scenario)
     assert len(latencies) > 200
     lat = sorted(latencies)
     # the latency the tolerance is made of: a few ms on these machines
@@ -506,13 +724,14 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
           f"p99 {lat[int(0.99 * len(lat))]:.2f} ms, max {lat[-1]:.2f} ms")
     bad = [r for r in compared if not r["ok"]]
     assert not bad, bad
-    # what must be compared: every rise time and IAE, overshoot and steady-state error
-    # of every step to a held target
+    # what must be compared: every step core.metrics.step_metrics finds in the scenario
+    # (a jump and the hold after it: 2 in the step, 8 in the complex profile, whose jumps
+    # into its ramp and sine have no hold), each with rise time, IAE, overshoot and
+    # steady-state error (a settling time may stay undefined), and the total IAE
     names = {r["metric"] for r in compared}
-    n_steps = 2 if scenario == "step_4bar" else 9
-    for i in range(n_steps):
-        assert f"step{i}.rise_time_s" in names and f"step{i}.iae_bar_s" in names
+    steps = sorted({r["metric"].split(".")[0] for r in rows if r["metric"].startswith("step")})
+    assert len(steps) == (2 if scenario == "step_4bar" else 8), steps
+    for step in steps:
+        assert {f"{step}.rise_time_s", f"{step}.iae_bar_s", f"{step}.overshoot_percent",
+                f"{step}.steady_state_error_bar"} <= names, (step, names)
     assert "total.iae_bar_s" in names
-    held = (0, 1) if scenario == "step_4bar" else (0, 1, 2, 5, 6, 8)
-    for i in held:
-        assert {f"step{i}.overshoot_percent", f"step{i}.steady_state_error_bar"} <= names

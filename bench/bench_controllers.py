@@ -50,7 +50,7 @@ from airbrake_ros.core.mpc import MpcController, MpcParameters
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.scheduling import GainScheduledMpc
 
-TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "kalman": 50.0}
+TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0}
 
 # Table 1 of the paper: (theta1, theta2, theta3, theta4) per operating point (bar gauge)
 TABLE1 = {2.0: (0.01497, 0.01529, -1.923, 0.9226), 3.0: (0.01482, 0.01585, -1.912, 0.913),
@@ -115,10 +115,10 @@ def bench_eq15(n: int, warmup: int) -> dict:
     return out
 
 
-def bench_osqp(n: int, warmup: int) -> dict:
+def bench_osqp(n: int, warmup: int, solver: str = "osqp") -> dict:
     A, B, C = model(4.0)
     mpc = MpcController(A, B, C, build(MpcParameters, dict(
-        prediction_horizon=68, control_horizon=14, move_weight=1.0, solver="osqp",
+        prediction_horizon=68, control_horizon=14, move_weight=1.0, solver=solver,
         u_min=-1.0, u_max=1.0, du_max=0.2, pressure_max_bar=1.1)))
     kf = KalmanFilter(A, B, C, KalmanParameters())
     perf = time.perf_counter_ns
@@ -143,6 +143,32 @@ def bench_osqp(n: int, warmup: int) -> dict:
                iterations_p99=float(np.percentile(it, 99)), iterations_max=int(it.max()),
                steps_with_pressure_slack=int(slack))
     return out
+
+
+def bench_shipped(n: int, warmup: int) -> dict:
+    """One sample of the controller of config/gs_mpc.yaml (three filters, the active
+    MPCs with the active-set QP, the blend) on the nonlinear plant's paper steps."""
+    from airbrake_ros import comparison, config_files
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.plant import PlantParameters
+    from airbrake_ros.gain_schedule import offline_controller
+
+    plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+    gs = offline_controller()
+    gs.reset(y_measured=0.0, u_applied=0.0)
+    times = []
+
+    def controller(t, r, y):
+        t0 = time.perf_counter_ns()
+        u = gs.make_step(y / 1e5, r / 1e5)
+        times.append(time.perf_counter_ns() - t0)
+        return u
+    comparison.OFFLINE_CONTROLLERS["timed"] = lambda: controller
+    while len(times) < n + warmup:
+        comparison.offline_run("timed", "paper_steps", plant)
+    t = np.array(times[warmup:warmup + n]) / 1e3
+    return {"p50_us": float(np.percentile(t, 50)), "p99_us": float(np.percentile(t, 99)),
+            "max_us": float(t.max()), "n": int(t.size)}
 
 
 def bench_kalman(n: int, warmup: int) -> dict:
@@ -317,6 +343,9 @@ def main() -> None:
     results = {
         "eq15": bench_eq15(args.iterations, args.warmup),
         "osqp": bench_osqp(args.iterations, args.warmup),
+        # the same constrained QP, solved exactly by the dual active-set method
+        "active_set": bench_osqp(args.iterations, args.warmup, solver="active_set"),
+        "shipped_gs_mpc": bench_shipped(args.iterations, args.warmup),
         "kalman": bench_kalman(args.iterations, args.warmup),
         "gain_scheduled": bench_gain_scheduled(args.iterations, args.warmup),
     }
@@ -331,10 +360,11 @@ def main() -> None:
         tgt = "-" if target is None else f"{target:.0f}"
         print(f"{name:<16}{r['p50_us']:>10.1f}{r['p99_us']:>10.1f}{r['max_us']:>10.1f}"
               f"{tgt:>12}  {ok}")
-    o = results["osqp"]
-    print(f"osqp: iterations p50/p99/max {o['iterations_p50']:.0f}/"
-          f"{o['iterations_p99']:.0f}/{o['iterations_max']}, statuses {o['statuses']}, "
-          f"steps using the pressure slack {o['steps_with_pressure_slack']}")
+    for name in ("osqp", "active_set"):
+        o = results[name]
+        print(f"{name}: iterations p50/p99/max {o['iterations_p50']:.0f}/"
+              f"{o['iterations_p99']:.0f}/{o['iterations_max']}, statuses {o['statuses']}, "
+              f"steps using the pressure slack {o['steps_with_pressure_slack']}")
     if pc is not None:
         print_python_control(pc)
     print(json.dumps({"benchmark": "controllers", "python": platform.python_version(),

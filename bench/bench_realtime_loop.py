@@ -353,12 +353,14 @@ def main() -> int:
     parser.add_argument("--warmup", type=float, default=3.0)
     parser.add_argument("--pingpong-duration", type=float, default=20.0)
     parser.add_argument("--controllers", default="gs_mpc,pid",
-                        help="comma-separated: pid, gs_mpc, gs_mpc:closed_form, gs_mpc:osqp")
+                        help="comma-separated: pid, gs_mpc, gs_mpc:closed_form, gs_mpc:osqp, "
+                             "gs_mpc:active_set")
     parser.add_argument("--executor", default="single", help="comma-separated: single, events")
     parser.add_argument("--rt-priority", type=int, default=0,
                         help="SCHED_FIFO priority of every node process (0 = normal)")
     parser.add_argument("--timer-slack-ns", type=int, default=0)
-    parser.add_argument("--gs-solver", choices=("", "closed_form", "osqp"), default="",
+    parser.add_argument("--gs-solver", choices=("", "closed_form", "osqp", "active_set"),
+                        default="",
                         help="override gs_mpc's solver (default: config/gs_mpc.yaml)")
     parser.add_argument("--no-recorder", action="store_true",
                         help="leave mcap_recorder out (airbrake bench always runs it)")

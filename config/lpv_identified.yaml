@@ -1,5 +1,5 @@
 lpv_model:
-  source: "identified by airbrake identify (q-Markov Cover, 2026-12-13 06:30:18)"
+  source: "identified by airbrake identify (q-Markov Cover, 2026-12-13 07:46:54)"
   sample_time_s: 0.01
   input: {name: u, unit: "1"}
   output: {name: chamber_pressure_deviation, unit: bar}
@@ -22,17 +22,21 @@ lpv_model:
   metadata:
     fit_prbs_percent:
     - 77.80729471083461
-    - 77.75337526148702
-    - 78.04288701546926
+    - 77.75337526148704
+    - 78.04288701546929
+    fit_ceiling_percent:
+    - 83.23898907180309
+    - 84.33511764869984
+    - 80.6140265695093
     fit_steps_percent:
-    - 62.50063829055007
-    - 62.51608365707422
-    - 65.93456830653321
+    - 62.50063829055008
+    - 62.51608365707444
+    - 65.93456830653311
     q:
     - 16
     - 16
     - 16
     bags:
-    - /tmp/id03/bags/point_2bar
-    - /tmp/id03/bags/point_3bar
-    - /tmp/id03/bags/point_4bar
+    - /tmp/id05/bags/point_2bar
+    - /tmp/id05/bags/point_3bar
+    - /tmp/id05/bags/point_4bar

@@ -57,6 +57,11 @@ class BenchSelection:
                                  "timing is not the bench computer's); 0: normal",
                                  low=0, high=99)
     start_valve_emulator: bool = param(True, "can: start valve_emulator behind the bridge")
+    dds_transport: str = param(
+        "udp_loopback", "can: DDS transport of every node of the bench "
+        "(AIRBRAKE_DDS_TRANSPORT): udp_loopback (UDP on 127.0.0.1, no shared memory, whose "
+        "port check stalled publishes 333 ms, doc/can.md) or rmw_default",
+        choices=("udp_loopback", "rmw_default"))
     bridge_transport: str = param(
         "socketcand", "can, with the hub: how can_bridge reaches the bus: socketcand (a "
         "TCP client of the hub) or slcan (python-can's slcan interface on a "
@@ -127,15 +132,27 @@ class ValveSide:
 
     @contextmanager
     def running(self, log_dir: Path, startup_timeout_s: float = 10.0):
-        """Start the loopback CAN hub (when the bench has one) for the ``with`` block."""
-        if not (self.is_can and self.selection.start_can_hub):
+        """Start the loopback CAN hub (when the bench has one) for the ``with`` block; the
+        nodes started in it get ``AIRBRAKE_DDS_TRANSPORT`` (the bench's ``dds_transport``)."""
+        if not self.is_can:
             yield self
             return
-        self.start_hub(Path(log_dir), startup_timeout_s)
+        before = os.environ.get("AIRBRAKE_DDS_TRANSPORT")
+        os.environ["AIRBRAKE_DDS_TRANSPORT"] = self.selection.dds_transport
         try:
-            yield self
+            if not self.selection.start_can_hub:
+                yield self
+                return
+            self.start_hub(Path(log_dir), startup_timeout_s)
+            try:
+                yield self
+            finally:
+                self.stop_hub()
         finally:
-            self.stop_hub()
+            if before is None:
+                os.environ.pop("AIRBRAKE_DDS_TRANSPORT", None)
+            else:
+                os.environ["AIRBRAKE_DDS_TRANSPORT"] = before
 
     def start_hub(self, log_dir: Path, startup_timeout_s: float = 10.0) -> int:
         from airbrake_ros.launcher import _die_with_parent

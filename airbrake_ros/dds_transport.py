@@ -11,9 +11,15 @@ gives the participant the same loopback-only discovery with UDP alone: no shared
 port is ever opened, by it or towards it (UDP on loopback was also faster here: a
 two-process round trip median 244 us against 345 us).
 
-:func:`configure` is called by :func:`airbrake_ros.nodes.common.run` for every node; it
-leaves things alone for another rmw, another discovery range, ``ROS_STATIC_PEERS``, a
-Fast DDS profile file of the user's own, or ``AIRBRAKE_DDS_TRANSPORT=rmw_default``.
+But UDP has less room for bursts: a Python subscriber fed thousands of messages a
+second loses some over UDP (socket buffer) where shared memory kept up (measured with
+bench/bench_can_roundtrip.py: at 4000 status frames/s 1425 of 2000 pressure messages a
+second arrived against 1999). So it is a choice, not the default: ``can_bridge`` takes it
+(its ``dds_transport`` parameter), and :func:`configure`, called by
+:func:`airbrake_ros.nodes.common.run` for every node, takes it when
+``AIRBRAKE_DDS_TRANSPORT=udp_loopback`` is set, as the CAN bench does for all its nodes
+(``dds_transport`` of ``config/bench_can.yaml``). It leaves things alone for another rmw,
+another discovery range, ``ROS_STATIC_PEERS`` or a Fast DDS profile file of the user's.
 """
 
 from __future__ import annotations
@@ -81,11 +87,11 @@ def configure(requested: str | None = None, environ=os.environ) -> str:
     """Set up this process's environment for its DDS participant; what was done.
 
     ``requested``: ``udp_loopback`` or ``rmw_default``; None: ``AIRBRAKE_DDS_TRANSPORT``,
-    else ``udp_loopback``. Call before ``rclpy.init`` (the participant is made there);
+    else ``rmw_default``. Call before ``rclpy.init`` (the participant is made there);
     a process already configured (the profile variable set) is left as it is.
     """
     global last_note
-    last_note = _configure(requested or environ.get(ENV, "") or CHOICES[0], environ)
+    last_note = _configure(requested or environ.get(ENV, "") or "rmw_default", environ)
     return last_note
 
 

@@ -14,5 +14,7 @@ airbrake_bench:
                                 # and the I/O module have their own hardware on a real bench, so
                                 # their timing must not depend on this computer's load
     start_valve_emulator: true
+    dds_transport: udp_loopback   # every node of this bench: UDP on 127.0.0.1, no shared memory
+                                # (Fast DDS's shared-memory port check stalls publishes 333 ms, doc/can.md)
     bridge_transport: socketcand  # or slcan: the bridge through python-can's slcan interface on a
                                 # pseudo-terminal the hub serves as a USB-CAN adapter (logs/slcan0)

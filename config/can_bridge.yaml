@@ -29,5 +29,6 @@ can_bridge:
     atmospheric_pressure_pa: 101325.0
     publish_vehicle_brakes: true   # PGN 65274 -> /vehicle/brake_application_pressure when an ECU sends it
     diagnostics_period_s: 1.0      # and at every change of the link state
-    dds_transport: udp_loopback    # Fast DDS + LOCALHOST: UDP on 127.0.0.1, no shared memory (its port
-                                   # checks stalled publishes 333 ms, doc/can.md); rmw_default: shared memory
+    # dds_transport: udp_loopback  # default (else AIRBRAKE_DDS_TRANSPORT, which the CAN bench sets from its
+    #                              # dds_transport): Fast DDS + LOCALHOST: UDP on 127.0.0.1, no shared memory
+    #                              # (its port check stalled publishes 333 ms, doc/can.md); rmw_default: both

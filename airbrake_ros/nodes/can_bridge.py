@@ -71,7 +71,8 @@ class BridgeSettings:
                                         "every change of the link state)", low=0.05,
                                         high=60.0)
     dds_transport: str = param(
-        "udp_loopback", "DDS transport of this node with Fast DDS and "
+        "udp_loopback", "DDS transport of this node (when not given: "
+        "AIRBRAKE_DDS_TRANSPORT, else udp_loopback) with Fast DDS and "
         "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: udp_loopback (UDP on 127.0.0.1 only, no "
         "shared memory: Fast DDS blocks a publish ~333 ms when it opens another process's "
         "shared-memory port, see doc/can.md) or rmw_default (what the rmw chooses: shared "

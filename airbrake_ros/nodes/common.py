@@ -120,7 +120,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     the accepted range, not a traceback.
     """
     from airbrake_ros import dds_transport
-    dds_transport.configure()   # before rclpy.init: UDP on loopback, no shared memory
+    dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     code = 0

@@ -493,6 +493,9 @@ def test_dds_transport_choice():
     from airbrake_ros import dds_transport
     from airbrake_ros.nodes.can_bridge import configure_dds_transport
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    dds_transport.configure(None, env)            # the default of every node: no change
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env["AIRBRAKE_DDS_TRANSPORT"] = "udp_loopback"   # what the CAN bench sets
     assert "no shared memory" in dds_transport.configure(None, env)
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
     profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()
@@ -501,7 +504,7 @@ def test_dds_transport_choice():
     assert "<useBuiltinTransports>false" in profile
     assert "no shared memory" in dds_transport.configure(None, env)   # twice: the same
     env = {"ROS_LOCALHOST_ONLY": "1"}
-    dds_transport.configure(None, env)
+    dds_transport.configure("udp_loopback", env)
     assert "ROS_LOCALHOST_ONLY" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" in env
     local = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     for env in ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
@@ -510,10 +513,14 @@ def test_dds_transport_choice():
                 dict(local, FASTRTPS_DEFAULT_PROFILES_FILE="/etc/mine.xml"),
                 dict(local, AIRBRAKE_DDS_TRANSPORT="rmw_default")):
         before = dict(env)
-        dds_transport.configure(None, env)
+        dds_transport.configure("udp_loopback" if "AIRBRAKE_DDS_TRANSPORT" not in env
+                                else None, env)
         assert env == before, (before, env)
-    # the bridge's own parameter wins over the environment, and is what common.run sees
+    # the bridge: udp_loopback unless told otherwise; its parameter wins over the
+    # environment, and is what common.run then sees
     env = dict(local)
+    assert "no shared memory" in configure_dds_transport(["can_bridge"], env)
+    env = dict(local, AIRBRAKE_DDS_TRANSPORT="udp_loopback")
     configure_dds_transport(["can_bridge", "--ros-args", "-p",
                              "dds_transport:=rmw_default"], env)
     assert env == dict(local, AIRBRAKE_DDS_TRANSPORT="rmw_default")

@@ -136,6 +136,15 @@ class Rig:
     """Hub, emulator and bridge processes; a ROS controller node in this process."""
 
     def __init__(self, tmp: Path, domain: int, transport: str = "socketcand"):
+        self.procs: dict[str, subprocess.Popen] = {}
+        try:
+            self._setup(tmp, domain, transport)
+        except BaseException:
+            for proc in self.procs.values():   # no process outlives a failed set-up
+                _kill(proc)
+            raise
+
+    def _setup(self, tmp: Path, domain: int, transport: str):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         self.tmp = tmp
@@ -143,7 +152,6 @@ class Rig:
         self.slcan_link = str(tmp / "slcan0") if transport == "slcan" else None
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-        self.procs: dict[str, subprocess.Popen] = {}
         self.port_file = tmp / "hub.port"
         self.start_hub(0)
         self.port = int(self.port_file.read_text())

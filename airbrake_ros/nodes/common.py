@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -142,7 +143,11 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         pass
     except RuntimeError:
         # SIGINT shuts the context down under the executor; a message being taken at that
-        # instant fails to convert (rclpy 7.1). After a shutdown that is not an error.
+        # instant fails to convert (rclpy 7.1), sometimes before the context reports the
+        # shutdown. After a shutdown that is not an error: give it a moment to show.
+        deadline = time.monotonic() + 1.0
+        while rclpy.ok() and time.monotonic() < deadline:
+            time.sleep(0.01)
         if rclpy.ok():
             raise
     finally:

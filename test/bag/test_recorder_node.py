@@ -105,11 +105,14 @@ def test_selection_qos_split_and_diagnostics(tmp_path, ros_domain_id):
                           "max_bag_duration_s:=0.4")
     graph = Graph()
     try:
-        qos = {"/sel/a": QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        # depth 100 >= the 60 messages: a reliable writer then keeps every sample until
+        # acknowledged, also through a stall of the recorder (Fast DDS's shared-memory
+        # port check sleeps 333 ms now and then, doc/can.md)
+        qos = {"/sel/a": QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
                "/sel/b": QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
                "/sel/c": QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                                     durability=DurabilityPolicy.TRANSIENT_LOCAL),
-               "/other/x": QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}
+               "/other/x": QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)}
         pubs = {t: graph.node.create_publisher(FluidPressure, t, q) for t, q in qos.items()}
         wanted = ("/sel/a", "/sel/c", "/other/x")
         graph.spin_until(lambda: all(graph.recorder.get(f"matched_publishers:{t}") == "1"

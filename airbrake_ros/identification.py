@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from airbrake_ros.core import lpv, qmarkov
+from airbrake_ros.core.atomic_file import write_text_atomically
 from airbrake_ros.core.closed_loop import simulate
 from airbrake_ros.core.arx import arx2
 from airbrake_ros.core.parameters import build
@@ -322,22 +323,6 @@ def fit_ceiling_percent(model, data: ValidationData, max_evaluations: int = 1500
     return float(max(ceiling, fit_percent(model, data)[0]))
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    import os
-    import tempfile
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def report_markdown(results: list[PointResult], paper: "lpv.LpvModel",
                     timings: dict) -> str:
     lines = ["# Identification report", "",
@@ -547,7 +532,7 @@ def run_identify(args) -> int:
                   "q": [int(r.identification.q) for r in results],
                   "bags": [str(b) for b in bag_dirs]})
     paper = lpv.load_lpv(config_files.path("lpv_paper.yaml"))
-    _atomic_write_text(out / "report.md", report_markdown(results, paper, timings))
+    write_text_atomically(out / "report.md", report_markdown(results, paper, timings))
     plot_validation(results, plant, out / "validation.png")
     lpv.save_lpv(model, out / "lpv_identified.yaml")
     if args.config_out:

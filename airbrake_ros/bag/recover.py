@@ -37,6 +37,8 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Chunk, Header, Metadata, Schema
 from mcap.writer import CompressionType, IndexType, Writer
 
+from airbrake_ros.core.atomic_file import write_text_atomically
+
 from .qos import parse_qos_profiles
 from .writer import BAG_VERSION, DEFAULT_CHUNK_SIZE, IN_PROGRESS_FILE
 
@@ -662,12 +664,7 @@ def recover_bag(directory: str | os.PathLike[str], *, keep_original: bool = True
             os.replace(meta_path, meta_path.with_name("metadata.yaml.orig"))
         text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
                               default_flow_style=False)
-        tmp = meta_path.with_name("metadata.yaml.tmp")
-        with open(tmp, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, meta_path)
+        write_text_atomically(meta_path, text)
     if progress or (path / IN_PROGRESS_FILE).exists():
         try:
             (path / IN_PROGRESS_FILE).unlink()

@@ -50,6 +50,8 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
+from airbrake_ros.core.atomic_file import write_text_atomically
+
 from . import qos as qos_mod
 from .msgdef import message_definition, normalize_type_name, type_description_hash
 
@@ -627,14 +629,8 @@ class BagWriter:
         text = yaml.safe_dump(
             {"rosbag2_bagfile_information": info}, sort_keys=False, default_flow_style=False
         )
-        tmp = self.metadata_path.with_name("metadata.yaml.tmp")
         try:
-            with open(tmp, "w", encoding="utf-8") as handle:
-                handle.write(text)
-                handle.flush()
-                if self._fsync:
-                    os.fsync(handle.fileno())
-            os.replace(tmp, self.metadata_path)
+            write_text_atomically(self.metadata_path, text, fsync=self._fsync)
         except OSError as exc:
             raise BagStorageError(
                 f"bag {str(self.path)!r}: cannot write metadata.yaml: {exc.strerror or exc}; "
@@ -761,11 +757,9 @@ class BagWriter:
             "chunk_size_bytes": self.chunk_size_bytes,
             "custom_data": dict(self._custom_data),
         }
-        tmp = self.in_progress_path.with_name(IN_PROGRESS_FILE + ".tmp")
         try:
-            with open(tmp, "w", encoding="utf-8") as handle:
-                yaml.safe_dump(doc, handle, sort_keys=False)
-            os.replace(tmp, self.in_progress_path)
+            write_text_atomically(self.in_progress_path,
+                                  yaml.safe_dump(doc, sort_keys=False), fsync=False)
         except OSError as exc:
             raise BagStorageError(
                 f"cannot write {str(self.in_progress_path)!r}: {exc.strerror or exc}", exc,

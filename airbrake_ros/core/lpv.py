@@ -62,13 +62,13 @@ import bisect
 
 import difflib
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, NamedTuple, Sequence
 
 import numpy as np
+
+from airbrake_ros.core.atomic_file import write_text_atomically
 
 PA_PER_BAR = 1.0e5
 
@@ -920,41 +920,10 @@ def save_lpv(model: LpvModel, path, header: str | None = None) -> Path:
     flushed and fsync'ed, and moved over ``path`` with ``os.replace``: readers see the old
     file or the new one, never a part, and a failure at any stage leaves the previous
     file untouched and no temporary file behind. The new file keeps the mode of the file
-    it replaces (0644 for a new one).
+    it replaces (0644 for a new one): :func:`~airbrake_ros.core.atomic_file.
+    write_text_atomically`.
     """
-    path = Path(path)
-    text = dump_lpv(model, header=header)
-    directory = path.parent if str(path.parent) else Path(".")
-    try:
-        mode = path.stat().st_mode & 0o7777
-    except FileNotFoundError:
-        mode = 0o644
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
-                                    dir=str(directory))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.chmod(tmp_name, mode)
-        os.replace(tmp_name, path)
-    except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename itself durable; not possible everywhere
-        dir_fd = os.open(str(directory), os.O_RDONLY)
-    except OSError:
-        return path
-    try:
-        os.fsync(dir_fd)
-    except OSError:
-        pass
-    finally:
-        os.close(dir_fd)
-    return path
+    return write_text_atomically(path, dump_lpv(model, header=header))
 
 
 def _check_keys(origin: str, key: str, mapping: Mapping, required: Sequence[str],

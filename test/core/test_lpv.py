@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airbrake_ros.core import lpv
+from airbrake_ros.core import atomic_file, lpv
 from airbrake_ros.core.lpv import (
     LpvFormatError,
     LpvModel,
@@ -509,9 +509,9 @@ def test_failed_save_leaves_previous_file_and_no_temp(tmp_path, monkeypatch, fai
         raise OSError("simulated failure")
 
     if failing == "replace":
-        monkeypatch.setattr(lpv.os, "replace", boom)
+        monkeypatch.setattr(atomic_file.os, "replace", boom)
     elif failing == "fsync":
-        monkeypatch.setattr(lpv.os, "fsync", boom)
+        monkeypatch.setattr(atomic_file.os, "fsync", boom)
     else:
         monkeypatch.setattr(lpv, "dump_lpv", boom)
     with pytest.raises(OSError, match="simulated failure"):
@@ -541,7 +541,7 @@ def test_failed_write_midway_leaves_previous_file(tmp_path, monkeypatch):
             self.stream.flush()
             raise OSError("disk full")
 
-    monkeypatch.setattr(lpv.os, "fdopen", lambda *a, **k: HalfWriter(real_fdopen(*a, **k)))
+    monkeypatch.setattr(atomic_file.os, "fdopen", lambda *a, **k: HalfWriter(real_fdopen(*a, **k)))
     with pytest.raises(OSError, match="disk full"):
         save_lpv(awkward_lpv(), path)
     assert path.read_bytes() == before

@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from airbrake_ros.core.mpc import check_model, incremental_model
+from airbrake_ros.core.mpc import check_model, check_operating_point, incremental_model
 from airbrake_ros.core.parameters import ParameterError, param, specs
 
 __all__ = [
@@ -229,11 +229,8 @@ class KalmanFilter:
                  u_op: float = 0.0, y_op_bar: float = 0.0):
         params = params if params is not None else KalmanParameters()
         params.validate()
-        if not (math.isfinite(u_op) and math.isfinite(y_op_bar)):
-            raise ValueError("operating point must be finite")
         self.params = params
-        self.u_op = float(u_op)
-        self.y_op_bar = float(y_op_bar)
+        self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
         A, B, C = check_model(A, B, C)
         self.n = A.shape[0]
         self.augmented = params.form == "augmented"

@@ -205,6 +205,13 @@ def check_model(A: Any, B: Any, C: Any) -> tuple[np.ndarray, np.ndarray, np.ndar
     return A, B.reshape(n, 1), C.reshape(1, n)
 
 
+def check_operating_point(u_op: float, y_op_bar: float) -> tuple[float, float]:
+    """(u_op, y_op_bar) as floats; ValueError unless both are finite."""
+    if not (math.isfinite(u_op) and math.isfinite(y_op_bar)):
+        raise ValueError("operating point must be finite")
+    return float(u_op), float(y_op_bar)
+
+
 def incremental_model(A: Any, B: Any, C: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The augmented incremental model of Eq. 6 with state ``[delta x; y]`` (see module doc).
 
@@ -314,11 +321,8 @@ class MpcController:
                  u_initial: float | None = None):
         params = params if params is not None else MpcParameters()
         params.validate()
-        if not (math.isfinite(u_op) and math.isfinite(y_op_bar)):
-            raise ValueError("operating point must be finite")
         self.params = params
-        self.u_op = float(u_op)
-        self.y_op_bar = float(y_op_bar)
+        self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
         self.A, self.B, self.C = check_model(A, B, C)
         self.A_aug, self.B_aug, self.C_aug = incremental_model(self.A, self.B, self.C)
         self.n_aug = self.A_aug.shape[0]
@@ -489,6 +493,34 @@ class MpcController:
                          predicted_output_bar=_EMPTY, status=status, message=message,
                          iterations=iterations, compute_time_s=time.perf_counter() - t0)
 
+    # ------------------------------------------------------------ QP, both solvers
+    def _setup_qp_terms(self) -> None:
+        """What both QP forms precompute: the gradient's factors and the bound reach."""
+        # gradient 2 H' (F x - R): precompute 2 H' F and 2 H'
+        self._q_x = 2.0 * self.H.T @ self.F
+        self._q_r = 2.0 * self.H.T
+        self._q_r_sum = self._q_r.sum(axis=1)
+        # cumulative-move bounds relaxed to what the move bound can reach
+        self._reach = self.params.du_max * np.arange(1, self.M + 1, dtype=float)
+        self._y_max_dev = self.params.pressure_max_bar - self.y_op_bar
+
+    def _gradient(self, x: np.ndarray, r: float | np.ndarray) -> np.ndarray:
+        """Linear term of the QP in delta U: 2 H' (F x - R)."""
+        if isinstance(r, float):
+            return self._q_x @ x - self._q_r_sum * r
+        return self._q_x @ x - self._q_r @ r
+
+    def _command_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """u_min <= u_prev + cumsum(delta U) <= u_max, written into ``lower``/``upper``.
+
+        If u_prev lies outside the range (someone else applied it), each bound is relaxed
+        to what the move bound can reach, so the QP stays feasible and moves back into
+        range as fast as allowed.
+        """
+        u_prev = self.u_prev
+        np.minimum(self._u_lo - u_prev, self._reach, out=lower)
+        np.maximum(self._u_hi - u_prev, -self._reach, out=upper)
+
     # ------------------------------------------------------------------------ OSQP
 
     def _setup_osqp(self, hessian: np.ndarray) -> None:
@@ -525,13 +557,7 @@ class MpcController:
         self._l[2 * m:2 * m + p] = -np.inf
         self._l[-1] = 0.0
         self._u[-1] = np.inf
-        # q = 2 H' (F x - R): precompute 2 H' F and 2 H'
-        self._q_x = 2.0 * self.H.T @ self.F
-        self._q_r = 2.0 * self.H.T
-        self._q_r_sum = self._q_r.sum(axis=1)
-        # cumulative-move bounds relaxed to what the move bound can reach (see _solve_qp)
-        self._reach = prm.du_max * np.arange(1, m + 1, dtype=float)
-        self._y_max_dev = prm.pressure_max_bar - self.y_op_bar
+        self._setup_qp_terms()
         self._z_prev = np.zeros(m + 1)
         self._osqp = osqp.OSQP()
         self._osqp.setup(self._qp_P, self._q, self._qp_A, self._l, self._u,
@@ -545,18 +571,10 @@ class MpcController:
     def _solve_qp(self, t0: float, x: np.ndarray, r: float | np.ndarray) -> MpcResult:
         m, p = self.M, self.P
         q = self._q
-        if isinstance(r, float):
-            q[:m] = self._q_x @ x - self._q_r_sum * r
-        else:
-            q[:m] = self._q_x @ x - self._q_r @ r
-        # u_min <= u_prev + cumsum(delta U) <= u_max. If u_prev lies outside the range
-        # (someone else applied it), each bound is relaxed to what the move bound can
-        # reach, so the QP stays feasible and moves back into range as fast as allowed.
+        q[:m] = self._gradient(x, r)
         lo = self._l
         hi = self._u
-        u_prev = self.u_prev
-        np.minimum(self._u_lo - u_prev, self._reach, out=lo[m:2 * m])
-        np.maximum(self._u_hi - u_prev, -self._reach, out=hi[m:2 * m])
+        self._command_bounds(lo[m:2 * m], hi[m:2 * m])
         np.subtract(self._y_max_dev, self.F @ x, out=hi[2 * m:2 * m + p])
         self._osqp.update(q=q, l=lo, u=hi)
         # warm start from the previous plan shifted by one sample (last move 0)
@@ -618,11 +636,7 @@ class MpcController:
         self._dense_b = np.zeros(self._dense_C.shape[1])
         self._dense_a = np.zeros(m + 1)
         self._dense_a[m] = -prm.soft_constraint_linear_weight
-        self._q_x = 2.0 * self.H.T @ self.F
-        self._q_r = 2.0 * self.H.T
-        self._q_r_sum = self._q_r.sum(axis=1)
-        self._reach = prm.du_max * np.arange(1, m + 1, dtype=float)
-        self._y_max_dev = prm.pressure_max_bar - self.y_op_bar
+        self._setup_qp_terms()
         self._dense = True
 
     def _solve_active_set(self, t0: float, x: np.ndarray, r: float | np.ndarray
@@ -631,15 +645,10 @@ class MpcController:
 
         m, p = self.M, self.P
         a = self._dense_a
-        if isinstance(r, float):
-            a[:m] = self._q_r_sum * r - self._q_x @ x
-        else:
-            a[:m] = self._q_r @ r - self._q_x @ x
+        a[:m] = -self._gradient(x, r)          # quadprog maximises a' z - 1/2 z' G z
         b = self._dense_b
-        u_prev = self.u_prev
-        # the same relaxation of the command bounds as the OSQP form (u_prev outside)
-        b[:m] = np.minimum(self._u_lo - u_prev, self._reach)
-        b[m:2 * m] = -np.maximum(self._u_hi - u_prev, -self._reach)
+        self._command_bounds(b[:m], b[m:2 * m])
+        np.negative(b[m:2 * m], out=b[m:2 * m])  # -cum >= -(upper bound)
         k = 2 * m
         if self._dense_move:
             b[k:k + 2 * m] = -self._du_max

@@ -258,6 +258,19 @@ class EstimatorBank:
             if self.params.bumpless or wi > 0.0:
                 kf.predict(u_applied)
 
+    @staticmethod
+    def blend(estimates: Sequence[Any], weights: Sequence[float]
+              ) -> tuple[list[float], float, float]:
+        """(every filter's MPC state concatenated, blended predicted output, blended
+        innovation) of one sample: what the estimator publishes for the controllers."""
+        state: list[float] = []
+        predicted = innovation = 0.0
+        for w, est in zip(weights, estimates):
+            state.extend(float(v) for v in est.mpc_state)
+            predicted += w * est.output_prior_bar
+            innovation += w * est.innovation_bar
+        return state, predicted, innovation
+
     @property
     def blended_estimate_bar(self) -> float:
         """The chamber pressure estimate, blended with the current weights."""

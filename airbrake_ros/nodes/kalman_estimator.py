@@ -115,12 +115,7 @@ class KalmanEstimatorNode(Node):
         self._last_stamp_ns = common.stamp_ns(sample.header.stamp)
         self._predicted = False
         self._steps += 1
-        state = []
-        predicted = innovation = 0.0
-        for w, est in zip(weights, estimates):
-            state.extend(float(v) for v in est.mpc_state)
-            predicted += w * est.output_prior_bar
-            innovation += w * est.innovation_bar
+        state, predicted, innovation = self.bank.blend(estimates, weights)
         self._last_innovation = innovation
         msg = StateEstimate(state=state, predicted_output_pa=predicted * BAR + atm,
                             innovation_pa=innovation * BAR,

@@ -135,11 +135,12 @@ def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, flo
     return lambda t, r, y: pid.make_step(r / BAR, y / BAR)
 
 
-def offline_gs_mpc(files: Sequence[str | Path] = (), **overrides
+def offline_gs_mpc(files: Sequence[str | Path] = (), **options
                    ) -> Callable[[float, float, float], float]:
-    """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller."""
+    """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller
+    (``options``: those of :func:`airbrake_ros.gain_schedule.offline_controller`)."""
     from airbrake_ros.gain_schedule import offline_controller
-    gs = offline_controller(files, **overrides)
+    gs = offline_controller(files, **options)
     gs.reset(y_measured=0.0, u_applied=0.0)
     return lambda t, r, y: gs.make_step(y / BAR, r / BAR)
 
@@ -147,14 +148,19 @@ def offline_gs_mpc(files: Sequence[str | Path] = (), **overrides
 OFFLINE_CONTROLLERS = {"pid": offline_pid, "gs_mpc": offline_gs_mpc}
 
 
-def offline_run(controller: str, scenario: str, plant: PlantParameters, *,
-                noise_std_bar: float = 0.0, seed: int = 1
+def offline_run(controller: str | Callable[[float, float, float], float], scenario: str,
+                plant: PlantParameters, *, noise_std_bar: float = 0.0, seed: int = 1
                 ) -> tuple[LoopRecord, list[StepMetrics]]:
-    """One scenario closed around the ROS-free plant, with the metrics of the bench."""
+    """One scenario closed around the ROS-free plant, with the metrics of the bench.
+
+    ``controller`` names a shipped controller (built fresh from its parameter file) or is
+    a loop controller ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u`` itself.
+    """
     from airbrake_ros import experiment
     ref = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
-    rec = simulate(plant, OFFLINE_CONTROLLERS[controller](), ref, ref.duration_s,
+    law = OFFLINE_CONTROLLERS[controller]() if isinstance(controller, str) else controller
+    rec = simulate(plant, law, ref, ref.duration_s,
                    measurement_noise_std_pa=noise_std_bar * BAR, seed=seed)
     return rec, experiment.analyse(rec, plant)
 

@@ -92,34 +92,15 @@ def closed_loop(ctrl_step, n: int, warmup: int, plant=None):
     return times
 
 
-def bench_eq15(n: int, warmup: int) -> dict:
+def bench_mpc(n: int, warmup: int, solver: str) -> dict:
+    """One MPC step at P = 68, M = 14 on the 4 bar model: Eq. 15 unconstrained, or the QP
+    with command, move and soft pressure bounds (active in places)."""
     A, B, C = model(4.0)
-    mpc = MpcController(A, B, C, build(MpcParameters, dict(
-        prediction_horizon=68, control_horizon=14, move_weight=1.0)))
-    kf = KalmanFilter(A, B, C, KalmanParameters())
-    perf = time.perf_counter_ns
-    statuses = {}
-
-    def step(k, y):
-        est = kf.correct(y)
-        r = reference(k)
-        t0 = perf()
-        res = mpc.step(est, r)
-        dt = perf() - t0
-        statuses[res.status] = statuses.get(res.status, 0) + 1
-        kf.predict(res.u)
-        return res.u, dt
-
-    out = percentiles(closed_loop(step, n, warmup))
-    out["statuses"] = statuses
-    return out
-
-
-def bench_osqp(n: int, warmup: int, solver: str = "osqp") -> dict:
-    A, B, C = model(4.0)
+    bounds = {} if solver == "closed_form" else dict(
+        u_min=-1.0, u_max=1.0, du_max=0.2, pressure_max_bar=1.1)
     mpc = MpcController(A, B, C, build(MpcParameters, dict(
         prediction_horizon=68, control_horizon=14, move_weight=1.0, solver=solver,
-        u_min=-1.0, u_max=1.0, du_max=0.2, pressure_max_bar=1.1)))
+        **bounds)))
     kf = KalmanFilter(A, B, C, KalmanParameters())
     perf = time.perf_counter_ns
     statuses, iterations, slack = {}, [], 0
@@ -163,9 +144,8 @@ def bench_shipped(n: int, warmup: int) -> dict:
         u = gs.make_step(y / 1e5, r / 1e5)
         times.append(time.perf_counter_ns() - t0)
         return u
-    comparison.OFFLINE_CONTROLLERS["timed"] = lambda: controller
     while len(times) < n + warmup:
-        comparison.offline_run("timed", "paper_steps", plant)
+        comparison.offline_run(controller, "paper_steps", plant)
     t = np.array(times[warmup:warmup + n]) / 1e3
     return {"p50_us": float(np.percentile(t, 50)), "p99_us": float(np.percentile(t, 99)),
             "max_us": float(t.max()), "n": int(t.size)}
@@ -341,10 +321,10 @@ def main() -> None:
     parser.add_argument("--no-python-control", action="store_true")
     args = parser.parse_args()
     results = {
-        "eq15": bench_eq15(args.iterations, args.warmup),
-        "osqp": bench_osqp(args.iterations, args.warmup),
+        "eq15": bench_mpc(args.iterations, args.warmup, "closed_form"),
+        "osqp": bench_mpc(args.iterations, args.warmup, "osqp"),
         # the same constrained QP, solved exactly by the dual active-set method
-        "active_set": bench_osqp(args.iterations, args.warmup, solver="active_set"),
+        "active_set": bench_mpc(args.iterations, args.warmup, "active_set"),
         "shipped_gs_mpc": bench_shipped(args.iterations, args.warmup),
         "kalman": bench_kalman(args.iterations, args.warmup),
         "gain_scheduled": bench_gain_scheduled(args.iterations, args.warmup),

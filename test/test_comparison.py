@@ -7,7 +7,6 @@ import pytest
 from airbrake_ros import comparison, config_files
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
-from airbrake_ros.gain_schedule import offline_controller
 
 BAR = 1e5
 
@@ -50,18 +49,11 @@ def test_telling_the_estimators_the_realised_command_halves_the_overshoot(plant)
     """Inside the PWM dead band no air moves; filters told the computed command integrate
     a pilot pressure that is not there (measured: 4.05 % overshoot and an unsettled step,
     against 1.23 %)."""
-    from airbrake_ros import experiment
-    from airbrake_ros.core.closed_loop import simulate
-    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-    ref = ReferenceProfile.from_parameters(load(
-        ScenarioParameters, [config_files.scenario("paper_steps")], "reference_generator"))
     worst = {}
     for deadband in (0.1, None):
-        gs = offline_controller(pwm_deadband=deadband)
-        gs.reset(y_measured=0.0, u_applied=0.0)
-        rec = simulate(plant, lambda t, r, y: gs.make_step(y / BAR, r / BAR), ref,
-                       ref.duration_s)
-        worst[deadband] = comparison.summarize(experiment.analyse(rec, plant), rec)
+        rec, rows = comparison.offline_run(comparison.offline_gs_mpc(pwm_deadband=deadband),
+                                           "paper_steps", plant)
+        worst[deadband] = comparison.summarize(rows, rec)
     assert worst[0.1]["max_overshoot_percent"] < 0.5 * worst[None]["max_overshoot_percent"]
     assert worst[0.1]["unsettled_steps"] == 0
 

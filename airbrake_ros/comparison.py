@@ -20,7 +20,7 @@ import numpy as np
 
 from airbrake_ros import config_files
 from airbrake_ros.core.closed_loop import LoopRecord, simulate
-from airbrake_ros.core.metrics import StepMetrics
+from airbrake_ros.core.metrics import StepMetrics, integral_absolute_error
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.pid import PidController, PidParameters
 from airbrake_ros.core.plant import PlantParameters
@@ -67,7 +67,7 @@ def tracking_errors(records: dict[str, object]) -> str:
     parts = []
     for name, rec in records.items():
         e = (rec.reference_pa - rec.pressure_pa) / BAR
-        iae = float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * np.diff(rec.t_s)))
+        iae = integral_absolute_error(rec.t_s, e)
         parts.append(f"{name}: IAE {iae:.3f} bar s, RMS error {np.sqrt(np.mean(e ** 2)):.3f} "
                      "bar")
     return "whole record: " + "; ".join(parts)

@@ -71,6 +71,12 @@ def rise_time(t: np.ndarray, y: np.ndarray, start: float, target: float,
     return t_high - t_low
 
 
+def integral_absolute_error(t, e) -> float:
+    """Trapezoidal integral of |e| over t (units of e times seconds)."""
+    a = np.abs(np.asarray(e, dtype=float))
+    return float(np.sum(0.5 * (a[1:] + a[:-1]) * np.diff(np.asarray(t, dtype=float))))
+
+
 def find_steps(t: np.ndarray, r: np.ndarray, min_step_pa: float = 0.05 * BAR) -> list[int]:
     """Sample indices at which the reference jumps by more than ``min_step_pa``."""
     jumps = np.flatnonzero(np.abs(np.diff(r)) > min_step_pa) + 1
@@ -119,9 +125,8 @@ def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
         overshoot = max(0.0, float(np.max(beyond))) / abs(amplitude) * 100.0
         window = ts >= ts[-1] - steady_window_s
         sse = r1 - float(np.mean(ys[window]))
-        seg_t = t[max(i0 - 1, 0):i1]
-        seg_e = np.abs(r[max(i0 - 1, 0):i1] - y[max(i0 - 1, 0):i1])
-        iae = float(np.sum(0.5 * (seg_e[1:] + seg_e[:-1]) * np.diff(seg_t))) / BAR
+        seg = slice(max(i0 - 1, 0), i1)
+        iae = integral_absolute_error(t[seg], r[seg] - y[seg]) / BAR
         out.append(StepMetrics(
             index=n, direction=direction, start_time_s=float(ts[0]),
             end_time_s=float(ts[-1]), start_pressure_bar=y0 / BAR, target_bar=r1 / BAR,

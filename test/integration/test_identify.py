@@ -1,6 +1,5 @@
 """``airbrake identify`` over DDS and from bags, and the offline twin of the experiment."""
 
-import json
 import os
 import subprocess
 import sys

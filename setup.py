@@ -43,11 +43,11 @@ setup(
             'mcap_recorder = airbrake_ros.nodes.mcap_recorder:main',
             'prbs_exciter = airbrake_ros.nodes.prbs_exciter:main',
             'can_bridge = airbrake_ros.nodes.can_bridge:main',
-            'valve_emulator = airbrake_ros.nodes.valve_emulator:main',
+            'valve_emulator = airbrake_ros.can.valve_emulator:main',
             'kalman_estimator = airbrake_ros.nodes.kalman_estimator:main',
             'gs_mpc = airbrake_ros.nodes.gs_mpc:main',
             'bag_player = airbrake_ros.nodes.bag_player:main',
-            'airbrake = airbrake_ros.cli:main',
+            'airbrake = airbrake_ros.cli.main:main',
         ],
     },
 )

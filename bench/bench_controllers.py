@@ -45,10 +45,10 @@ import time
 
 import numpy as np
 
-from airbrake_ros.core.kalman import KalmanFilter, KalmanParameters
-from airbrake_ros.core.mpc import MpcController, MpcParameters
+from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
+from airbrake_ros.core.control.mpc import MpcController, MpcParameters
 from airbrake_ros.core.parameters import build
-from airbrake_ros.core.scheduling import GainScheduledMpc
+from airbrake_ros.core.control.scheduling import GainScheduledMpc
 
 TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0}
 
@@ -129,10 +129,11 @@ def bench_mpc(n: int, warmup: int, solver: str) -> dict:
 def bench_shipped(n: int, warmup: int) -> dict:
     """One sample of the controller of config/gs_mpc.yaml (three filters, the active
     MPCs with the active-set QP, the blend) on the nonlinear plant's paper steps."""
-    from airbrake_ros import comparison, config_files
+    from airbrake_ros.analysis import comparison
+    from airbrake_ros.system import config as config_files
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
-    from airbrake_ros.gain_schedule import offline_controller
+    from airbrake_ros.analysis.gain_schedule import offline_controller
 
     plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     gs = offline_controller()

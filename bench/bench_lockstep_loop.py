@@ -19,10 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from airbrake_ros.config_files import config_dir
+from airbrake_ros.system.config import config_dir
 from airbrake_ros.core.closed_loop import simulate
 from airbrake_ros.core.parameters import load
-from airbrake_ros.core.pid import PidController, PidParameters
+from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The middleware's own floor: a bare rclpy ping-pong between two processes.
 
-Two processes built like the bench's nodes (``airbrake_ros.nodes.common.run``: the same
+Two processes built like the bench's nodes (``airbrake_ros.ros.common.run``: the same
 executor, hence ``AIRBRAKE_EXECUTOR`` applies; the same ``CONTROL_QOS``; the same
 message types):
 
@@ -179,7 +179,7 @@ def _pong_node():
     from sensor_msgs.msg import FluidPressure
 
     from airbrake_msgs.msg import ValveCommand
-    from airbrake_ros.nodes import common
+    from airbrake_ros.ros import common
 
     class Pong(Node):
         def __init__(self):
@@ -203,7 +203,7 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
     from std_msgs.msg import Header
 
     from airbrake_msgs.msg import ValveCommand
-    from airbrake_ros.nodes import common
+    from airbrake_ros.ros import common
 
     class Ping(Node):
         def __init__(self):
@@ -267,7 +267,7 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
 
 
 def role_main(args) -> int:
-    from airbrake_ros.nodes import common
+    from airbrake_ros.ros import common
     if args.role == "pong":
         return common.run(_pong_node, args=[sys.argv[0]])
     return common.run(_ping_factory(args.duration, args.warmup, args.result),

@@ -1,4 +1,4 @@
-"""Time of airbrake_ros.core.qmarkov.identify on one operating point.
+"""Time of airbrake_ros.core.ident.qmarkov.identify on one operating point.
 
 Usage::
 
@@ -22,8 +22,8 @@ import time
 import numpy as np
 from scipy.signal import lfilter
 
-from airbrake_ros.core import prbs
-from airbrake_ros.core import qmarkov as qm
+from airbrake_ros.core.ident import prbs
+from airbrake_ros.core.ident import qmarkov as qm
 
 THETA_2BAR = (0.01497, 0.01529, -1.923, 0.9226)
 KP = 1.0

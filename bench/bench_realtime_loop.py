@@ -69,7 +69,7 @@ from bench_pingpong import (Spawned, executor_label, host_cpu, loadavg,  # noqa:
                             ros_env, run_pingpong, stats_ms)
 
 from airbrake_ros import config_files  # noqa: E402
-from airbrake_ros.launcher import find_executable  # noqa: E402
+from airbrake_ros.runner.processes import find_executable  # noqa: E402
 
 PERIOD_S = 0.01
 TARGET_P99_MS = 2.0
@@ -100,7 +100,7 @@ class Observer:
         from sensor_msgs.msg import FluidPressure
 
         from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
-        from airbrake_ros.nodes import common
+        from airbrake_ros.ros import common
 
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,

@@ -12,7 +12,7 @@ can_bridge:
     send_timeout_s: 0.005       # half a control period: a full transmit buffer is a counted failure, never a stall (socketcand: TCP writes bounded by 10x this)
     connect_timeout_s: 0.2      # TCP probe before python-can's socketcand client (which would spin 10 s on a refused port)
     dbc_file: ""                # empty: config/airbrake_valve.dbc
-    # --- supervision of the link (airbrake_ros.core.can_link)
+    # --- supervision of the link (airbrake_ros.core.can.link)
     status_timeout_s: 0.025     # status every 10 ms: one lost frame plus 5 ms of jitter; fault + safe state 15 ms after the first missing frame, within 3 control periods (30 ms)
     bad_frame_limit: 2          # two consecutive bad status frames (the two of one period) make a fault at once
     recovery_frames: 3          # three consecutive valid status frames (15 ms) before the controller is trusted again

@@ -4,11 +4,11 @@
 # copied digit for digit. Eq. 3: G(z) = (theta1 z + theta2) / (z^2 + theta3 z + theta4),
 # u = valve command (1) -> chamber pressure deviation (bar), sample time 0.01 s, identified
 # at 5.8 bar supply with a 10th-order PRBS (multirate q-Markov Cover). Eq. 4/5 use
-# alpha1 = theta3, alpha2 = theta2 (airbrake_ros.core.lpv.simplified).
+# alpha1 = theta3, alpha2 = theta2 (airbrake_ros.core.models.lpv.simplified).
 # Caution: printed to 4 significant digits, these models are nearly integrating
 # (1 + theta3 + theta4 = -0.0004, 0.001, 0.002), so their DC gains (-75.6, 30.7, 16.6) are
 # rounding artefacts; a preset to compare against, not a model of this project's plant
-# (that one is config/lpv_identified.yaml). Read with airbrake_ros.core.lpv.load_lpv;
+# (that one is config/lpv_identified.yaml). Read with airbrake_ros.core.models.lpv.load_lpv;
 # format: doc/lpv_model.md.
 lpv_model:
   source: "paper Table 1"

@@ -1,4 +1,4 @@
-# valve_emulator (airbrake_ros.nodes.valve_emulator): the valve's CAN I/O module emulated
+# valve_emulator (airbrake_ros.can.valve_emulator): the valve's CAN I/O module emulated
 # with the nonlinear plant of plant_sim. Its physical parameters come from the plant_sim
 # section (config/plant.yaml and overrides): the simulator and the emulator model one
 # valve. Every key below belongs to EmulatorSettings, CanBusSettings or the module's own

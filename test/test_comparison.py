@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from airbrake_ros import comparison, config_files
+from airbrake_ros.analysis import comparison
+from airbrake_ros.system import config as config_files
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 

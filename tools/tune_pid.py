@@ -28,11 +28,11 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
-from airbrake_ros.config_files import config_dir
+from airbrake_ros.system.config import config_dir
 from airbrake_ros.core.closed_loop import simulate
 from airbrake_ros.core.metrics import format_table, step_metrics
 from airbrake_ros.core.parameters import build, load
-from airbrake_ros.core.pid import PidController, PidParameters
+from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 

@@ -37,7 +37,7 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Chunk, Header, Metadata, Schema
 from mcap.writer import CompressionType, IndexType, Writer
 
-from airbrake_ros.core.atomic_file import write_text_atomically
+from airbrake_ros.system.atomic_file import write_text_atomically
 
 from .qos import parse_qos_profiles
 from .writer import BAG_VERSION, DEFAULT_CHUNK_SIZE, IN_PROGRESS_FILE

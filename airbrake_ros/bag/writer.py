@@ -50,7 +50,7 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
-from airbrake_ros.core.atomic_file import write_text_atomically
+from airbrake_ros.system.atomic_file import write_text_atomically
 
 from . import qos as qos_mod
 from .msgdef import message_definition, normalize_type_name, type_description_hash

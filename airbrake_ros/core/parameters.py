@@ -9,7 +9,7 @@ same specification serves three readers:
   into a validated instance and raises :class:`ParameterError` naming the parameter and
   its accepted range;
 * :func:`specs` lists the specifications so that the ROS layer declares every parameter
-  with a typed ``ParameterDescriptor`` (see ``airbrake_ros.ros_params``);
+  with a typed ``ParameterDescriptor`` (see ``airbrake_ros.ros.params``);
 * documentation and error messages quote the same ranges, so they cannot drift apart.
 """
 

@@ -119,11 +119,11 @@ def main(args=None) -> int:  # noqa: C901 - one straight sequence of steps
     from rclpy.duration import Duration
     from rclpy.executors import ExternalShutdownException
 
-    from airbrake_ros import ros_params
+    from airbrake_ros.ros import params as ros_params
     from airbrake_ros.bag.msgdef import import_message_type
     from airbrake_ros.bag.qos import playback_qos_for_offers
     from airbrake_ros.bag.reader import BagReadError, open_bag
-    from airbrake_ros.nodes import common
+    from airbrake_ros.ros import common
 
     rclpy.init(args=sys.argv if args is None else args)
     node = None

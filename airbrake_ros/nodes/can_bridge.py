@@ -10,9 +10,9 @@ the valve keeps its own clock. The bus is watched by a receive thread that never
 DDS (a publishing thread takes the messages); commands go out from the executor at once.
 
 The bus is python-can's (``interface``/``channel``: socketcan on a real bench; here the
-loopback socketcand hub of :mod:`airbrake_ros.can_transport`, slcan, remote or virtual).
+loopback socketcand hub of :mod:`airbrake_ros.can.transport`, slcan, remote or virtual).
 A status time-out, a run of bad frames, a sensor fault reported by the module or a broken
-connection puts the link into a fault (:mod:`airbrake_ros.core.can_link`): the bridge
+connection puts the link into a fault (:mod:`airbrake_ros.core.can.link`): the bridge
 reports it on ``/diagnostics`` at once, sends the safe state (``safe_state``: hold or
 vent) every control period instead of the controller's commands, reconnects with
 back-off, and returns to forwarding once valid status frames arrive again. Nothing
@@ -36,14 +36,15 @@ from std_msgs.msg import Header
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
-from airbrake_ros import dds_transport, ros_params
-from airbrake_ros.can_transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
-from airbrake_ros.core import can_codec as cc
-from airbrake_ros.core import can_link
-from airbrake_ros.core.can_link import LinkParameters
+from airbrake_ros.ros import dds_transport
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.can.transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
+from airbrake_ros.core.can import codec as cc
+from airbrake_ros.core.can import link as can_link
+from airbrake_ros.core.can.link import LinkParameters
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
@@ -365,7 +366,7 @@ def requested_dds_transport(argv: list[str], environ=os.environ) -> str:
     ``AIRBRAKE_DDS_TRANSPORT``, else udp_loopback). A malformed command line gives the
     default here: the node reports it properly."""
     from airbrake_ros.core import parameters as core_params
-    from airbrake_ros.nodes.valve_emulator import parse_ros_args
+    from airbrake_ros.can.valve_emulator import parse_ros_args
     default = environ.get(dds_transport.ENV, "") or BridgeSettings.dds_transport
     try:
         files, overrides = parse_ros_args(_ros_args(argv))
@@ -379,7 +380,7 @@ def requested_dds_transport(argv: list[str], environ=os.environ) -> str:
 
 
 def configure_dds_transport(argv: list[str], environ=os.environ) -> str:
-    """The bridge's DDS transport (:mod:`airbrake_ros.dds_transport`), from its
+    """The bridge's DDS transport (:mod:`airbrake_ros.ros.dds_transport`), from its
     ``dds_transport`` parameter; what was done, one line. The bridge is where the
     shared-memory stall hurt most: it froze the CAN receive thread (doc/can.md)."""
     choice = requested_dds_transport(argv, environ)

@@ -2,7 +2,7 @@
 
 Acts on every ``StateEstimate`` of ``kalman_estimator`` (stamped like the pressure sample it
 estimates): splits it into each design point's MPC state, runs the active MPCs
-(``airbrake_ros.core.scheduling.ControllerBank``: Eq. 15 in closed form, or the
+(``airbrake_ros.core.control.scheduling.ControllerBank``: Eq. 15 in closed form, or the
 constrained QP with OSQP) with the estimator's weights, publishes the blended command and
 the status (compute time, solver status and iterations, active weights).
 
@@ -22,13 +22,13 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
 from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
-from airbrake_ros import ros_params
-from airbrake_ros.core.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
 from airbrake_ros.core.parameters import param
-from airbrake_ros.core.scheduling import ControllerBank
-from airbrake_ros.nodes import common
-from airbrake_ros.nodes.control_loop import ControlLoopNode, ControlResult
-from airbrake_ros.nodes.gain_scheduling import declare_designs
+from airbrake_ros.core.control.scheduling import ControllerBank
+from airbrake_ros.ros import common
+from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.ros.gain_scheduling import declare_designs
 
 BAR = 1.0e5
 _STATUS = {STATUS_SATURATED: ControllerStatus.STATUS_SATURATED,

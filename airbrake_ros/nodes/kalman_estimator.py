@@ -1,6 +1,6 @@
 """``kalman_estimator``: the Kalman filters of the gain-scheduled controller (Eq. 16-18).
 
-One filter per design point (``airbrake_ros.core.scheduling.EstimatorBank``), all running
+One filter per design point (``airbrake_ros.core.control.scheduling.EstimatorBank``), all running
 at every sample so that switching is bumpless. Per pressure sample it publishes a
 ``StateEstimate`` stamped like the sample: ``state`` is the concatenation of every filter's
 MPC state ([delta x; y - y_op], ``states_per_point`` values each), ``weights`` the blending
@@ -21,11 +21,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
 from airbrake_msgs.msg import StateEstimate, ValveCommand
-from airbrake_ros import ros_params
-from airbrake_ros.core.scheduling import EstimatorBank
-from airbrake_ros.nodes import common
-from airbrake_ros.nodes.control_loop import ControlLoopSettings
-from airbrake_ros.nodes.gain_scheduling import declare_designs
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.core.control.scheduling import EstimatorBank
+from airbrake_ros.ros import common
+from airbrake_ros.ros.control_loop import ControlLoopSettings
+from airbrake_ros.ros.gain_scheduling import declare_designs
 
 BAR = 1.0e5
 

@@ -29,12 +29,12 @@ from dataclasses import dataclass
 
 from rclpy.node import Node
 
-from airbrake_ros import ros_params
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.bag.msgdef import import_message_type
 from airbrake_ros.bag.qos import subscription_qos_for_offers
 from airbrake_ros.bag.writer import BagStorageError, BagWriter
 from airbrake_ros.core.parameters import ParameterError, param
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 
 @dataclass(frozen=True)

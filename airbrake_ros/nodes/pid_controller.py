@@ -1,17 +1,17 @@
 """``pid_controller``: the paper's baseline PID (Eq. 1) as a node.
 
-A thin layer: :class:`~airbrake_ros.nodes.control_loop.ControlLoopNode` handles topics,
-timing and the PWM rule; the control law is :class:`airbrake_ros.core.pid.PidController`.
+A thin layer: :class:`~airbrake_ros.ros.control_loop.ControlLoopNode` handles topics,
+timing and the PWM rule; the control law is :class:`airbrake_ros.core.control.pid.PidController`.
 The gains are dynamic parameters (validated with the same ranges when changed).
 """
 
 from __future__ import annotations
 
 from airbrake_msgs.msg import ControllerStatus
-from airbrake_ros import ros_params
-from airbrake_ros.core.pid import PidController, PidParameters
-from airbrake_ros.nodes import common
-from airbrake_ros.nodes.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.core.control.pid import PidController, PidParameters
+from airbrake_ros.ros import common
+from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 
 BAR = 1.0e5
 

@@ -31,12 +31,12 @@ from std_srvs.srv import Trigger
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
-from airbrake_ros import ros_params
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.valve_driver import (MODE_NAMES, ValveCommand, ValveDriver,
                                             ValveDriverParameters)
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """``prbs_exciter``: holds an operating point with a P controller and adds a PRBS.
 
 The excitation of the paper's section 3.2: a proportional controller keeps the chamber at
-``operating_point_gauge_bar`` and the held PRBS (``airbrake_ros.core.prbs``) is added to
+``operating_point_gauge_bar`` and the held PRBS (``airbrake_ros.core.ident.prbs``) is added to
 its output, u = Kp (p_op - y) + prbs(k). For the first ``settling_s`` the PRBS is off so
 that the loop reaches the operating point; then ``preroll_s`` of the end of the sequence
 bring the loop into its periodic steady state, and ``excitation_periods`` whole periods
@@ -16,11 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from airbrake_msgs.msg import ControllerStatus
-from airbrake_ros import ros_params
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
-from airbrake_ros.core.prbs import PrbsParameters, PrbsSignal
-from airbrake_ros.nodes import common
-from airbrake_ros.nodes.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
+from airbrake_ros.ros import common
+from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 
 BAR = 1.0e5
 

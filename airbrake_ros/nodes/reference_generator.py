@@ -19,10 +19,10 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from airbrake_ros import ros_params
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 
 @dataclass(frozen=True)

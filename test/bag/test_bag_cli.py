@@ -1,4 +1,4 @@
-"""``airbrake bag info|recover|play`` (through ``airbrake_ros.bag_cli``): output, and a
+"""``airbrake bag info|recover|play`` (through ``airbrake_ros.cli.bag``): output, and a
 clear message with a non-zero exit for every kind of bad bag."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import yaml
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure
 
-from airbrake_ros import bag_cli
+from airbrake_ros.cli.main import bag as bag_cli
 from airbrake_ros.bag.writer import BagWriter
 
 T0 = 1_700_000_000_000_000_000
@@ -144,7 +144,7 @@ def test_damage_inside_a_file(tmp_path, capsys, ros_domain_id):
     assert run(capsys, "bag", "info", str(bag))[0] == 0  # summary and indexes are intact
     code, _, err = run(capsys, "bag", "info", "--check", str(bag))
     assert code == 1 and "damaged chunk" in err and "airbrake bag recover" in err
-    played = subprocess.run([sys.executable, "-m", "airbrake_ros.bag_cli", "bag", "play",
+    played = subprocess.run([sys.executable, "-m", "airbrake_ros.cli.bag", "bag", "play",
                              str(bag)], capture_output=True, text=True, timeout=30)
     assert played.returncode == 1 and "cannot read bag" in played.stderr, played.stderr
     assert "Traceback" not in played.stderr
@@ -178,7 +178,7 @@ def test_recover_then_info(tmp_path, capsys):
 
 def test_play_of_a_bad_bag_from_the_command_line(tmp_path, ros_domain_id):
     bag = _no_metadata(tmp_path)
-    result = subprocess.run([sys.executable, "-m", "airbrake_ros.bag_cli", "bag", "play",
+    result = subprocess.run([sys.executable, "-m", "airbrake_ros.cli.bag", "bag", "play",
                              str(bag)], capture_output=True, text=True, timeout=30)
     assert result.returncode == 1
     assert "no metadata.yaml" in result.stderr and "Traceback" not in result.stderr

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from airbrake_ros.core.arx import arx2
+from airbrake_ros.core.ident.arx import arx2
 
 THETA_4BAR = (0.01474, 0.01851, -1.9, 0.902)
 

@@ -5,8 +5,8 @@ import random
 
 import pytest
 
-from airbrake_ros.core import can_codec as cc
-from airbrake_ros.core.can_codec import (BRIDGE_RX, EMULATOR_RX, AliveCounter, CounterCheck,
+from airbrake_ros.core.can import codec as cc
+from airbrake_ros.core.can.codec import (BRIDGE_RX, EMULATOR_RX, AliveCounter, CounterCheck,
                                          FaultRequest, FrameDecoder, ValveProtocol,
                                          ValveStatus, compose_id, crc8_sae_j1850, parse_id)
 

@@ -6,13 +6,13 @@ import time
 
 import pytest
 
-from airbrake_ros.core import can_codec as cc
-from airbrake_ros.core.can_link import (DISCONNECTED, FAULT, OK, WAITING, LinkParameters,
+from airbrake_ros.core.can import codec as cc
+from airbrake_ros.core.can.link import (DISCONNECTED, FAULT, OK, WAITING, LinkParameters,
                                         LinkSupervisor)
 from airbrake_ros.core.parameters import ParameterError, build
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.valve_driver import ValveDriverParameters
-from airbrake_ros.nodes.valve_emulator import (EmulatorSettings, ValveEmulator,
+from airbrake_ros.can.valve_emulator import (EmulatorSettings, ValveEmulator,
                                                load_configuration, parse_ros_args)
 
 BOTH = ("VALVE_PRESSURES", "VALVE_STATE")
@@ -151,7 +151,7 @@ def test_parameters_are_checked():
 
 @pytest.fixture(scope="module")
 def plant_params():
-    from airbrake_ros.config_files import config_dir
+    from airbrake_ros.system.config import config_dir
     from airbrake_ros.core.parameters import load
     return load(PlantParameters, [config_dir() / "plant.yaml"], "plant_sim")
 
@@ -268,9 +268,9 @@ def test_emulator_command_line_like_a_node(tmp_path):
 def test_engine_and_emulator_over_the_virtual_bus(plant_params):
     """In one process: the bridge's I/O engine and the emulator's loop on python-can's
     virtual bus; silence of the emulator -> safe state; its return -> forwarding."""
-    from airbrake_ros.can_transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
+    from airbrake_ros.can.transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
     from airbrake_ros.core.valve_driver import ValveCommand
-    from airbrake_ros.nodes.valve_emulator import run
+    from airbrake_ros.can.valve_emulator import run
     channel = f"airbrake-test-{time.monotonic_ns()}"
     bus_settings = CanBusSettings(interface="virtual", channel=channel)
     pressures, transitions = [], []
@@ -337,9 +337,9 @@ def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
     for sample (which the integration tests show equal to plant_sim in lockstep)."""
     import numpy as np
 
-    from airbrake_ros.can_bench import simulate_with_latency
+    from airbrake_ros.runner.can_bench import simulate_with_latency
     from airbrake_ros.core.closed_loop import simulate
-    from airbrake_ros.core.pid import PidController, PidParameters
+    from airbrake_ros.core.control.pid import PidController, PidParameters
 
     profile = lambda t: 4.0e5 if 0.1 <= t < 0.6 else 0.0  # noqa: E731
     pids = [PidController(build(PidParameters, {})) for _ in range(3)]
@@ -360,7 +360,7 @@ def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
 def test_latency_model_keeps_commands_in_order(plant_params):
     """A command later than a period still applies after its predecessor (FIFO), and a
     delay beyond the driver's time-out gives its safe state, as on the bench."""
-    from airbrake_ros.can_bench import simulate_with_latency
+    from airbrake_ros.runner.can_bench import simulate_with_latency
     opened = []
 
     def controller(t, r, y):

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from airbrake_ros.core.kalman import (PAPER_TABLE2_GAINS, KalmanFilter, KalmanParameters,
+from airbrake_ros.core.control.kalman import (PAPER_TABLE2_GAINS, KalmanFilter, KalmanParameters,
                                       kalman_gain, observer_spectral_radius, riccati_step)
-from airbrake_ros.core.mpc import incremental_model
+from airbrake_ros.core.control.mpc import incremental_model
 from airbrake_ros.core.parameters import ParameterError, build
 
 

@@ -1,4 +1,4 @@
-"""The LPV model of sections 3.2-3.3 (airbrake_ros.core.lpv) and its file format."""
+"""The LPV model of sections 3.2-3.3 (airbrake_ros.core.models.lpv) and its file format."""
 
 import math
 import os
@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airbrake_ros.core import atomic_file, lpv
-from airbrake_ros.core.lpv import (
+from airbrake_ros.system import atomic_file
+from airbrake_ros.core.models import lpv
+from airbrake_ros.core.models.lpv import (
     LpvFormatError,
     LpvModel,
     SecondOrderModel,

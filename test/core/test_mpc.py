@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from airbrake_ros.core.kalman import KalmanFilter, KalmanParameters
-from airbrake_ros.core.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
+from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
+from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
                                    STATUS_SATURATED, MpcController, MpcParameters,
                                    incremental_model, prediction_matrices)
 from airbrake_ros.core.parameters import ParameterError, build

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from airbrake_ros.core.parameters import ParameterError, build
-from airbrake_ros.core.pid import PidController, PidParameters
+from airbrake_ros.core.control.pid import PidController, PidParameters
 
 
 def make(**kw):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from airbrake_ros.core.parameters import ParameterError, build
-from airbrake_ros.core.prbs import (PRIMITIVE_TAPS, PrbsParameters, PrbsSignal, hold,
+from airbrake_ros.core.ident.prbs import (PRIMITIVE_TAPS, PrbsParameters, PrbsSignal, hold,
                                     mls_bits, sequence)
 
 

@@ -1,4 +1,4 @@
-"""Multirate q-Markov Cover identification (airbrake_ros.core.qmarkov).
+"""Multirate q-Markov Cover identification (airbrake_ros.core.ident.qmarkov).
 
 The data come from the experiment of the paper's section 3.2 in simulation: a known
 second-order plant (Table 1, Eq. 3) under a P controller u = Kp (r - y) + e, e the held
@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from airbrake_ros.core import prbs
-from airbrake_ros.core import qmarkov as qm
-from airbrake_ros.core.qmarkov import IdentificationError
+from airbrake_ros.core.ident import prbs
+from airbrake_ros.core.ident import qmarkov as qm
+from airbrake_ros.core.ident.qmarkov import IdentificationError
 
 TABLE1 = {
     2: (0.01497, 0.01529, -1.923, 0.9226),

@@ -2,7 +2,7 @@ import pytest
 
 from airbrake_ros.core.parameters import ParameterError, build, read_params_files
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-from airbrake_ros.config_files import config_dir
+from airbrake_ros.system.config import config_dir
 
 BAR = 1e5
 

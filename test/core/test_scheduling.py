@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from airbrake_ros.core.kalman import KalmanFilter, KalmanParameters
-from airbrake_ros.core.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
+from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
+from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
                                    MpcController, MpcParameters)
 from airbrake_ros.core.parameters import ParameterError, build
-from airbrake_ros.core.scheduling import (STATUS_INACTIVE, ControllerDesign,
+from airbrake_ros.core.control.scheduling import (STATUS_INACTIVE, ControllerDesign,
                                           GainScheduledMpc, SchedulingParameters,
                                           interpolation_weights, nearest_weights)
 

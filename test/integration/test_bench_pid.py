@@ -84,11 +84,11 @@ def test_lockstep_over_dds_reproduces_the_offline_loop_exactly(step_run):
     """Lockstep is deterministic: the same samples as the ROS-free closed loop."""
     import numpy as np
 
-    from airbrake_ros import experiment
-    from airbrake_ros.config_files import config_dir
+    from airbrake_ros.analysis import record as experiment
+    from airbrake_ros.system.config import config_dir
     from airbrake_ros.core.closed_loop import simulate
     from airbrake_ros.core.parameters import load
-    from airbrake_ros.core.pid import PidController, PidParameters
+    from airbrake_ros.core.control.pid import PidController, PidParameters
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 

@@ -13,7 +13,7 @@
   the hub serves as a USB-CAN adapter: normal operation, a fault, the bus lost and back.
 * The swap: the PID on the 0 -> 4 bar step and on the complex profile through CAN, with
   metrics within the tolerance that the measured latency explains
-  (:func:`airbrake_ros.can_bench.compare_with_simulator`) of plant_sim's.
+  (:func:`airbrake_ros.runner.can_bench.compare_with_simulator`) of plant_sim's.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import pytest
 # Part of `make test`; select these alone with `pytest -m can_bench`.
 pytestmark = pytest.mark.can_bench
 
-from airbrake_ros.core import can_codec as cc
+from airbrake_ros.core.can import codec as cc
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]
@@ -61,7 +61,7 @@ class Sniffer:
     """A CAN client of the hub: records every frame (hub time stamps), sends requests."""
 
     def __init__(self, port: int):
-        from airbrake_ros.can_transport import CanBusSettings, open_bus
+        from airbrake_ros.can.transport import CanBusSettings, open_bus
         self.proto = cc.ValveProtocol()
         self.port = port
         self._open = lambda: open_bus(CanBusSettings(port=port))
@@ -73,7 +73,7 @@ class Sniffer:
         self._thread.start()
 
     def _loop(self):
-        from airbrake_ros.can_transport import transport_alive
+        from airbrake_ros.can.transport import transport_alive
         while not self._stop.is_set():
             bus = self.bus
             if bus is None:
@@ -105,14 +105,14 @@ class Sniffer:
             return [f for f in self.frames if f[0] >= t]
 
     def request_fault(self, fault: str, percent: float = 100.0) -> float:
-        from airbrake_ros.can_transport import make_message
+        from airbrake_ros.can.transport import make_message
         can_id, data = self.proto.encode_fault_request(cc.FaultRequest(fault, percent))
         t = time.time()
         self.bus.send(make_message(can_id, data))
         return t
 
     def send_raw(self, can_id: int, data: bytes, extended=True):
-        from airbrake_ros.can_transport import make_message
+        from airbrake_ros.can.transport import make_message
         self.bus.send(make_message(can_id, data, extended))
 
     def commands(self, frames):
@@ -175,7 +175,7 @@ class Rig:
 
         from airbrake_msgs.msg import ValveCommand, ValveState
         from airbrake_ros.core.pwm import duties_from_u
-        from airbrake_ros.nodes import common
+        from airbrake_ros.ros import common
         self.ValveCommand = ValveCommand
         self.pub = self.node.create_publisher(ValveCommand, common.VALVE_COMMAND,
                                               common.CONTROL_QOS)
@@ -241,7 +241,7 @@ class Rig:
     def start_hub(self, port: int):
         self.port_file.unlink(missing_ok=True)
         slcan = ["--slcan-link", self.slcan_link] if self.slcan_link else []
-        self.start("can_hub", [sys.executable, "-m", "airbrake_ros.can_transport", "hub",
+        self.start("can_hub", [sys.executable, "-m", "airbrake_ros.can.transport", "hub",
                                "--port", str(port), "--port-file", str(self.port_file),
                                "--rt-priority", "20", *slcan])
         deadline = time.monotonic() + 10
@@ -498,7 +498,7 @@ def _udp_sockets(pid: int) -> list[tuple[str, str]]:
 
 def test_dds_transport_choice():
     """udp_loopback only where it replaces rmw_fastrtps's LOCALHOST set-up one for one."""
-    from airbrake_ros import dds_transport
+    from airbrake_ros.ros import dds_transport
     from airbrake_ros.nodes.can_bridge import configure_dds_transport
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     dds_transport.configure(None, env)            # the default of every node: no change
@@ -541,7 +541,7 @@ def test_can_bridge_executable_is_ours():
     this interpreter, which the bench and these tests start, must be this package's
     (tools/setup_env.sh installs airbrake_ros after the wheels; a colcon install puts
     ours in lib/airbrake_ros/, where python-can's never goes)."""
-    from airbrake_ros.launcher import find_executable
+    from airbrake_ros.runner.processes import find_executable
     text = Path(find_executable("can_bridge")).read_text(errors="replace")
     assert "airbrake_ros.nodes.can_bridge" in text, text[:300]
 
@@ -628,7 +628,7 @@ LATE_COMMAND_MS = 50.0
 
 def _can_run(out: Path, scenario: str):
     """The PID through CAN, every component its own process; (record, latencies)."""
-    from airbrake_ros.can_bench import read_latency_file, run_experiment
+    from airbrake_ros.runner.can_bench import read_latency_file, run_experiment
     out.mkdir(parents=True, exist_ok=True)
     lat = out / "latency_ms.txt"
     extra = out / "latency.yaml"
@@ -662,10 +662,10 @@ def _frozen(out: Path, scenario: str, record, sample_times, latencies) -> str | 
     (what happens before it does not enter the metrics)."""
     import re
 
-    from airbrake_ros.can_bench import scenario_window
+    from airbrake_ros.runner.can_bench import scenario_window
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
     from airbrake_ros.core.parameters import load
-    from airbrake_ros import config_files
+    from airbrake_ros.system import config as config_files
     duration = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [str(config_files.scenario(scenario))],
         "reference_generator")).duration_s
@@ -706,7 +706,7 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     the tolerance the run's own measured latency explains."""
     import json
 
-    from airbrake_ros.can_bench import (_window_table, compare_with_simulator,
+    from airbrake_ros.runner.can_bench import (_window_table, compare_with_simulator,
                                         latency_tolerances, run_experiment)
     d, record, (sample_times, latencies) = _unfrozen_can_run(tmp_path, scenario)
     assert len(latencies) > 200

@@ -44,7 +44,9 @@ def test_gs_mpc_closes_the_loop_over_dds(tmp_path):
     # estimator and MPC in their own processes compute what the ROS-free controller does
     import numpy as np
 
-    from airbrake_ros import comparison, config_files, experiment
+    from airbrake_ros.analysis import comparison
+    from airbrake_ros.system import config as config_files
+    from airbrake_ros.analysis import record as experiment
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
     plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airbrake_ros.core import lpv, qmarkov
+from airbrake_ros.core.models import lpv
+from airbrake_ros.core.ident import qmarkov
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
-from airbrake_ros.config_files import config_dir
-from airbrake_ros import identification as ident
+from airbrake_ros.system.config import config_dir
+from airbrake_ros.analysis import identification as ident
 
 SHORT = ["--prbs-order", "5", "--settling-s", "0.5", "--preroll-s", "1.0"]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from airbrake_ros.bag.reader import open_bag
-from airbrake_ros.replay import ReplayError, build_plan, compare_message, default_params_files
+from airbrake_ros.runner.replay import ReplayError, build_plan, compare_message, default_params_files
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE_BAG = REPO / "bags" / "step_4bar_pid"
@@ -24,7 +24,7 @@ OUTPUTS = ["/brake/controller_status", "/brake/valve_command"]
 
 
 def replay(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "airbrake_ros.bag_cli", "replay", *args],
+    return subprocess.run([sys.executable, "-m", "airbrake_ros.cli.bag", "replay", *args],
                           capture_output=True, text=True, timeout=timeout)
 
 

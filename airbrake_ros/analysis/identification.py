@@ -9,12 +9,12 @@ For each operating point (paper section 3.2):
 2. from the bag, the whole PRBS periods after settling and pre-roll: the excitation e(k)
    and the chamber pressure deviation y(k) (bar, mean removed), checked for saturation;
 3. the multirate q-Markov Cover of the closed loop e -> y and the open-loop plant
-   recovered with the known P gain (``airbrake_ros.core.qmarkov``), giving Eq. 3;
+   recovered with the known P gain (``airbrake_ros.core.ident.qmarkov``), giving Eq. 3;
 4. validation against the nonlinear plant, offline: the identified model and the plant in
    the same P loop, on a fresh PRBS (another seed, order 7) and on steps of the
    excitation (+m, 0, -m, 0 for a second each): NRMSE fit in percent.
 
-The models are assembled into the LPV model (``airbrake_ros.core.lpv``), written with its
+The models are assembled into the LPV model (``airbrake_ros.core.models.lpv``), written with its
 report. Nothing is written half: every output is written to a temporary file and renamed,
 and the LPV file is only written when every point succeeded, so a failed identification
 leaves the previous parameter file untouched.
@@ -29,13 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from airbrake_ros.core import lpv, qmarkov
-from airbrake_ros.core.atomic_file import write_text_atomically
+from airbrake_ros.core.models import lpv
+from airbrake_ros.core.ident import qmarkov
+from airbrake_ros.system.atomic_file import write_text_atomically
 from airbrake_ros.core.closed_loop import simulate
-from airbrake_ros.core.arx import arx2
+from airbrake_ros.core.ident.arx import arx2
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters
-from airbrake_ros.core.prbs import PrbsParameters, PrbsSignal
+from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
 
 BAR = 1.0e5
 
@@ -416,7 +417,7 @@ def plot_validation(results, plant, path: Path) -> None:
 
 def _run_point_experiment(job) -> tuple[Path, float]:
     """One operating point's experiment on the simulated bench; (bag directory, wall s)."""
-    from airbrake_ros.bench_session import NodeSpec, run_session
+    from airbrake_ros.runner.session import NodeSpec, run_session
 
     exp, out, plant_files, domain = job
     point = exp.operating_point_gauge_bar
@@ -454,8 +455,8 @@ def _run_point_experiment(job) -> tuple[Path, float]:
 
 def run_identify(args) -> int:
     """The ``airbrake identify`` command (see ``airbrake identify --help``)."""
-    from airbrake_ros import config_files
-    from airbrake_ros.bench_session import BenchError, choose_domain_id
+    from airbrake_ros.system import config as config_files
+    from airbrake_ros.runner.session import BenchError, choose_domain_id
     from airbrake_ros.core.parameters import load
 
     out = Path(args.out).resolve()

@@ -23,7 +23,7 @@ the paper's literal arrangement).
 Which model the filter runs on (``form``)
 -----------------------------------------
 * ``"augmented"`` (default): the incremental model of the MPC
-  (:func:`airbrake_ros.core.mpc.incremental_model`), state :math:`[\\Delta x; y - y_{op}]`
+  (:func:`airbrake_ros.core.control.mpc.incremental_model`), state :math:`[\\Delta x; y - y_{op}]`
   (n+1 values), input :math:`v = \\Delta u(k) = u(k) - u(k-1)`, measurement
   :math:`y_m - y_{op}`. Its estimate is the MPC's state as it is. Process noise on the
   y-state is an output random walk: the filter then attributes a persistent model error to
@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from airbrake_ros.core.mpc import check_model, check_operating_point, incremental_model
+from airbrake_ros.core.control.mpc import check_model, check_operating_point, incremental_model
 from airbrake_ros.core.parameters import ParameterError, param, specs
 
 __all__ = [
@@ -176,7 +176,7 @@ class KalmanEstimate:
     """The estimator's output at sample k (filter coordinates; pressures absolute, bar).
 
     ``mpc_state`` is the augmented state ``[delta x; y - y_op]`` for
-    :class:`airbrake_ros.core.mpc.MpcController` (chosen by ``state_for_mpc``).
+    :class:`airbrake_ros.core.control.mpc.MpcController` (chosen by ``state_for_mpc``).
     ``state_next`` / ``output_next_bar`` (x(k+1|k), Eq. 16's result) are None until the
     time update (:meth:`KalmanFilter.predict`, or :meth:`KalmanFilter.step`).
     """

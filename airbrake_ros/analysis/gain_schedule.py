@@ -14,13 +14,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
-from airbrake_ros import config_files
-from airbrake_ros.core import lpv
-from airbrake_ros.core.kalman import KalmanParameters
-from airbrake_ros.core.mpc import MpcParameters
+from airbrake_ros.system import config as config_files
+from airbrake_ros.core.models import lpv
+from airbrake_ros.core.control.kalman import KalmanParameters
+from airbrake_ros.core.control.mpc import MpcParameters
 from airbrake_ros.core.parameters import ParameterError, load, param
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND
-from airbrake_ros.core.scheduling import (ControllerDesign, GainScheduledMpc,
+from airbrake_ros.core.control.scheduling import (ControllerDesign, GainScheduledMpc,
                                           SchedulingParameters, designs_from_lpv)
 
 

@@ -32,10 +32,10 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
 from airbrake_msgs.msg import ControllerStatus, ValveCommand
-from airbrake_ros import ros_params
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.pwm import duties_from_u
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 
 @dataclass(frozen=True)

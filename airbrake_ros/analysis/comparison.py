@@ -18,11 +18,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from airbrake_ros import config_files
+from airbrake_ros.system import config as config_files
 from airbrake_ros.core.closed_loop import LoopRecord, simulate
 from airbrake_ros.core.metrics import StepMetrics, integral_absolute_error
 from airbrake_ros.core.parameters import load
-from airbrake_ros.core.pid import PidController, PidParameters
+from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 
@@ -138,8 +138,8 @@ def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, flo
 def offline_gs_mpc(files: Sequence[str | Path] = (), **options
                    ) -> Callable[[float, float, float], float]:
     """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller
-    (``options``: those of :func:`airbrake_ros.gain_schedule.offline_controller`)."""
-    from airbrake_ros.gain_schedule import offline_controller
+    (``options``: those of :func:`airbrake_ros.analysis.gain_schedule.offline_controller`)."""
+    from airbrake_ros.analysis.gain_schedule import offline_controller
     gs = offline_controller(files, **options)
     gs.reset(y_measured=0.0, u_applied=0.0)
     return lambda t, r, y: gs.make_step(y / BAR, r / BAR)
@@ -156,7 +156,7 @@ def offline_run(controller: str | Callable[[float, float, float], float], scenar
     ``controller`` names a shipped controller (built fresh from its parameter file) or is
     a loop controller ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u`` itself.
     """
-    from airbrake_ros import experiment
+    from airbrake_ros.analysis import record as experiment
     ref = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
     law = OFFLINE_CONTROLLERS[controller]() if isinstance(controller, str) else controller

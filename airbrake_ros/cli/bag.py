@@ -1,11 +1,11 @@
 """``airbrake bag info|recover|play`` and ``airbrake replay``: the bag subcommands.
 
-``airbrake_ros.cli`` adds them with :func:`add_subcommands` and runs them with
+``airbrake_ros.cli.main`` adds them with :func:`add_subcommands` and runs them with
 :func:`dispatch` (which returns None for commands that are not its own). Every failure is
 one line on stderr and a non-zero exit code, never a traceback: 1 for a bag or replay
 that fails, 2 for bad arguments (argparse), 130 when interrupted.
 
-Also runnable alone: ``python -m airbrake_ros.bag_cli bag info DIR``.
+Also runnable alone: ``python -m airbrake_ros.cli.bag bag info DIR``.
 """
 
 from __future__ import annotations
@@ -253,7 +253,7 @@ def _play(args) -> int:
 
 # --------------------------------------------------------------------------- replay
 def _replay(args) -> int:
-    from airbrake_ros.replay import ReplayError, run_replay, write_report
+    from airbrake_ros.runner.replay import ReplayError, run_replay, write_report
 
     nodes = _split(args.nodes)
     try:

@@ -1,7 +1,7 @@
 """One experiment on the bench: node processes, matching, start, run, stop.
 
 Shared by ``airbrake bench`` and ``airbrake identify``. Every node runs in its own process
-with the command line a user would type (see :mod:`airbrake_ros.launcher`), over Fast DDS
+with the command line a user would type (see :mod:`airbrake_ros.runner.processes`), over Fast DDS
 on loopback in a private domain. The session
 
 1. starts ``mcap_recorder`` first, then the given nodes;
@@ -73,7 +73,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 timeout_factor: float = 20.0, recorder_args: list[str] | None = None,
                 log=print) -> SessionResult:
     """Run one experiment; raises BenchError on failure (after stopping everything)."""
-    from airbrake_ros.launcher import ProcessGroup
+    from airbrake_ros.runner.processes import ProcessGroup
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",

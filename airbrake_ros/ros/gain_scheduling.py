@@ -1,13 +1,13 @@
 """The parameters of the gain-scheduled controller, declared on ``kalman_estimator`` and
-``gs_mpc`` (the designs themselves come from :mod:`airbrake_ros.gain_schedule`)."""
+``gs_mpc`` (the designs themselves come from :mod:`airbrake_ros.analysis.gain_schedule`)."""
 
 from __future__ import annotations
 
-from airbrake_ros import ros_params
-from airbrake_ros.core.kalman import KalmanParameters
-from airbrake_ros.core.mpc import MpcParameters
-from airbrake_ros.core.scheduling import SchedulingParameters
-from airbrake_ros.gain_schedule import GainScheduleSettings, build_designs
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.core.control.kalman import KalmanParameters
+from airbrake_ros.core.control.mpc import MpcParameters
+from airbrake_ros.core.control.scheduling import SchedulingParameters
+from airbrake_ros.analysis.gain_schedule import GainScheduleSettings, build_designs
 
 
 def declare_designs(node):

@@ -120,7 +120,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     A bad parameter ends the process with code 2 and one line that names the parameter and
     the accepted range, not a traceback.
     """
-    from airbrake_ros import dds_transport
+    from airbrake_ros.ros import dds_transport
     dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
     rclpy.init(args=sys.argv if args is None else args)
     node = None

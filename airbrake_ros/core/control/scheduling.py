@@ -1,7 +1,7 @@
 """Gain-scheduled MPC by convex interpolation between design points (paper section 4.3).
 
-One controller, an :class:`~airbrake_ros.core.mpc.MpcController` with its
-:class:`~airbrake_ros.core.kalman.KalmanFilter`, is designed at each design point
+One controller, an :class:`~airbrake_ros.core.control.mpc.MpcController` with its
+:class:`~airbrake_ros.core.control.kalman.KalmanFilter`, is designed at each design point
 (2, 3 and 4 bar in the paper), each on its own model in deviation variables around its
 operating point. With the scheduling variable :math:`\\rho` (the reference pressure by
 default, the estimated pressure as an option) and neighbouring design points
@@ -45,9 +45,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from airbrake_ros.core.lpv import bracket
-from airbrake_ros.core.kalman import KalmanEstimate, KalmanFilter, KalmanParameters
-from airbrake_ros.core.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
+from airbrake_ros.core.models.lpv import bracket
+from airbrake_ros.core.control.kalman import KalmanEstimate, KalmanFilter, KalmanParameters
+from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
                                    STATUS_SATURATED, MpcController, MpcParameters,
                                    MpcResult)
 from airbrake_ros.core.parameters import param, specs
@@ -430,10 +430,10 @@ class GainScheduledMpc:
 def designs_from_lpv(model: Any, points_bar: Sequence[float],
                      mpc_params: Sequence[MpcParameters],
                      kalman_params: Sequence[KalmanParameters]) -> list[ControllerDesign]:
-    """One design per point from an LPV model (``airbrake_ros.core.lpv.LpvModel``).
+    """One design per point from an LPV model (``airbrake_ros.core.models.lpv.LpvModel``).
 
     Each point's model is ``model.at(point)`` in the realisation of Eq. 5
-    (:meth:`~airbrake_ros.core.lpv.SecondOrderModel.to_state_space`): the identified model
+    (:meth:`~airbrake_ros.core.models.lpv.SecondOrderModel.to_state_space`): the identified model
     itself at an identified point, the interpolated one between points.
     """
     if not (len(points_bar) == len(mpc_params) == len(kalman_params)):

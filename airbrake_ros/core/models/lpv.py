@@ -68,7 +68,7 @@ from typing import Any, Callable, Iterator, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from airbrake_ros.core.atomic_file import write_text_atomically
+from airbrake_ros.system.atomic_file import write_text_atomically
 
 PA_PER_BAR = 1.0e5
 
@@ -920,7 +920,7 @@ def save_lpv(model: LpvModel, path, header: str | None = None) -> Path:
     flushed and fsync'ed, and moved over ``path`` with ``os.replace``: readers see the old
     file or the new one, never a part, and a failure at any stage leaves the previous
     file untouched and no temporary file behind. The new file keeps the mode of the file
-    it replaces (0644 for a new one): :func:`~airbrake_ros.core.atomic_file.
+    it replaces (0644 for a new one): :func:`~airbrake_ros.system.atomic_file.
     write_text_atomically`.
     """
     return write_text_atomically(path, dump_lpv(model, header=header))
@@ -1038,5 +1038,5 @@ def load_lpv(path) -> LpvModel:
 
 def load_paper_lpv() -> LpvModel:
     """The paper's Table 1 preset, ``config/lpv_paper.yaml``."""
-    from airbrake_ros import config_files
+    from airbrake_ros.system import config as config_files
     return load_lpv(config_files.path("lpv_paper.yaml"))

@@ -15,7 +15,7 @@ ROS-free part of the ``can_bridge`` node: a receive thread (decoding, supervisio
 reconnection, the safe-state frames) and sends bounded by a time-out, so that a blocked or
 failing bus never blocks the ROS executor for long and never raises into it.
 
-Run a hub: ``python -m airbrake_ros.can_transport hub --port 0 --port-file FILE``.
+Run a hub: ``python -m airbrake_ros.can.transport hub --port 0 --port-file FILE``.
 """
 
 from __future__ import annotations
@@ -36,13 +36,13 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
-from airbrake_ros.core import can_codec as cc
-from airbrake_ros.core.can_link import LinkParameters, LinkSupervisor, Transition
+from airbrake_ros.core.can import codec as cc
+from airbrake_ros.core.can.link import LinkParameters, LinkSupervisor, Transition
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.valve_driver import (MODE_HOLD, MODE_VENT, ValveCommand,
                                             command_rejection_reason)
 
-log = logging.getLogger("airbrake_ros.can_transport")
+log = logging.getLogger("airbrake_ros.can.transport")
 
 SOCKETCAND_DEFAULT_PORT = 29536
 #: python-can's slcan client reads its serial line byte by byte with this time-out while
@@ -968,7 +968,7 @@ def _hub_main(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m airbrake_ros.can_transport",
+    parser = argparse.ArgumentParser(prog="python -m airbrake_ros.can.transport",
                                      description="CAN transport tools of the bench")
     sub = parser.add_subparsers(dest="command", required=True)
     hub = sub.add_parser("hub", help="a loopback CAN bus (socketcand protocol)")

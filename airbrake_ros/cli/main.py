@@ -15,9 +15,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from airbrake_ros import config_files
+from airbrake_ros.system import config as config_files
 from airbrake_ros.bag.reader import BagReadError
-from airbrake_ros.bench_session import (BenchError, NodeSpec, choose_domain_id,
+from airbrake_ros.runner.session import (BenchError, NodeSpec, choose_domain_id,
                                         run_session)
 
 # The nodes that make up each controller option: (process name, executable).
@@ -55,7 +55,7 @@ def run_bench(args: argparse.Namespace) -> int:
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 
-    from airbrake_ros.can_bench import ValveSide
+    from airbrake_ros.runner.can_bench import ValveSide
 
     out = Path(args.out).resolve()
     user_files = _user_files(args.params_file)
@@ -95,7 +95,7 @@ def run_bench(args: argparse.Namespace) -> int:
     if session.interrupted:
         return 130
 
-    from airbrake_ros import experiment
+    from airbrake_ros.analysis import record as experiment
     record = experiment.load_record(bag_dir, plant_params.atmospheric_pressure_pa)
     rows = experiment.analyse(record, plant_params)
     sim_s = float(record.t_s[-1] - record.t_s[0])
@@ -124,7 +124,8 @@ def run_bench(args: argparse.Namespace) -> int:
 
 def run_compare(args: argparse.Namespace) -> int:
     """The same scenario once per controller on the bench, then side by side."""
-    from airbrake_ros import comparison, experiment
+    from airbrake_ros.analysis import comparison
+    from airbrake_ros.analysis import record as experiment
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
 
@@ -156,7 +157,7 @@ def run_compare(args: argparse.Namespace) -> int:
 
 def run_robustness(args: argparse.Namespace) -> int:
     """Both controllers on the ROS-free twin of the bench, for plant variants."""
-    from airbrake_ros import comparison
+    from airbrake_ros.analysis import comparison
     results = comparison.robustness(args.scenario, args.controllers)
     print(f"robustness ({args.scenario}, offline twin of the lockstep bench):")
     print(comparison.format_robustness(results))
@@ -212,10 +213,10 @@ def main(argv: list[str] | None = None) -> int:
     robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
                         default=["pid", "gs_mpc"])
     robust.add_argument("--out", default=None, help="directory for robustness.json")
-    from airbrake_ros import identification
+    from airbrake_ros.analysis import identification
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
     identification.add_arguments(ident)
-    from airbrake_ros import bag_cli
+    from airbrake_ros.cli.main import bag as bag_cli
     bag_cli.add_subcommands(sub)
     args = parser.parse_args(argv)
     try:

@@ -2,7 +2,7 @@
 
 ``airbrake bench --bench sim`` (``config/bench_sim.yaml``) runs ``plant_sim``;
 ``--bench can`` (``config/bench_can.yaml``) runs ``can_bridge`` in its place and, behind
-it, the ``valve_emulator`` on a loopback CAN bus (:class:`~airbrake_ros.can_transport.
+it, the ``valve_emulator`` on a loopback CAN bus (:class:`~airbrake_ros.can.transport.
 SocketcandHub`, its own process) -- or, with the hub and emulator switched off in a copy
 of the file, the real valve on the bench's bus. Controllers, reference generator and
 recorder are the same processes with the same parameters either way.
@@ -10,7 +10,7 @@ recorder are the same processes with the same parameters either way.
 A bench file is a ROS 2 parameter file whose ``airbrake_bench`` section (the bench
 process's node name; every node ignores it) holds :class:`BenchSelection`.
 
-Use (what ``airbrake_ros.cli.run_bench`` does)::
+Use (what ``airbrake_ros.cli.main.run_bench`` does)::
 
     valve = ValveSide("can")                       # or "sim", or a file
     files = base_files + valve.params_files + user_files
@@ -34,12 +34,12 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from airbrake_ros import config_files
-from airbrake_ros.bench_session import BenchError, NodeSpec
+from airbrake_ros.system import config as config_files
+from airbrake_ros.runner.session import BenchError, NodeSpec
 from airbrake_ros.core.parameters import ParameterError, load, param
 
 SECTION = "airbrake_bench"
-BASE_FILES = ("plant.yaml", "pid.yaml", "gs_mpc.yaml")  # as airbrake_ros.cli.run_bench
+BASE_FILES = ("plant.yaml", "pid.yaml", "gs_mpc.yaml")  # as airbrake_ros.cli.main.run_bench
 BENCH_FILES = {"sim": "bench_sim.yaml", "can": "bench_can.yaml"}
 
 
@@ -155,12 +155,12 @@ class ValveSide:
                 os.environ["AIRBRAKE_DDS_TRANSPORT"] = before
 
     def start_hub(self, log_dir: Path, startup_timeout_s: float = 10.0) -> int:
-        from airbrake_ros.launcher import _die_with_parent
+        from airbrake_ros.runner.processes import _die_with_parent
         log_dir.mkdir(parents=True, exist_ok=True)
         port_file = log_dir / "can_hub.port"
         port_file.unlink(missing_ok=True)
         log = open(log_dir / "can_hub.log", "wb")
-        argv = [sys.executable, "-m", "airbrake_ros.can_transport", "hub", "--host",
+        argv = [sys.executable, "-m", "airbrake_ros.can.transport", "hub", "--host",
                 "127.0.0.1", "--port", str(self.selection.hub_port), "--port-file",
                 str(port_file), "--rt-priority", str(self.selection.hub_rt_priority)]
         self.slcan_link = None
@@ -210,9 +210,9 @@ def run_experiment(scenario: str, out: Path, *, bench: str = "can", controller: 
 
     Writes ``bag/``, ``metrics.json`` and ``logs/`` into ``out``.
     """
-    from airbrake_ros import experiment
-    from airbrake_ros.bench_session import choose_domain_id, run_session
-    from airbrake_ros.cli import CONTROLLERS, RECORDED_TOPICS
+    from airbrake_ros.analysis import record as experiment
+    from airbrake_ros.runner.session import choose_domain_id, run_session
+    from airbrake_ros.cli.main import CONTROLLERS, RECORDED_TOPICS
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 
@@ -455,7 +455,7 @@ def latency_tolerances(scenario: str, latencies_ms, *, seeds: int = 32,
     import numpy as np
 
     from airbrake_ros.core.metrics import step_metrics
-    from airbrake_ros.core.pid import PidController, PidParameters
+    from airbrake_ros.core.control.pid import PidController, PidParameters
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 

@@ -13,7 +13,7 @@ from airbrake_ros.bag.reader import read_messages
 from airbrake_ros.core.metrics import StepMetrics, format_table, step_metrics
 from airbrake_ros.core.physical_bound import bound_rise_time_s
 from airbrake_ros.core.plant import PlantParameters
-from airbrake_ros.nodes import common
+from airbrake_ros.ros import common
 
 BAR = 1.0e5
 

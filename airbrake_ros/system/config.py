@@ -9,7 +9,7 @@ from pathlib import Path
 
 @lru_cache(maxsize=1)
 def config_dir() -> Path:
-    source = Path(__file__).resolve().parents[1] / "config"
+    source = Path(__file__).resolve().parents[2] / "config"
     if source.is_dir():
         return source
     from ament_index_python.packages import get_package_share_directory

@@ -202,7 +202,7 @@ PERCENT = 100.0
 
 
 def default_dbc_path() -> Path:
-    from airbrake_ros.config_files import config_dir
+    from airbrake_ros.system.config import config_dir
     return config_dir() / DEFAULT_DBC
 
 

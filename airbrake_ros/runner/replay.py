@@ -391,7 +391,7 @@ def package_executables() -> list[str]:
 
 def default_params_files(executable: str) -> list[str]:
     """The package's ``config/*.yaml`` files with a section for node ``executable``."""
-    from airbrake_ros.config_files import config_dir
+    from airbrake_ros.system.config import config_dir
     from airbrake_ros.core.parameters import _yaml_load
 
     out = []
@@ -439,8 +439,8 @@ def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,  # noqa: C9
     import tempfile
 
     from airbrake_ros.bag.reader import BagReadError, open_bag
-    from airbrake_ros.bench_session import choose_domain_id
-    from airbrake_ros.launcher import ProcessGroup
+    from airbrake_ros.runner.session import choose_domain_id
+    from airbrake_ros.runner.processes import ProcessGroup
 
     if not nodes:
         raise ReplayError("no node to replay into (--nodes)")
@@ -489,7 +489,7 @@ def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,  # noqa: C9
 
         from airbrake_ros.bag.msgdef import import_message_type
         from airbrake_ros.bag.qos import playback_qos_for_offers
-        from airbrake_ros.nodes import common
+        from airbrake_ros.ros import common
 
         rclpy.init(args=[])
         started = True

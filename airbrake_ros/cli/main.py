@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     from airbrake_ros.analysis import identification
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
     identification.add_arguments(ident)
-    from airbrake_ros.cli.main import bag as bag_cli
+    from airbrake_ros.cli import bag as bag_cli
     bag_cli.add_subcommands(sub)
     args = parser.parse_args(argv)
     try:

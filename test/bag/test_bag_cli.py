@@ -12,7 +12,7 @@ import yaml
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure
 
-from airbrake_ros.cli.main import bag as bag_cli
+from airbrake_ros.cli import bag as bag_cli
 from airbrake_ros.bag.writer import BagWriter
 
 T0 = 1_700_000_000_000_000_000

@@ -176,10 +176,11 @@ def run_ros(args, port, procs, start_emulator) -> dict:
     from airbrake_ros.can.transport import CanBusSettings, open_bus
     from airbrake_ros.core.can import codec as cc
     from airbrake_ros.ros import common
+    from airbrake_ros.interface import topics
 
     rclpy.init(args=[])
     node = rclpy.create_node("bench_can_roundtrip")
-    pub = node.create_publisher(ValveCommand, common.VALVE_COMMAND, common.CONTROL_QOS)
+    pub = node.create_publisher(ValveCommand, topics.VALVE_COMMAND, common.CONTROL_QOS)
     state = {"pressure_t": None, "pressures": 0, "echo": {}, "diag": {}, "first_p": {}}
     seq = [0]
     pending = {}
@@ -202,10 +203,10 @@ def run_ros(args, port, procs, start_emulator) -> dict:
                 state["diag"] = {kv.key: kv.value for kv in s.values}
                 state["diag"]["_level"] = s.level
 
-    node.create_subscription(FluidPressure, common.CHAMBER_PRESSURE, on_pressure,
+    node.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, on_pressure,
                              common.CONTROL_QOS)
-    node.create_subscription(ValveState, common.VALVE_STATE, on_state, common.CONTROL_QOS)
-    node.create_subscription(DiagnosticArray, common.DIAGNOSTICS, on_diag, 10)
+    node.create_subscription(ValveState, topics.VALVE_STATE, on_state, common.CONTROL_QOS)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
 
     def spin_until(cond, timeout):
         end = time.monotonic() + timeout

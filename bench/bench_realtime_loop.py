@@ -101,6 +101,7 @@ class Observer:
 
         from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
         from airbrake_ros.ros import common
+        from airbrake_ros.interface import topics
 
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -120,16 +121,16 @@ class Observer:
             return cb
 
         n = self.node
-        n.create_subscription(FluidPressure, common.CHAMBER_PRESSURE, timed(self.samples), qos)
+        n.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, timed(self.samples), qos)
         n.create_subscription(StateEstimate, "/brake/state_estimate", timed(self.estimates),
                               qos)
-        n.create_subscription(ValveCommand, common.VALVE_COMMAND, timed(self.commands), qos)
+        n.create_subscription(ValveCommand, topics.VALVE_COMMAND, timed(self.commands), qos)
         n.create_subscription(
-            ControllerStatus, common.CONTROLLER_STATUS,
+            ControllerStatus, topics.CONTROLLER_STATUS,
             lambda m: self.status.append((sn(m.header.stamp), m.compute_time_s, m.status)),
             qos)
         n.create_subscription(
-            DiagnosticArray, common.DIAGNOSTICS,
+            DiagnosticArray, topics.DIAGNOSTICS,
             lambda m: self.diag.extend(
                 (time.time_ns(), s.name, {kv.key: kv.value for kv in s.values})
                 for s in m.status), 100)

@@ -13,7 +13,7 @@ from airbrake_ros.bag.reader import read_messages
 from airbrake_ros.core.metrics import StepMetrics, format_table, step_metrics
 from airbrake_ros.core.physical_bound import bound_rise_time_s
 from airbrake_ros.core.plant import PlantParameters
-from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 
 BAR = 1.0e5
 
@@ -44,14 +44,14 @@ def load_record(bag_dir: str | Path, atmospheric_pressure_pa: float) -> Experime
     series: dict[str, list] = {k: [] for k in (
         "p", "r", "cmd", "state")}
     controller = ""
-    topics = [common.CHAMBER_PRESSURE, common.REFERENCE_PRESSURE, common.VALVE_COMMAND,
-              common.VALVE_STATE]
-    for topic, _type, _log_ns, msg in read_messages(str(bag_dir), topics=topics):
-        if topic == common.CHAMBER_PRESSURE:
+    wanted = [topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE, topics.VALVE_COMMAND,
+              topics.VALVE_STATE]
+    for topic, _type, _log_ns, msg in read_messages(str(bag_dir), topics=wanted):
+        if topic == topics.CHAMBER_PRESSURE:
             series["p"].append((_stamp_s(msg), msg.fluid_pressure))
-        elif topic == common.REFERENCE_PRESSURE:
+        elif topic == topics.REFERENCE_PRESSURE:
             series["r"].append((_stamp_s(msg), msg.fluid_pressure))
-        elif topic == common.VALVE_COMMAND:
+        elif topic == topics.VALVE_COMMAND:
             series["cmd"].append((_stamp_s(msg), msg.u, msg.supply_duty, msg.exhaust_duty))
             controller = msg.controller
         else:

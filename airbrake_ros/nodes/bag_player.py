@@ -124,6 +124,7 @@ def main(args=None) -> int:  # noqa: C901 - one straight sequence of steps
     from airbrake_ros.bag.qos import playback_qos_for_offers
     from airbrake_ros.bag.reader import BagReadError, open_bag
     from airbrake_ros.ros import common
+    from airbrake_ros.interface import topics
 
     rclpy.init(args=sys.argv if args is None else args)
     node = None
@@ -139,9 +140,9 @@ def main(args=None) -> int:  # noqa: C901 - one straight sequence of steps
         log = node.get_logger()
         bag = open_bag(s.bag_path)
         topics = select_topics(list(bag.topics), s)
-        if s.publish_clock and common.CLOCK in topics and remap.get(common.CLOCK,
-                                                                    common.CLOCK) == common.CLOCK:
-            topics.remove(common.CLOCK)
+        if s.publish_clock and topics.CLOCK in topics and remap.get(topics.CLOCK,
+                                                                    topics.CLOCK) == topics.CLOCK:
+            topics.remove(topics.CLOCK)
             log.info("publish_clock: the recorded /clock is not played")
         if not topics:
             raise PlayError(f"no topic to play (selection matched none of "
@@ -159,7 +160,7 @@ def main(args=None) -> int:  # noqa: C901 - one straight sequence of steps
         clock_pub = None
         if s.publish_clock:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
+            clock_pub = node.create_publisher(Clock, topics.CLOCK, common.CLOCK_QOS)
         diagnostics = common.Diagnostics(node)
 
         start_ns = bag.start_ns + int(round(s.start_offset_s * NS))

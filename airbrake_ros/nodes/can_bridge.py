@@ -45,6 +45,7 @@ from airbrake_ros.core.can.link import LinkParameters
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
@@ -106,7 +107,7 @@ class CanBridgeNode(Node):
                 FluidPressure, VEHICLE_BRAKE_PRESSURE, common.CONTROL_QOS)
         self.diagnostics = common.Diagnostics(self)
         self._diag_lock = threading.Lock()
-        self.create_subscription(ValveCommandMsg, common.VALVE_COMMAND, self._on_command,
+        self.create_subscription(ValveCommandMsg, topics.VALVE_COMMAND, self._on_command,
                                  common.CONTROL_QOS)
         self._commands = 0
         self._not_forwarded = 0

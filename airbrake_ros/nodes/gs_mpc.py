@@ -27,6 +27,7 @@ from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.control.scheduling import ControllerBank
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 from airbrake_ros.ros.gain_scheduling import declare_designs
 
@@ -62,7 +63,7 @@ class GsMpcNode(ControlLoopNode):
                           for d in designs]
         self.state_sizes = [d.A.shape[0] + 1 for d in designs]
         self._supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
-        self.create_subscription(FluidPressure, common.SUPPLY_PRESSURE, self._on_supply,
+        self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
                                  common.CONTROL_QOS)
         self._last_estimate_ns: int | None = None
         self._stale = False

@@ -24,6 +24,7 @@ from airbrake_msgs.msg import StateEstimate, ValveCommand
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.control.scheduling import EstimatorBank
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 from airbrake_ros.ros.control_loop import ControlLoopSettings
 from airbrake_ros.ros.gain_scheduling import declare_designs
 
@@ -42,11 +43,11 @@ class KalmanEstimatorNode(Node):
             and self.get_parameter("use_sim_time").value)
         self._pub = self.create_publisher(StateEstimate, "/brake/state_estimate",
                                           common.CONTROL_QOS)
-        self.create_subscription(FluidPressure, common.CHAMBER_PRESSURE, self._on_pressure,
+        self.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure,
                                  common.CONTROL_QOS)
-        self.create_subscription(FluidPressure, common.REFERENCE_PRESSURE,
+        self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
                                  self._on_reference, common.CONTROL_QOS)
-        self.create_subscription(ValveCommand, common.VALVE_COMMAND, self._on_command,
+        self.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
                                  common.CONTROL_QOS)
         self.diagnostics = common.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,

@@ -37,6 +37,7 @@ from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.valve_driver import (MODE_NAMES, ValveCommand, ValveDriver,
                                             ValveDriverParameters)
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class PlantSimNode(Node):
         self._pub_pressure, self._pub_supply, self._pub_state = \
             common.create_valve_side_publishers(self)
         self._sub_command = self.create_subscription(
-            ValveCommandMsg, common.VALVE_COMMAND, self._on_command, common.CONTROL_QOS)
+            ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, common.CONTROL_QOS)
         self.diagnostics = common.Diagnostics(self)
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
 
@@ -112,7 +113,7 @@ class PlantSimNode(Node):
         self._republished = 0
         self._samples = 0
         if s.clock_mode == "lockstep":
-            self._pub_clock = self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
+            self._pub_clock = self.create_publisher(Clock, topics.CLOCK, common.CLOCK_QOS)
             self.create_service(Trigger, "~/start", self._on_start)
             self.create_timer(0.05, self._lockstep_watchdog)
         else:

@@ -23,6 +23,7 @@ from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 
 
 @dataclass(frozen=True)
@@ -49,11 +50,11 @@ class ReferenceGeneratorNode(Node):
         except (OSError, ValueError) as exc:
             from airbrake_ros.core.parameters import ParameterError
             raise ParameterError("csv_profile_path", str(exc)) from None
-        self._pub = self.create_publisher(FluidPressure, common.REFERENCE_PRESSURE,
+        self._pub = self.create_publisher(FluidPressure, topics.REFERENCE_PRESSURE,
                                           common.CONTROL_QOS)
         self._start_ns = None
         if self.get_parameter("use_sim_time").value:
-            self.create_subscription(Clock, common.CLOCK, self._on_clock, common.CLOCK_QOS)
+            self.create_subscription(Clock, topics.CLOCK, self._on_clock, common.CLOCK_QOS)
         else:
             self._started = self.settings.autostart
             self.create_service(Trigger, "~/start", self._on_start)

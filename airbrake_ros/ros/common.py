@@ -1,8 +1,6 @@
-"""What every airbrake_ros node shares: topic names, QoS, stamps, diagnostics, main().
+"""What every airbrake_ros node shares: QoS, stamps, diagnostics, main().
 
-Topic names are fixed here and changed the ROS way, by remapping
-(``--ros-args -r /brake/chamber_pressure:=/bench2/chamber_pressure``).
-Pressures on topics are absolute pascals (``sensor_msgs/FluidPressure``).
+Topic names live in :mod:`airbrake_ros.interface.topics`.
 """
 
 from __future__ import annotations
@@ -20,15 +18,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from airbrake_ros.core.parameters import ParameterError
+from airbrake_ros.interface import topics
 
-CHAMBER_PRESSURE = "/brake/chamber_pressure"
-SUPPLY_PRESSURE = "/brake/supply_pressure"
-REFERENCE_PRESSURE = "/brake/reference_pressure"
-VALVE_COMMAND = "/brake/valve_command"
-VALVE_STATE = "/brake/valve_state"
-CONTROLLER_STATUS = "/brake/controller_status"
-DIAGNOSTICS = "/diagnostics"
-CLOCK = "/clock"
 
 # Every sample and command matters (lockstep advances on them): reliable, volatile,
 # a queue deep enough for a 1 kHz burst while a subscriber is busy.
@@ -64,9 +55,9 @@ def create_valve_side_publishers(node: Node):
     """
     from airbrake_msgs.msg import ValveState
     from sensor_msgs.msg import FluidPressure
-    return (node.create_publisher(FluidPressure, CHAMBER_PRESSURE, CONTROL_QOS),
-            node.create_publisher(FluidPressure, SUPPLY_PRESSURE, CONTROL_QOS),
-            node.create_publisher(ValveState, VALVE_STATE, CONTROL_QOS))
+    return (node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, CONTROL_QOS),
+            node.create_publisher(FluidPressure, topics.SUPPLY_PRESSURE, CONTROL_QOS),
+            node.create_publisher(ValveState, topics.VALVE_STATE, CONTROL_QOS))
 
 
 def steady_clock():
@@ -81,7 +72,7 @@ class Diagnostics:
     def __init__(self, node: Node, hardware_id: str = "airbrake_bench"):
         self._node = node
         self._hardware_id = hardware_id
-        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
 
     def publish(self, statuses: list[tuple[str, int, str, dict]]) -> None:
         """``statuses``: (component, level, message, key-values) tuples."""

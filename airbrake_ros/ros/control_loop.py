@@ -36,6 +36,7 @@ from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.pwm import duties_from_u
 from airbrake_ros.ros import common
+from airbrake_ros.interface import topics
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ class ControlResult:
 class ControlLoopNode(Node):
     controller_name = "controller"
     uses_reference_topic = True
-    trigger_topic = common.CHAMBER_PRESSURE
+    trigger_topic = topics.CHAMBER_PRESSURE
     trigger_type = FluidPressure
 
     def __init__(self, node_name: str):
@@ -80,13 +81,13 @@ class ControlLoopNode(Node):
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
         self._pub_command = self.create_publisher(
-            ValveCommand, common.VALVE_COMMAND, common.CONTROL_QOS)
+            ValveCommand, topics.VALVE_COMMAND, common.CONTROL_QOS)
         self._pub_status = self.create_publisher(
-            ControllerStatus, common.CONTROLLER_STATUS, common.CONTROL_QOS)
+            ControllerStatus, topics.CONTROLLER_STATUS, common.CONTROL_QOS)
         self.create_subscription(self.trigger_type, self.trigger_topic, self._on_pressure,
                                  common.CONTROL_QOS)
         if self.uses_reference_topic:
-            self.create_subscription(FluidPressure, common.REFERENCE_PRESSURE,
+            self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
                                      self._on_reference, common.CONTROL_QOS)
         else:
             self._sync = False

@@ -333,11 +333,11 @@ def test_engine_and_emulator_over_the_virtual_bus(plant_params):
 # ------------------------------------------------------- the latency model of the swap
 
 def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
-    """can_bench.simulate_with_latency with no delay = core.closed_loop.simulate, sample
+    """analysis.latency.simulate_with_latency with no delay = core.closed_loop.simulate, sample
     for sample (which the integration tests show equal to plant_sim in lockstep)."""
     import numpy as np
 
-    from airbrake_ros.runner.can_bench import simulate_with_latency
+    from airbrake_ros.analysis.latency import simulate_with_latency
     from airbrake_ros.core.closed_loop import simulate
     from airbrake_ros.core.control.pid import PidController, PidParameters
 
@@ -360,7 +360,7 @@ def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
 def test_latency_model_keeps_commands_in_order(plant_params):
     """A command later than a period still applies after its predecessor (FIFO), and a
     delay beyond the driver's time-out gives its safe state, as on the bench."""
-    from airbrake_ros.runner.can_bench import simulate_with_latency
+    from airbrake_ros.analysis.latency import simulate_with_latency
     opened = []
 
     def controller(t, r, y):

@@ -176,8 +176,9 @@ class Rig:
         from airbrake_msgs.msg import ValveCommand, ValveState
         from airbrake_ros.core.pwm import duties_from_u
         from airbrake_ros.ros import common
+        from airbrake_ros.interface import topics
         self.ValveCommand = ValveCommand
-        self.pub = self.node.create_publisher(ValveCommand, common.VALVE_COMMAND,
+        self.pub = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND,
                                               common.CONTROL_QOS)
         self.pressures: list[tuple[float, float]] = []
         self.supply: list[float] = []
@@ -206,16 +207,16 @@ class Rig:
                         self.diags.append((time.time(), level, st.message,
                                            {kv.key: kv.value for kv in st.values}))
 
-        self.node.create_subscription(FluidPressure, common.CHAMBER_PRESSURE, on_pressure,
+        self.node.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, on_pressure,
                                       common.CONTROL_QOS)
-        self.node.create_subscription(FluidPressure, common.SUPPLY_PRESSURE,
+        self.node.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE,
                                       lambda m: self.supply.append(m.fluid_pressure),
                                       common.CONTROL_QOS)
-        self.node.create_subscription(ValveState, common.VALVE_STATE, self.states.append,
+        self.node.create_subscription(ValveState, topics.VALVE_STATE, self.states.append,
                                       common.CONTROL_QOS)
         self.node.create_subscription(FluidPressure, "/vehicle/brake_application_pressure",
                                       self.brakes.append, common.CONTROL_QOS)
-        self.node.create_subscription(DiagnosticArray, common.DIAGNOSTICS, on_diag, 100)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_loop, daemon=True)
@@ -628,15 +629,16 @@ LATE_COMMAND_MS = 50.0
 
 def _can_run(out: Path, scenario: str):
     """The PID through CAN, every component its own process; (record, latencies)."""
-    from airbrake_ros.runner.can_bench import read_latency_file, run_experiment
+    from airbrake_ros.analysis.latency import read_latency_file
+    from airbrake_ros.runner.experiment import run_experiment
     out.mkdir(parents=True, exist_ok=True)
     lat = out / "latency_ms.txt"
     extra = out / "latency.yaml"
     extra.write_text(f"valve_emulator:\n  ros__parameters:\n    latency_file: {lat}\n")
-    _rows, _info, record = run_experiment(scenario, out / "can", bench="can",
-                                          params_files=[str(extra)],
-                                          domain_id=_domain(51 + next(_runs) % 20),
-                                          log=lambda m: None)
+    record = run_experiment(scenario, out / "can", bench="can", clock="realtime",
+                            params_files=[str(extra)],
+                            domain_id=_domain(51 + next(_runs) % 20),
+                            log=lambda m: None).record
     return record, read_latency_file(lat)
 
 
@@ -662,7 +664,7 @@ def _frozen(out: Path, scenario: str, record, sample_times, latencies) -> str | 
     (what happens before it does not enter the metrics)."""
     import re
 
-    from airbrake_ros.runner.can_bench import scenario_window
+    from airbrake_ros.analysis.latency import scenario_window
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
     from airbrake_ros.core.parameters import load
     from airbrake_ros.system import config as config_files
@@ -706,8 +708,9 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     the tolerance the run's own measured latency explains."""
     import json
 
-    from airbrake_ros.runner.can_bench import (_window_table, compare_with_simulator,
-                                        latency_tolerances, run_experiment)
+    from airbrake_ros.analysis.latency import (_window_table, compare_with_simulator,
+                                               latency_tolerances)
+    from airbrake_ros.runner.experiment import run_experiment
     d, record, (sample_times, latencies) = _unfrozen_can_run(tmp_path, scenario)
     assert len(latencies) > 200
     lat = sorted(latencies)
@@ -718,10 +721,9 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
         # plant_sim itself, lockstep, every node its own process (for the 22 s complex
         # profile the offline lockstep loop stands in: it is plant_sim sample for sample,
         # as this check and test_bench_pid show)
-        _rows, _info, sim = run_experiment(scenario, tmp_path / "sim", bench="sim",
-                                           clock="lockstep",
-                                           domain_id=_domain(51 + next(_runs) % 20),
-                                           log=lambda m: None)
+        sim = run_experiment(scenario, tmp_path / "sim", bench="sim", clock="lockstep",
+                             domain_id=_domain(51 + next(_runs) % 20),
+                             log=lambda m: None).record
         # the tolerance's zero-latency loop is plant_sim itself
         tol, steps = latency_tolerances(scenario, latencies)
         real = _window_table(sim, scenario, None, steps)

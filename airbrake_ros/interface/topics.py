@@ -1,0 +1,18 @@
+"""Topic names of the bench, defined once.
+
+Changed the ROS way, by remapping (``--ros-args -r /brake/chamber_pressure:=/bench2/p``).
+"""
+
+CHAMBER_PRESSURE = "/brake/chamber_pressure"
+SUPPLY_PRESSURE = "/brake/supply_pressure"
+REFERENCE_PRESSURE = "/brake/reference_pressure"
+VALVE_COMMAND = "/brake/valve_command"
+VALVE_STATE = "/brake/valve_state"
+CONTROLLER_STATUS = "/brake/controller_status"
+STATE_ESTIMATE = "/brake/state_estimate"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+# What `airbrake bench` records and waits for the recorder to have matched.
+RECORDED = (CHAMBER_PRESSURE, SUPPLY_PRESSURE, VALVE_STATE, VALVE_COMMAND,
+            CONTROLLER_STATUS, REFERENCE_PRESSURE, CLOCK)

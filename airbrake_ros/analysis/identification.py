@@ -29,14 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from airbrake_ros.core.models import lpv
-from airbrake_ros.core.ident import qmarkov
-from airbrake_ros.system.atomic_file import write_text_atomically
 from airbrake_ros.core.closed_loop import simulate
+from airbrake_ros.core.ident import qmarkov
 from airbrake_ros.core.ident.arx import arx2
+from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
+from airbrake_ros.core.models import lpv
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters
-from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
 
 BAR = 1.0e5
 
@@ -415,116 +414,25 @@ def plot_validation(results, plant, path: Path) -> None:
     plt.close(fig)
 
 
-def _run_point_experiment(job) -> tuple[Path, float]:
-    """One operating point's experiment on the simulated bench; (bag directory, wall s)."""
-    from airbrake_ros.runner.session import NodeSpec, run_session
-
-    exp, out, plant_files, domain = job
-    point = exp.operating_point_gauge_bar
-    name = f"point_{point:g}bar"
-    bag_dir = out / "bags" / name
-    if bag_dir.exists():
-        import shutil
-        shutil.rmtree(bag_dir)
-    print(f"identify: {point:g} bar, {exp.duration_s:.1f} s simulated (domain {domain})",
-          flush=True)
-    t0 = time.monotonic()
-    run_session(
-        [NodeSpec("plant_sim", "plant_sim", [
-            "-p", "clock_mode:=lockstep", "-p", "autostart:=false",
-            "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
-            "-p", f"initial_chamber_pressure_gauge_pa:={point * BAR}",
-            "-p", "state_publish_every:=10"]),
-         # the exciter runs on the samples' stamps alone: without sim time it does not
-         # wake for every /clock message (one per sample), which lockstep waits for
-         NodeSpec("prbs_exciter", "prbs_exciter",
-                  exp.exciter_args() + ["-p", "use_sim_time:=false"])],
-        out=out / "runs" / name, bag_dir=bag_dir, params_files=plant_files,
-        lockstep=True, duration_s=exp.duration_s,
-        recorded_topics=["/brake/controller_status"],
-        start_service="/plant_sim/start", domain_id=domain,
-        # only what the identification reads (each status carries the sample it answered,
-        # the reference, the excitation and the command) and diagnostics: the recorder
-        # shares the two cores with the loop, and lockstep runs at the pace of the slowest
-        # process
-        recorder_args=["-p", "topics:=[/brake/controller_status,/diagnostics]",
-                       "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"],
-        log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
-    return bag_dir, time.monotonic() - t0
-
-
-def run_identify(args) -> int:
-    """The ``airbrake identify`` command (see ``airbrake identify --help``)."""
-    from airbrake_ros.system import config as config_files
-    from airbrake_ros.runner.session import BenchError, choose_domain_id
-    from airbrake_ros.core.parameters import load
-
-    out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    user_files = [str(Path(f).resolve()) for f in args.params_file]
-    plant_files = [str(config_files.path("plant.yaml"))] + user_files
-    plant = load(PlantParameters, plant_files, "plant_sim")
-    timings: dict[str, str] = {}
-    if args.from_bag:
-        bag_dirs = [Path(b).resolve() for b in args.from_bag]
-    else:
-        if args.bench != "sim":
-            raise BenchError(f"--bench {args.bench}: only the simulator bench exists so far")
-        jobs = []
-        for i, point in enumerate(args.pressures):
-            if not 0.0 < point < plant.supply_pressure_gauge_pa / BAR:
-                raise BenchError(f"--pressures {point}: outside (0, supply "
-                                 f"{plant.supply_pressure_gauge_pa / BAR:g} bar)")
-            exp = PointExperiment(
-                operating_point_gauge_bar=point, kp_per_bar=args.kp_per_bar,
-                settling_s=args.settling_s, preroll_s=args.preroll_s,
-                excitation_periods=args.periods, prbs_order=args.prbs_order,
-                prbs_magnitude=args.prbs_magnitude, prbs_period_s=args.prbs_period_s,
-                output_period_s=args.output_period_s, prbs_variant=args.prbs_variant,
-                prbs_seed=args.prbs_seed)
-            exp.prbs  # validates the PRBS settings before anything runs
-            domain = choose_domain_id(args.domain_id)
-            # parallel experiments need distinct domains; keep within 1..101
-            domain = (domain - 1 + i) % 101 + 1 if args.parallel > 1 else domain
-            jobs.append((exp, out, plant_files, domain))
-        t_all = time.monotonic()
-        if args.parallel > 1:
-            # Each experiment in its own process (its own rclpy context and domain): the
-            # lockstep loops wait on each other's messages more than they compute, so two
-            # cores carry more than one experiment at a time.
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-            with ProcessPoolExecutor(max_workers=args.parallel,
-                                     mp_context=multiprocessing.get_context("spawn")) as pool:
-                finished = list(pool.map(_run_point_experiment, jobs))
-        else:
-            finished = [_run_point_experiment(job) for job in jobs]
-        bag_dirs = []
-        for (exp, *_rest), (bag_dir, wall_s) in zip(jobs, finished):
-            timings[f"experiment {exp.operating_point_gauge_bar:g} bar (wall s)"] = \
-                f"{wall_s:.1f}"
-            bag_dirs.append(bag_dir)
-        timings["all experiments (wall s)"] = f"{time.monotonic() - t_all:.1f}"
-
+def identify_bags(bag_dirs, plant: PlantParameters, *, order: int = 2,
+                  q: int | None = None) -> list[PointResult]:
+    """Identify every recorded point and validate it against the nonlinear plant; the
+    results sorted by operating point."""
     results = []
     for bag_dir in bag_dirs:
-        record = load_point_record(bag_dir)
-        result = identify_point(record, order=args.order, q=args.q)
+        record = load_point_record(Path(bag_dir))
+        result = identify_point(record, order=order, q=q)
         data = validation_data(plant, record.experiment)
         result.fit_prbs_percent, result.fit_steps_percent = fit_percent(result.model, data)
         result.fit_ceiling_percent = fit_ceiling_percent(result.model, data)
         results.append(result)
-        print(f"identify: {record.experiment.operating_point_gauge_bar:g} bar: theta = "
-              + ", ".join(f"{v:.6g}" for v in result.model.theta)
-              + f"; fit {result.fit_prbs_percent:.1f} % (PRBS), "
-              f"{result.fit_steps_percent:.1f} % (steps), ceiling of any second-order "
-              f"model {result.fit_ceiling_percent:.1f} %; q-Markov {result.identify_s:.3f} s",
-              flush=True)
-        for w in result.warnings:
-            print(f"identify: warning ({record.experiment.operating_point_gauge_bar:g} bar): "
-                  f"{w}", flush=True)
     results.sort(key=lambda r: r.experiment.operating_point_gauge_bar)
-    model = lpv.LpvModel(
+    return results
+
+
+def lpv_from_results(results: list[PointResult], bag_dirs) -> "lpv.LpvModel":
+    """The LPV model of the identified points, with the fits and the bags as metadata."""
+    return lpv.LpvModel(
         models=[r.model for r in results], source="identified by airbrake identify "
         f"(q-Markov Cover, {time.strftime('%Y-%m-%d %H:%M:%S')})",
         metadata={"fit_prbs_percent": [r.fit_prbs_percent for r in results],
@@ -532,42 +440,3 @@ def run_identify(args) -> int:
                   "fit_steps_percent": [r.fit_steps_percent for r in results],
                   "q": [int(r.identification.q) for r in results],
                   "bags": [str(b) for b in bag_dirs]})
-    paper = lpv.load_lpv(config_files.path("lpv_paper.yaml"))
-    write_text_atomically(out / "report.md", report_markdown(results, paper, timings))
-    plot_validation(results, plant, out / "validation.png")
-    lpv.save_lpv(model, out / "lpv_identified.yaml")
-    if args.config_out:
-        lpv.save_lpv(model, Path(args.config_out))
-    print(f"identify: report {out / 'report.md'}\nidentify: model {out / 'lpv_identified.yaml'}"
-          + (f"\nidentify: installed {args.config_out}" if args.config_out else ""))
-    return 0
-
-
-def add_arguments(parser) -> None:
-    d = PrbsParameters()
-    parser.add_argument("--bench", choices=("sim", "can"), default="sim")
-    parser.add_argument("--pressures", type=float, nargs="+", default=[2.0, 3.0, 4.0],
-                        help="operating points, bar gauge")
-    parser.add_argument("--out", required=True)
-    parser.add_argument("--from-bag", nargs="+", default=None,
-                        help="identify from these recorded bags instead of running")
-    parser.add_argument("--params-file", action="append", default=[])
-    parser.add_argument("--config-out", default=None,
-                        help="also write the LPV model here (e.g. config/lpv_identified.yaml)")
-    parser.add_argument("--kp-per-bar", type=float, default=0.3,
-                        help="P gain holding the point (0.3: the best-fitting with the "
-                             "paper's 0.8 PRBS on this plant, see doc/identification.md)")
-    parser.add_argument("--settling-s", type=float, default=2.0)
-    parser.add_argument("--preroll-s", type=float, default=3.0)
-    parser.add_argument("--periods", type=int, default=1)
-    parser.add_argument("--prbs-order", type=int, default=d.prbs_order)
-    parser.add_argument("--prbs-magnitude", type=float, default=d.prbs_magnitude)
-    parser.add_argument("--prbs-period-s", type=float, default=d.prbs_period_s)
-    parser.add_argument("--output-period-s", type=float, default=d.output_period_s)
-    parser.add_argument("--prbs-variant", default=d.prbs_variant)
-    parser.add_argument("--prbs-seed", type=int, default=d.prbs_seed)
-    parser.add_argument("--order", type=int, default=2)
-    parser.add_argument("--q", type=int, default=None)
-    parser.add_argument("--domain-id", type=int, default=None)
-    parser.add_argument("--parallel", type=int, default=3,
-                        help="experiments run at the same time (each its own domain)")

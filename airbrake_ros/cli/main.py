@@ -123,9 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
                         default=["pid", "gs_mpc"])
     robust.add_argument("--out", default=None, help="directory for robustness.json")
-    from airbrake_ros.analysis import identification
+    from airbrake_ros.cli import identify as identify_cli
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
-    identification.add_arguments(ident)
+    identify_cli.add_arguments(ident)
     from airbrake_ros.cli import bag as bag_cli
     bag_cli.add_subcommands(sub)
     args = parser.parse_args(argv)
@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "robustness":
             return run_robustness(args)
         if args.command == "identify":
-            return identification.run_identify(args)
+            return identify_cli.run(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:
         print(f"airbrake: error: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,90 @@
+"""The identification experiments of ``airbrake identify`` (paper section 3.2), over DDS.
+
+Per operating point, ``plant_sim`` in lockstep with ``prbs_exciter`` (a P controller
+holding the point plus the held PRBS) and a recorder that takes the controller statuses,
+each experiment with its own domain; the points run in parallel processes, because the
+lockstep loops wait on each other's messages more than they compute. The analysis of the
+bags is :mod:`airbrake_ros.analysis.identification`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from airbrake_ros.analysis.identification import PointExperiment
+from airbrake_ros.core.units import PA_PER_BAR
+from airbrake_ros.interface import topics
+from airbrake_ros.runner.session import NodeSpec, choose_domain_id, run_session
+
+
+@dataclass(frozen=True)
+class PointJob:
+    """One operating point's experiment: what to run, where, with which files and domain."""
+
+    experiment: PointExperiment
+    out: Path
+    plant_files: tuple[str, ...]
+    domain_id: int
+
+
+def run_point_experiment(job: PointJob) -> tuple[Path, float]:
+    """One operating point's experiment on the simulated bench; (bag directory, wall s)."""
+    exp = job.experiment
+    point = exp.operating_point_gauge_bar
+    name = f"point_{point:g}bar"
+    bag_dir = job.out / "bags" / name
+    if bag_dir.exists():
+        shutil.rmtree(bag_dir)
+    print(f"identify: {point:g} bar, {exp.duration_s:.1f} s simulated (domain "
+          f"{job.domain_id})", flush=True)
+    t0 = time.monotonic()
+    run_session(
+        [NodeSpec("plant_sim", "plant_sim", [
+            "-p", "clock_mode:=lockstep", "-p", "autostart:=false",
+            "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
+            "-p", f"initial_chamber_pressure_gauge_pa:={point * PA_PER_BAR}",
+            "-p", "state_publish_every:=10"]),
+         # the exciter runs on the samples' stamps alone: without sim time it does not
+         # wake for every /clock message (one per sample), which lockstep waits for
+         NodeSpec("prbs_exciter", "prbs_exciter",
+                  exp.exciter_args() + ["-p", "use_sim_time:=false"])],
+        out=job.out / "runs" / name, bag_dir=bag_dir, params_files=list(job.plant_files),
+        lockstep=True, duration_s=exp.duration_s,
+        recorded_topics=[topics.CONTROLLER_STATUS],
+        start_service="/plant_sim/start", domain_id=job.domain_id,
+        # only what the identification reads (each status carries the sample it answered,
+        # the reference, the excitation and the command) and diagnostics: the recorder
+        # shares the two cores with the loop, and lockstep runs at the pace of the slowest
+        # process
+        recorder_args=["-p", f"topics:=[{topics.CONTROLLER_STATUS},{topics.DIAGNOSTICS}]",
+                       "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"],
+        log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
+    return bag_dir, time.monotonic() - t0
+
+
+def run_experiments(experiments: list[PointExperiment], out: Path, plant_files: list[str],
+                    *, domain_id: int | None = None,
+                    parallel: int = 3) -> tuple[list[Path], dict[str, str]]:
+    """Every point's experiment (``parallel`` at a time, each in its own domain within
+    1..101); (bag directories in the order of ``experiments``, wall-time table)."""
+    first = choose_domain_id(domain_id)
+    jobs = [PointJob(exp, Path(out), tuple(plant_files),
+                     (first - 1 + i) % 101 + 1 if parallel > 1 else first)
+            for i, exp in enumerate(experiments)]
+    t_all = time.monotonic()
+    if parallel > 1:
+        # each experiment in its own process: its own rclpy context and domain
+        with ProcessPoolExecutor(max_workers=parallel,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            finished = list(pool.map(run_point_experiment, jobs))
+    else:
+        finished = [run_point_experiment(job) for job in jobs]
+    timings = {f"experiment {job.experiment.operating_point_gauge_bar:g} bar (wall s)":
+               f"{wall_s:.1f}" for job, (_bag, wall_s) in zip(jobs, finished)}
+    timings["all experiments (wall s)"] = f"{time.monotonic() - t_all:.1f}"
+    return [bag for bag, _wall in finished], timings

@@ -1,4 +1,4 @@
-"""Reference pressure profiles: holds (steps, staircases), ramps, sine segments, CSV.
+"""Reference pressure profiles: holds (steps, staircases), ramps, modulation, CSV.
 
 A profile is a function of scenario time t (seconds from the start of the experiment) to
 a gauge pressure in pascals. It is built from a sequence of segments, each lasting
@@ -8,7 +8,17 @@ a gauge pressure in pascals. It is built from a sequence of segments, each lasti
   from the previous one; several holds make a staircase);
 * ``ramp``: linear from the end value of the previous segment to ``value_gauge_bar``;
 * ``sine``: ``value_gauge_bar + amplitude_bar * sin(2 pi frequency_hz t')``, with t' the
-  time since the segment began.
+  time since the segment began;
+* ``triangle``: the same offset, amplitude, frequency and phase as the sine, with straight
+  flanks (up from the offset to the peak in the first quarter period, down to the trough
+  by three quarters, back up to the offset);
+* ``square``: ``value_gauge_bar + amplitude_bar`` for the first half of every period,
+  ``value_gauge_bar - amplitude_bar`` for the second half (the ABS-style pressure
+  modulation of a brake bench: apply, release, apply, ...).
+
+The three modulated kinds need ``segment_amplitudes_bar`` and ``segment_frequencies_hz``
+(one entry per segment, ignored for holds and ramps); their swing must stay within
+[0, 20] bar gauge.
 
 or from a CSV file of ``time_s, pressure_gauge_bar`` rows (linear interpolation between
 rows). After the last segment the profile holds its final value.
@@ -27,21 +37,25 @@ from dataclasses import dataclass
 from airbrake_ros.core.parameters import ParameterError, param
 
 BAR = 1.0e5
-SEGMENT_KINDS = ("hold", "ramp", "sine")
+MODULATED_KINDS = ("sine", "triangle", "square")
+SEGMENT_KINDS = ("hold", "ramp") + MODULATED_KINDS
 
 
 @dataclass(frozen=True)
 class ScenarioParameters:
     """A reference profile as ROS parameters of the reference generator."""
 
-    segment_kinds: list = param([], "kind of each segment: hold, ramp or sine", item=str)
+    segment_kinds: list = param(
+        [], "kind of each segment: hold, ramp, sine, triangle or square", item=str)
     segment_values_gauge_bar: list = param(
-        [], "hold value, ramp end value or sine offset of each segment (bar gauge)")
+        [], "hold value, ramp end value or modulation offset of each segment (bar gauge)")
     segment_durations_s: list = param([], "duration of each segment (s)")
     segment_amplitudes_bar: list = param(
-        [], "sine amplitude per segment (bar); empty when no segment is a sine")
+        [], "amplitude of each sine, triangle or square segment (bar); empty when no "
+        "segment is modulated")
     segment_frequencies_hz: list = param(
-        [], "sine frequency per segment (Hz); empty when no segment is a sine")
+        [], "frequency of each sine, triangle or square segment (Hz); empty when no "
+        "segment is modulated")
     csv_profile_path: str = param(
         "", "CSV of time_s,pressure_gauge_bar rows; replaces the segments when set")
     initial_value_gauge_bar: float = param(
@@ -66,11 +80,40 @@ class ScenarioParameters:
         if any(v < 0.0 or v > 20.0 for v in self.segment_values_gauge_bar):
             raise ParameterError("segment_values_gauge_bar",
                                  "values must be within [0, 20] bar gauge")
-        if "sine" in self.segment_kinds:
-            for name in ("segment_amplitudes_bar", "segment_frequencies_hz"):
-                if len(getattr(self, name)) != n:
-                    raise ParameterError(
-                        name, f"needs {n} entries (one per segment) when a sine is used")
+        if any(kind in MODULATED_KINDS for kind in self.segment_kinds):
+            self._validate_modulation(n)
+
+    def _validate_modulation(self, n: int) -> None:
+        for name in ("segment_amplitudes_bar", "segment_frequencies_hz"):
+            if len(getattr(self, name)) != n:
+                raise ParameterError(
+                    name, f"needs {n} entries (one per segment) when a segment is a "
+                    f"{', '.join(MODULATED_KINDS)}")
+        for i, kind in enumerate(self.segment_kinds):
+            if kind not in MODULATED_KINDS:
+                continue
+            offset = self.segment_values_gauge_bar[i]
+            amplitude = self.segment_amplitudes_bar[i]
+            if amplitude < 0.0 or not 0.0 <= offset - amplitude <= offset + amplitude <= 20.0:
+                raise ParameterError(
+                    "segment_amplitudes_bar", f"segment {i} ({kind}): amplitude must be "
+                    f">= 0 and the swing {offset} +/- {amplitude} bar within [0, 20]")
+            if self.segment_frequencies_hz[i] <= 0.0:
+                raise ParameterError(
+                    "segment_frequencies_hz", f"segment {i} ({kind}): frequency must be > 0")
+
+
+def _unit_wave(kind: str, cycles: float) -> float:
+    """The modulation of ``kind`` in [-1, 1] after ``cycles`` periods, all three starting
+    at 0 (square: at +1) and rising first."""
+    if kind == "sine":
+        return math.sin(2.0 * math.pi * cycles)
+    phase = cycles - math.floor(cycles)
+    if kind == "square":
+        return 1.0 if phase < 0.5 else -1.0
+    # triangle: 0 -> +1 at a quarter period, -1 at three quarters, 0 at the period's end
+    return 4.0 * phase if phase < 0.25 else (2.0 - 4.0 * phase if phase < 0.75
+                                             else 4.0 * phase - 4.0)
 
 
 @dataclass(frozen=True)
@@ -90,8 +133,8 @@ class _Segment:
         if self.kind == "ramp":
             fraction = min(max(tau / self.duration_s, 0.0), 1.0)
             return self.start_value_pa + fraction * (self.value_pa - self.start_value_pa)
-        return self.value_pa + self.amplitude_pa * math.sin(
-            2.0 * math.pi * self.frequency_hz * tau)
+        return self.value_pa + self.amplitude_pa * _unit_wave(self.kind,
+                                                              self.frequency_hz * tau)
 
     @property
     def end_value_pa(self) -> float:
@@ -115,8 +158,9 @@ class ReferenceProfile:
         start = 0.0
         previous = p.initial_value_gauge_bar * BAR
         for i, kind in enumerate(p.segment_kinds):
-            amplitude = p.segment_amplitudes_bar[i] if kind == "sine" else 0.0
-            frequency = p.segment_frequencies_hz[i] if kind == "sine" else 0.0
+            modulated = kind in MODULATED_KINDS
+            amplitude = p.segment_amplitudes_bar[i] if modulated else 0.0
+            frequency = p.segment_frequencies_hz[i] if modulated else 0.0
             seg = _Segment(kind=kind, start_s=start, duration_s=p.segment_durations_s[i],
                            start_value_pa=previous,
                            value_pa=p.segment_values_gauge_bar[i] * BAR,

@@ -24,6 +24,53 @@ def test_holds_ramps_and_sine():
     assert p(10.0) == pytest.approx(p(4.0))              # holds its last value
 
 
+def modulation(kind, offset=2.0, amplitude=0.5, frequency=2.0, duration=1.0):
+    return profile(segment_kinds=["hold", kind], segment_values_gauge_bar=[offset, offset],
+                   segment_durations_s=[1.0, duration],
+                   segment_amplitudes_bar=[0.0, amplitude],
+                   segment_frequencies_hz=[0.0, frequency])
+
+
+def test_triangle_has_the_sines_phase_and_straight_flanks():
+    p = modulation("triangle")                     # 2 Hz: one period is 0.5 s
+    for tau, value in ((0.0, 2.0), (0.0625, 2.25), (0.125, 2.5), (0.25, 2.0), (0.375, 1.5),
+                       (0.4375, 1.75), (0.5, 2.0), (0.625, 2.5)):
+        assert p(1.0 + tau) == pytest.approx(value * BAR), tau
+    sine = modulation("sine")
+    for tau in (0.125, 0.375):                      # peaks and troughs coincide
+        assert p(1.0 + tau) == pytest.approx(sine(1.0 + tau))
+
+
+def test_square_is_offset_plus_then_minus_amplitude_each_period():
+    p = modulation("square", offset=1.5, amplitude=1.0, frequency=4.0)   # period 0.25 s
+    for tau, value in ((0.0, 2.5), (0.1, 2.5), (0.124, 2.5), (0.126, 0.5), (0.24, 0.5),
+                       (0.26, 2.5), (0.9, 0.5)):
+        assert p(1.0 + tau) == pytest.approx(value * BAR), tau
+    assert p(0.5) == pytest.approx(1.5 * BAR)       # the hold before it
+
+
+@pytest.mark.parametrize("kind", ["triangle", "square"])
+def test_modulated_kinds_need_amplitudes_and_frequencies(kind):
+    with pytest.raises(ParameterError, match="segment_amplitudes_bar"):
+        build(ScenarioParameters, dict(segment_kinds=[kind], segment_values_gauge_bar=[2.0],
+                                       segment_durations_s=[1.0]))
+
+
+@pytest.mark.parametrize("offset,amplitude,frequency,name", [
+    (0.5, 1.0, 2.0, "segment_amplitudes_bar"),      # swings below 0 bar gauge
+    (19.5, 1.0, 2.0, "segment_amplitudes_bar"),     # above 20 bar
+    (2.0, -0.5, 2.0, "segment_amplitudes_bar"),
+    (2.0, 0.5, 0.0, "segment_frequencies_hz"),
+])
+def test_modulation_outside_the_range_names_the_parameter(offset, amplitude, frequency,
+                                                         name):
+    with pytest.raises(ParameterError, match=name):
+        build(ScenarioParameters, dict(
+            segment_kinds=["square"], segment_values_gauge_bar=[offset],
+            segment_durations_s=[1.0], segment_amplitudes_bar=[amplitude],
+            segment_frequencies_hz=[frequency]))
+
+
 def test_csv_profile_interpolates(tmp_path):
     f = tmp_path / "p.csv"
     f.write_text("time_s,pressure_gauge_bar\n0,0\n1,2\n3,2\n")

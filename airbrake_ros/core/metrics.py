@@ -9,10 +9,31 @@ the next one (or the end), with y0 the pressure at the jump and r1 the new refer
 * 2 % settling time: from the jump to the last sample outside ``|y - r1| <= 0.02 |r1 - y0|``;
 * overshoot: how far y goes beyond r1, in percent of the step ``|r1 - y0|``;
 * steady-state error: ``r1`` minus the mean of y over the last ``steady_window_s``;
+* overshoot in bar: the same excursion beyond r1 in bar;
 * IAE: the integral of ``|r - y|`` over the step (bar seconds).
 
 Crossing times are interpolated linearly between samples. A quantity that is not reached
 within the step (no 90 % crossing, never settled) is NaN so that it cannot pass for good.
+
+Holds (:func:`hold_metrics`): a hold is a stretch of at least ``min_hold_s`` over which
+the reference stays constant (within ``tolerance_pa`` from sample to sample), whether it
+was reached by a jump or at the end of a ramp. Its *settled window* is the second half of
+the hold: a fixed share of the hold rather than "after the 2 % band is entered", because
+the 2 % band of a 0.1 bar step (2 mbar) is finer than one PWM pulse and a limit cycle
+never enters it, while the second half of a 0.6-1.5 s hold is well after the rise of every
+step this bench makes. Over the settled window:
+
+* mean ``|r - y|`` (bar) and the peak-to-peak ``max y - min y`` (bar, the ripple);
+* solenoid switchings per second (below); and over the whole hold the overshoot in bar,
+  how far y goes beyond the hold value in the direction from which the reference came.
+
+Solenoid switchings (:func:`solenoid_switchings`): a solenoid is *open* in a control
+sample whose commanded duty is above 0 and *closed* otherwise; every change between open
+and closed of the supply or of the exhaust solenoid from one control sample to the next
+counts one switching (supply open -> exhaust open counts two). The duties are those of
+the PWM rule (``core.pwm``, dead band 0.1, paper section 2.2) applied to the command u:
+:func:`duties_of_commands`. The PWM carrier inside a sample is not counted: the plant
+models the opening as the duty-averaged, lagged fraction of the solenoid.
 """
 
 from __future__ import annotations
@@ -22,7 +43,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from airbrake_ros.core.pwm import DEFAULT_DEADBAND, duties_from_u
+
 BAR = 1.0e5
+#: Shortest constant stretch of the reference that counts as a hold (s).
+MIN_HOLD_S = 0.6
 
 
 @dataclass
@@ -38,6 +63,7 @@ class StepMetrics:
     rise_time_s: float        # 10-90 % (fall time for a discharge)
     settling_time_s: float    # 2 % band
     overshoot_percent: float
+    overshoot_bar: float
     steady_state_error_bar: float
     iae_bar_s: float
     physical_bound_rise_time_s: float = math.nan  # fully open solenoid, same start
@@ -122,7 +148,7 @@ def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
         else:
             settling = float(ts[outside[-1] + 1] - ts[0])
         beyond = (ys - r1) if amplitude > 0 else (r1 - ys)
-        overshoot = max(0.0, float(np.max(beyond))) / abs(amplitude) * 100.0
+        overshoot_pa = max(0.0, float(np.max(beyond)))
         window = ts >= ts[-1] - steady_window_s
         sse = r1 - float(np.mean(ys[window]))
         seg = slice(max(i0 - 1, 0), i1)
@@ -130,9 +156,197 @@ def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
         out.append(StepMetrics(
             index=n, direction=direction, start_time_s=float(ts[0]),
             end_time_s=float(ts[-1]), start_pressure_bar=y0 / BAR, target_bar=r1 / BAR,
-            rise_time_s=rise, settling_time_s=settling, overshoot_percent=overshoot,
-            steady_state_error_bar=sse / BAR, iae_bar_s=iae))
+            rise_time_s=rise, settling_time_s=settling,
+            overshoot_percent=overshoot_pa / abs(amplitude) * 100.0,
+            overshoot_bar=overshoot_pa / BAR, steady_state_error_bar=sse / BAR,
+            iae_bar_s=iae))
     return out
+
+
+def root_mean_square_error_bar(r, y) -> float:
+    """RMS of ``r - y`` over the samples, in bar (``r`` and ``y`` gauge pressures in Pa)."""
+    e = (np.asarray(r, dtype=float) - np.asarray(y, dtype=float)) / BAR
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def duties_of_commands(u, deadband: float = DEFAULT_DEADBAND
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Supply and exhaust duties of every command by the PWM rule (``core.pwm``).
+
+    Parameters
+    ----------
+    u : array_like
+        Controller outputs in [-1, 1], one per control sample.
+    deadband : float
+        PWM dead band (paper section 2.2: 0.1).
+
+    Returns
+    -------
+    supply_duty, exhaust_duty : ndarray
+        Duties in [0, 1], as the controller publishes them.
+    """
+    pairs = [duties_from_u(v, deadband) for v in np.asarray(u, dtype=float)]
+    duties = np.array(pairs, dtype=float).reshape(-1, 2)
+    return duties[:, 0], duties[:, 1]
+
+
+def solenoid_switchings(supply_duty, exhaust_duty) -> int:
+    """Number of open/closed changes of the two solenoids over a command series.
+
+    Parameters
+    ----------
+    supply_duty, exhaust_duty : array_like
+        Commanded duties of consecutive control samples; a solenoid is open in a sample
+        whose duty is above 0.
+
+    Returns
+    -------
+    int
+        Changes between open and closed, supply and exhaust together, from each sample
+        to the next (closed -> open and open -> closed count one each).
+    """
+    count = 0
+    for duty in (supply_duty, exhaust_duty):
+        is_open = np.asarray(duty, dtype=float) > 0.0
+        count += int(np.count_nonzero(is_open[1:] != is_open[:-1]))
+    return count
+
+
+def switchings_per_s(t_s, supply_duty, exhaust_duty) -> float:
+    """Solenoid switchings (:func:`solenoid_switchings`) per second of command time.
+
+    Parameters
+    ----------
+    t_s : array_like
+        Time of each command (s), increasing.
+    supply_duty, exhaust_duty : array_like
+        The commanded duties at ``t_s``.
+
+    Returns
+    -------
+    float
+        Switchings divided by ``t_s[-1] - t_s[0]``; NaN with fewer than two commands.
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    if t_s.size < 2 or t_s[-1] <= t_s[0]:
+        return math.nan
+    return solenoid_switchings(supply_duty, exhaust_duty) / float(t_s[-1] - t_s[0])
+
+
+@dataclass
+class HoldMetrics:
+    """One hold of the reference and the tracking over its settled window (bar, s)."""
+
+    index: int
+    target_bar: float
+    start_time_s: float
+    end_time_s: float
+    settled_from_s: float       # the settled window is [settled_from_s, end_time_s)
+    mean_abs_error_bar: float   # mean |r - y| over the settled window
+    ripple_bar: float           # peak-to-peak of y over the settled window
+    switchings_per_s: float     # solenoid switchings over the settled window
+    overshoot_bar: float        # beyond the target, from the approach side, whole hold
+
+    def to_dict(self) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in asdict(self).items()}
+
+
+def _constant_runs(r: np.ndarray, tolerance_pa: float) -> list[tuple[int, int]]:
+    """``[a, b)`` index ranges over which ``r`` moves less than ``tolerance_pa`` a sample."""
+    breaks = np.flatnonzero(np.abs(np.diff(r)) > tolerance_pa) + 1
+    edges = [0] + [int(i) for i in breaks] + [r.size]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def hold_metrics(t_s, r, y, *, command_t_s=None, supply_duty=None, exhaust_duty=None,
+                 min_hold_s: float = MIN_HOLD_S, tolerance_pa: float = 1.0
+                 ) -> list[HoldMetrics]:
+    """Tracking over the settled window (the second half) of every hold of a record.
+
+    Parameters
+    ----------
+    t_s : array_like
+        Sample times (s), strictly increasing.
+    r, y : array_like
+        Reference and measured chamber pressure at ``t_s``, gauge, Pa.
+    command_t_s, supply_duty, exhaust_duty : array_like, optional
+        The command series (its own time stamps, e.g. those of the valve command topic);
+        without it the switching rate is NaN.
+    min_hold_s : float
+        Shortest constant stretch of the reference that counts as a hold.
+    tolerance_pa : float
+        Largest change of the reference between two samples within one hold.
+
+    Returns
+    -------
+    list of HoldMetrics
+        One entry per hold in time order. A hold ends where the reference next moves
+        (the next sample's time) or at the last sample of the record.
+    """
+    t = np.asarray(t_s, dtype=float)
+    r = np.asarray(r, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if not (t.shape == r.shape == y.shape) or t.ndim != 1 or t.size < 2:
+        raise ValueError(f"t_s, r, y must be 1-D of one length >= 2, got {t.shape}, "
+                         f"{r.shape}, {y.shape}")
+    has_commands = command_t_s is not None
+    if has_commands:
+        tc = np.asarray(command_t_s, dtype=float)
+        ds, de = np.asarray(supply_duty, dtype=float), np.asarray(exhaust_duty, dtype=float)
+    out = []
+    for a, b in _constant_runs(r, tolerance_pa):
+        start, end = float(t[a]), float(t[b] if b < t.size else t[-1])
+        if end - start < min_hold_s:
+            continue
+        target = float(r[a])
+        settled_from = start + 0.5 * (end - start)
+        window = slice(a + int(np.searchsorted(t[a:b], settled_from)), b)
+        if window.stop - window.start < 2:
+            continue  # sampled too coarsely to say anything about a ripple
+        approach = np.sign(target - (r[a - 1] if a > 0 else y[a]))
+        overshoot = max(0.0, float(np.max(approach * (y[a:b] - target)))) if approach else 0.0
+        rate = math.nan
+        if has_commands:
+            inside = (tc >= settled_from) & (tc < end)
+            rate = solenoid_switchings(ds[inside], de[inside]) / (end - settled_from)
+        out.append(HoldMetrics(
+            index=len(out), target_bar=target / BAR, start_time_s=start, end_time_s=end,
+            settled_from_s=settled_from,
+            mean_abs_error_bar=float(np.mean(np.abs(r[window] - y[window]))) / BAR,
+            ripple_bar=float(np.ptp(y[window])) / BAR, switchings_per_s=rate,
+            overshoot_bar=overshoot / BAR))
+    return out
+
+
+def summarise_holds(holds: list[HoldMetrics], min_target_bar: float = 0.3) -> dict:
+    """The worst settled hold of a record, over holds at ``min_target_bar`` or more.
+
+    Parameters
+    ----------
+    holds : list of HoldMetrics
+        From :func:`hold_metrics`.
+    min_target_bar : float
+        Holds below this (the vented chamber, the exhaust floor) are left out.
+
+    Returns
+    -------
+    dict
+        ``holds`` (how many were counted), ``hold_mean_abs_error_bar`` and
+        ``hold_ripple_bar`` (the largest over those holds), ``hold_switchings_per_s``
+        (switchings over all their settled windows per second of those windows). NaN
+        where no hold qualifies.
+    """
+    counted = [h for h in holds if h.target_bar >= min_target_bar]
+    if not counted:
+        return {"holds": 0, "hold_mean_abs_error_bar": math.nan, "hold_ripple_bar": math.nan,
+                "hold_switchings_per_s": math.nan}
+    windows = np.array([h.end_time_s - h.settled_from_s for h in counted])
+    rates = np.array([h.switchings_per_s for h in counted])
+    return {"holds": len(counted),
+            "hold_mean_abs_error_bar": max(h.mean_abs_error_bar for h in counted),
+            "hold_ripple_bar": max(h.ripple_bar for h in counted),
+            "hold_switchings_per_s": float(np.sum(rates * windows) / np.sum(windows))}
 
 
 def format_table(rows: list[StepMetrics], title: str = "") -> str:

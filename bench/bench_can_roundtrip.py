@@ -1,7 +1,7 @@
 """Benchmark of the valve behind CAN: round trip and frames per second of ``can_bridge``.
 
 Every component is its own process, as on the bench: the loopback CAN hub
-(``python -m airbrake_ros.can.transport hub``), ``valve_emulator`` and ``can_bridge``;
+(``python -m airbrake_ros.cli.can_hub``), ``valve_emulator`` and ``can_bridge``;
 this script is the controller (an rclpy node) and, for the throughput phases, a CAN
 client of the hub.
 
@@ -84,7 +84,7 @@ class Procs:
 
 def generator(port: int, duration_s: float, rate_fps: float, result: dict) -> None:
     """Valid status frames (pressures + state pairs) at ``rate_fps`` (a thread)."""
-    from airbrake_ros.can.transport import CanBusSettings, make_message, open_bus
+    from airbrake_ros.can.bus import CanBusSettings, make_message, open_bus
     from airbrake_ros.core.can import codec as cc
     proto = cc.ValveProtocol()
     bus = open_bus(CanBusSettings(port=port))
@@ -138,7 +138,7 @@ def main() -> int:
     port_file.unlink(missing_ok=True)
     results: dict = {}
     try:
-        procs.start("can_hub", [sys.executable, "-m", "airbrake_ros.can.transport", "hub",
+        procs.start("can_hub", [sys.executable, "-m", "airbrake_ros.cli.can_hub",
                                 "--port", "0", "--port-file", str(port_file),
                                 "--rt-priority", "20"])
         while not port_file.is_file():
@@ -173,7 +173,7 @@ def run_ros(args, port, procs, start_emulator) -> dict:
     from sensor_msgs.msg import FluidPressure
 
     from airbrake_msgs.msg import ValveCommand, ValveState
-    from airbrake_ros.can.transport import CanBusSettings, open_bus
+    from airbrake_ros.can.bus import CanBusSettings, open_bus
     from airbrake_ros.core.can import codec as cc
     from airbrake_ros.ros import common
     from airbrake_ros.interface import topics

@@ -8,7 +8,7 @@ airbrake_bench:
   ros__parameters:
     valve: can
     params_files: [can_bridge.yaml, valve_emulator.yaml]  # relative to config/, before the user's files
-    start_can_hub: true         # python -m airbrake_ros.can.transport hub on 127.0.0.1
+    start_can_hub: true         # python -m airbrake_ros.cli.can_hub on 127.0.0.1
     hub_port: 0                 # 0: any free port, passed to bridge and emulator as `port`
     hub_rt_priority: 20         # SCHED_FIFO (root; else normal, with a note in the log): the bus
                                 # and the I/O module have their own hardware on a real bench, so

@@ -35,11 +35,13 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
-from airbrake_ros.core.can import codec as cc
+from airbrake_ros.can.bus import CanBusSettings, describe, make_message, open_bus, transport_alive
 from airbrake_ros.core import parameters as core_params
+from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.valve_driver import ValveCommand, ValveDriver, ValveDriverParameters
+from airbrake_ros.system.realtime import set_realtime_priority
 
 NODE_NAME = "valve_emulator"
 PLANT_SECTION = "plant_sim"
@@ -359,7 +361,6 @@ _IGNORED = ("use_sim_time", "qos_overrides.", "start_type_description_service")
 
 def load_configuration(argv: list[str]):
     """(EmulatorSettings, CanBusSettings, ValveDriverParameters, PlantParameters)."""
-    from airbrake_ros.can.transport import CanBusSettings
     files, overrides = parse_ros_args(argv)
     for f in files:
         if not os.path.isfile(f):
@@ -396,8 +397,6 @@ def run(settings: EmulatorSettings, bus_settings, driver_params: ValveDriverPara
         plant_params: PlantParameters, stop: threading.Event, *,
         clock: Callable[[], float] = time.monotonic, log=_log) -> ValveEmulator:
     """The module's loop over a python-can bus (reopened whenever it breaks)."""
-    from airbrake_ros.can.transport import (describe, make_message, open_bus,
-                                            transport_alive)
     emu = ValveEmulator(plant_params, driver_params, settings, now_s=clock(), log=log)
     bus = None
     backoff = settings.reconnect_initial_s
@@ -482,7 +481,6 @@ def run(settings: EmulatorSettings, bus_settings, driver_params: ValveDriverPara
 
 
 def _realtime(priority: int) -> None:
-    from airbrake_ros.can.transport import set_realtime_priority
     why = set_realtime_priority(priority)
     if why:
         _log(why)

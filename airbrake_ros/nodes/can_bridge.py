@@ -10,7 +10,7 @@ the valve keeps its own clock. The bus is watched by a receive thread that never
 DDS (a publishing thread takes the messages); commands go out from the executor at once.
 
 The bus is python-can's (``interface``/``channel``: socketcan on a real bench; here the
-loopback socketcand hub of :mod:`airbrake_ros.can.transport`, slcan, remote or virtual).
+loopback hub of :mod:`airbrake_ros.can.socketcand_hub`, slcan, remote or virtual).
 A status time-out, a run of bad frames, a sensor fault reported by the module or a broken
 connection puts the link into a fault (:mod:`airbrake_ros.core.can.link`): the bridge
 reports it on ``/diagnostics`` at once, sends the safe state (``safe_state``: hold or
@@ -38,7 +38,8 @@ from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
 from airbrake_ros.ros import dds_transport
 from airbrake_ros.ros import params as ros_params
-from airbrake_ros.can.transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
+from airbrake_ros.can.bridge_engine import CanBridgeEngine, EngineCallbacks
+from airbrake_ros.can.bus import CanBusSettings
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.can import link as can_link
 from airbrake_ros.core.can.link import LinkParameters

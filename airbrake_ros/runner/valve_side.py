@@ -2,10 +2,11 @@
 
 ``airbrake bench --bench sim`` (``config/bench_sim.yaml``) runs ``plant_sim``;
 ``--bench can`` (``config/bench_can.yaml``) runs ``can_bridge`` in its place and, behind
-it, the ``valve_emulator`` on a loopback CAN bus (:class:`~airbrake_ros.can.transport.
-SocketcandHub`, its own process) -- or, with the hub and emulator switched off in a copy
-of the file, the real valve on the bench's bus. Controllers, reference generator and
-recorder are the same processes with the same parameters either way.
+it, the ``valve_emulator`` on a loopback CAN bus (:class:`~airbrake_ros.can.socketcand_hub.
+SocketcandHub`, its own process: :mod:`airbrake_ros.cli.can_hub`) -- or, with the hub and
+emulator switched off in a copy of the file, the real valve on the bench's bus.
+Controllers, reference generator and recorder are the same processes with the same
+parameters either way.
 
 A bench file is a ROS 2 parameter file whose ``airbrake_bench`` section (the bench
 process's node name; every node ignores it) holds :class:`BenchSelection`.
@@ -156,9 +157,9 @@ class ValveSide:
         port_file = log_dir / "can_hub.port"
         port_file.unlink(missing_ok=True)
         log = open(log_dir / "can_hub.log", "wb")
-        argv = [sys.executable, "-m", "airbrake_ros.can.transport", "hub", "--host",
-                "127.0.0.1", "--port", str(self.selection.hub_port), "--port-file",
-                str(port_file), "--rt-priority", str(self.selection.hub_rt_priority)]
+        argv = [sys.executable, "-m", "airbrake_ros.cli.can_hub", "--host", "127.0.0.1",
+                "--port", str(self.selection.hub_port), "--port-file", str(port_file),
+                "--rt-priority", str(self.selection.hub_rt_priority)]
         self.slcan_link = None
         if self.selection.bridge_transport == "slcan":
             self.slcan_link = str((log_dir / "slcan0").resolve())

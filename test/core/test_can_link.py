@@ -268,7 +268,8 @@ def test_emulator_command_line_like_a_node(tmp_path):
 def test_engine_and_emulator_over_the_virtual_bus(plant_params):
     """In one process: the bridge's I/O engine and the emulator's loop on python-can's
     virtual bus; silence of the emulator -> safe state; its return -> forwarding."""
-    from airbrake_ros.can.transport import CanBridgeEngine, CanBusSettings, EngineCallbacks
+    from airbrake_ros.can.bridge_engine import CanBridgeEngine, EngineCallbacks
+    from airbrake_ros.can.bus import CanBusSettings
     from airbrake_ros.core.valve_driver import ValveCommand
     from airbrake_ros.can.valve_emulator import run
     channel = f"airbrake-test-{time.monotonic_ns()}"

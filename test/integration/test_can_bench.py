@@ -13,7 +13,7 @@
   the hub serves as a USB-CAN adapter: normal operation, a fault, the bus lost and back.
 * The swap: the PID on the 0 -> 4 bar step and on the complex profile through CAN, with
   metrics within the tolerance that the measured latency explains
-  (:func:`airbrake_ros.runner.can_bench.compare_with_simulator`) of plant_sim's.
+  (:func:`airbrake_ros.analysis.latency.compare_with_simulator`) of plant_sim's.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class Sniffer:
     """A CAN client of the hub: records every frame (hub time stamps), sends requests."""
 
     def __init__(self, port: int):
-        from airbrake_ros.can.transport import CanBusSettings, open_bus
+        from airbrake_ros.can.bus import CanBusSettings, open_bus
         self.proto = cc.ValveProtocol()
         self.port = port
         self._open = lambda: open_bus(CanBusSettings(port=port))
@@ -73,7 +73,7 @@ class Sniffer:
         self._thread.start()
 
     def _loop(self):
-        from airbrake_ros.can.transport import transport_alive
+        from airbrake_ros.can.bus import transport_alive
         while not self._stop.is_set():
             bus = self.bus
             if bus is None:
@@ -105,14 +105,14 @@ class Sniffer:
             return [f for f in self.frames if f[0] >= t]
 
     def request_fault(self, fault: str, percent: float = 100.0) -> float:
-        from airbrake_ros.can.transport import make_message
+        from airbrake_ros.can.bus import make_message
         can_id, data = self.proto.encode_fault_request(cc.FaultRequest(fault, percent))
         t = time.time()
         self.bus.send(make_message(can_id, data))
         return t
 
     def send_raw(self, can_id: int, data: bytes, extended=True):
-        from airbrake_ros.can.transport import make_message
+        from airbrake_ros.can.bus import make_message
         self.bus.send(make_message(can_id, data, extended))
 
     def commands(self, frames):
@@ -242,7 +242,7 @@ class Rig:
     def start_hub(self, port: int):
         self.port_file.unlink(missing_ok=True)
         slcan = ["--slcan-link", self.slcan_link] if self.slcan_link else []
-        self.start("can_hub", [sys.executable, "-m", "airbrake_ros.can.transport", "hub",
+        self.start("can_hub", [sys.executable, "-m", "airbrake_ros.cli.can_hub",
                                "--port", str(port), "--port-file", str(self.port_file),
                                "--rt-priority", "20", *slcan])
         deadline = time.monotonic() + 10

@@ -11,7 +11,7 @@ PY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
 .DEFAULT_GOAL := test
-.PHONY: env demo test clean distclean
+.PHONY: env demo test lint clean distclean
 
 env:
 	tools/setup_env.sh
@@ -29,6 +29,11 @@ test: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 test: export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 test:
 	$(PY) -m pytest test -q
+
+# The architecture checks alone (also part of `make test`): import contracts and lint.
+lint: env
+	$(VENV)/bin/lint-imports
+	$(VENV)/bin/ruff check airbrake_ros
 
 # Build products and outputs; the venv stays (its stamps keep the no-op fast).
 clean:

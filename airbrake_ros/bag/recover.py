@@ -15,7 +15,7 @@ and sequence numbers) and writes a ``metadata.yaml`` that agrees with the files,
 ``metadata.yaml`` or the files' ``rosbag2`` metadata record.
 
 Public API: :func:`recover_bag` (-> :class:`RecoveryReport`), :func:`scan_mcap`
-(-> :class:`FileScan`), :func:`bag_files`, :class:`RecoveryError`.
+(-> :class:`FileScan`), :class:`RecoveryError`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from __future__ import annotations
 import io
 import mmap
 import os
-import re
 import socket
 import struct
 import zlib
@@ -39,14 +38,13 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from airbrake_ros.system.atomic_file import write_text_atomically
 
+from . import layout
+from .layout import DEFAULT_CHUNK_SIZE, EMPTY_START_NS, IN_PROGRESS_FILE, bag_files
 from .qos import parse_qos_profiles
-from .writer import BAG_VERSION, DEFAULT_CHUNK_SIZE, IN_PROGRESS_FILE
 
-__all__ = ["FileScan", "RecoveryError", "RecoveryReport", "bag_files", "recover_bag",
-           "scan_mcap"]
+__all__ = ["FileScan", "RecoveryError", "RecoveryReport", "recover_bag", "scan_mcap"]
 
 MAGIC = b"\x89MCAP0\r\n"
-_EMPTY_START = 2**63 - 1
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
 _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x09, 0x0C, 0x0F
 _MAX_OPCODE = 0x0F
@@ -75,7 +73,7 @@ class FileScan:
     channels: dict[int, Channel] = field(default_factory=dict)
     channel_counts: dict[int, int] = field(default_factory=dict)
     message_count: int = 0
-    start_ns: int = _EMPTY_START
+    start_ns: int = EMPTY_START_NS
     end_ns: int = 0
     intact_bytes: int = 0           # end of the last intact record
     corrupt_chunks: int = 0         # chunks skipped (bad CRC, cannot decompress, garbage)
@@ -245,27 +243,157 @@ def _scan_buffer(buf, size: int, scan: FileScan, sink: Sink | None) -> None:
         scan.problems.append("not an MCAP file (no MCAP magic at the start)")
         return
     scan.is_mcap = True
-    pos = len(MAGIC)
-    scan.intact_bytes = pos
-    footer = False
-    known_schemas: set[int] = set()
-    compressions: set[str] = set()
+    _Scanner(buf, size, scan, sink).run(len(MAGIC))
 
-    def on_schema(schema: Schema) -> None:
-        if schema.id not in scan.schemas:
-            scan.schemas[schema.id] = schema
-            if sink:
-                sink("schema", schema)
-        known_schemas.add(schema.id)
 
-    def on_channel(channel: Channel) -> None:
+class _Scanner:
+    """Reads the records of an MCAP file from ``start`` on, into a :class:`FileScan`.
+
+    A record that cannot be framed (garbage, or a length beyond the end) or parsed is
+    skipped up to the next intact chunk (:func:`_resync`); everything else is kept.
+    """
+
+    def __init__(self, buf, size: int, scan: FileScan, sink: Sink | None):
+        self.buf, self.size, self.scan, self.sink = buf, size, scan, sink
+        self.footer = False
+        self.compressions: set[str] = set()
+        self._handlers = {_OP_CHUNK: self._chunk, _OP_MESSAGE: self._message,
+                          _OP_SCHEMA: self._schema, _OP_CHANNEL: self._channel,
+                          _OP_HEADER: self._header, _OP_METADATA: self._metadata,
+                          _OP_ATTACHMENT: self._attachment}
+
+    def run(self, start: int) -> None:
+        self.scan.intact_bytes = start
+        pos: int | None = start
+        while pos is not None and pos < self.size:
+            pos = self._step(pos)
+        self._conclude()
+
+    # --- framing
+    def _step(self, pos: int) -> int | None:
+        """Read the record at ``pos``; where to go on (None: stop)."""
+        scan = self.scan
+        if pos + 9 > self.size:
+            scan.problems.append(f"ends inside a record header at byte {pos}")
+            return None
+        opcode, length = _RECORD.unpack_from(self.buf, pos)
+        end = pos + 9 + length
+        if opcode == 0 or opcode > _MAX_OPCODE or end > self.size:
+            return self._skip_unframed(pos, opcode, end)
+        if opcode == _OP_FOOTER:
+            self._footer(end)
+            return None
+        handler = self._handlers.get(opcode)
+        # indexes, statistics, summary offsets, data end: rebuilt by the writer
+        if handler is not None:
+            try:
+                handler(self.buf[pos + 9: end], pos)
+            except Exception as exc:  # noqa: BLE001 - a record that does not parse
+                scan.problems.append(f"unreadable record (opcode {opcode:#04x}) at byte "
+                                     f"{pos}: {exc}")
+                return _resync(self.buf, end, self.size)
+        scan.intact_bytes = end
+        return end
+
+    def _skip_unframed(self, pos: int, opcode: int, end: int) -> int | None:
+        if end > self.size and 0 < opcode <= _MAX_OPCODE:
+            what = f"ends inside a record (opcode {opcode:#04x}) at byte {pos}"
+        else:
+            what = f"garbage at byte {pos}"
+        nxt = _resync(self.buf, pos + 1, self.size)
+        if nxt is None:
+            self.scan.problems.append(what)
+            return None
+        self.scan.problems.append(what + f"; resumed at the chunk at byte {nxt}")
+        self.scan.corrupt_chunks += 1
+        return nxt
+
+    def _footer(self, end: int) -> None:
+        self.footer = end + len(MAGIC) <= self.size and \
+            self.buf[end: end + len(MAGIC)] == MAGIC
+        if not self.footer:
+            self.scan.problems.append("footer without closing magic")
+        self.scan.intact_bytes = end + (len(MAGIC) if self.footer else 0)
+
+    def _conclude(self) -> None:
+        scan = self.scan
+        if not self.footer and not any(p.startswith("ends inside") for p in scan.problems):
+            if scan.intact_bytes >= self.size:
+                scan.problems.append("ends without summary and footer (writer did not "
+                                     "finish)")
+        scan.complete = self.footer and scan.corrupt_chunks == 0 and \
+            scan.orphan_messages == 0 and not scan.problems
+        compressions = self.compressions
+        scan.compression = "zstd" if "zstd" in compressions else (
+            "lz4" if "lz4" in compressions else ("" if compressions else "zstd"))
+
+    # --- records
+    def _chunk(self, body, pos: int) -> None:
+        try:
+            chunk = _parse_chunk(body)
+            records = _chunk_records(chunk)
+        except Exception as exc:  # noqa: BLE001
+            self.scan.corrupt_chunks += 1
+            self.scan.problems.append(f"damaged chunk at byte {pos} skipped ({exc})")
+            return
+        self.compressions.add(chunk.compression)
+        self._walk_chunk(records)
+
+    def _walk_chunk(self, data: bytes) -> None:
+        pos, size = 0, len(data)
+        while pos + 9 <= size:
+            opcode, length = _RECORD.unpack_from(data, pos)
+            start, end = pos + 9, pos + 9 + length
+            if end > size:
+                self.scan.problems.append("a chunk's records overrun the chunk")
+                return
+            if opcode == _OP_MESSAGE:
+                self._add_message(data, start, length)
+            elif opcode == _OP_SCHEMA:
+                self._add_schema(_read(Schema, data[start:end]))
+            elif opcode == _OP_CHANNEL:
+                self._add_channel(_read(Channel, data[start:end]))
+            pos = end
+
+    def _message(self, body, _pos: int) -> None:
+        self._add_message(body, 0, len(body))
+
+    def _schema(self, body, _pos: int) -> None:
+        self._add_schema(_read(Schema, body))
+
+    def _channel(self, body, _pos: int) -> None:
+        self._add_channel(_read(Channel, body))
+
+    def _header(self, body, _pos: int) -> None:
+        header = _read(Header, body)
+        self.scan.profile, self.scan.library = header.profile, header.library
+
+    def _metadata(self, body, _pos: int) -> None:
+        record = _read(Metadata, body)
+        self.scan.metadata.append(record)
+        if self.sink:
+            self.sink("metadata", record)
+
+    def _attachment(self, body, _pos: int) -> None:
+        if self.sink:
+            self.sink("attachment", _read(Attachment, body))
+
+    def _add_schema(self, schema: Schema) -> None:
+        if schema.id not in self.scan.schemas:
+            self.scan.schemas[schema.id] = schema
+            if self.sink:
+                self.sink("schema", schema)
+
+    def _add_channel(self, channel: Channel) -> None:
+        scan = self.scan
         if channel.id not in scan.channels:
             scan.channels[channel.id] = channel
             scan.channel_counts.setdefault(channel.id, 0)
-            if sink:
-                sink("channel", channel)
+            if self.sink:
+                self.sink("channel", channel)
 
-    def on_message(body, offset: int, length: int) -> None:
+    def _add_message(self, body, offset: int, length: int) -> None:
+        scan = self.scan
         cid, seq, log_time, pub_time = _MESSAGE_HEAD.unpack_from(body, offset)
         if cid not in scan.channels:
             scan.orphan_messages += 1
@@ -276,100 +404,9 @@ def _scan_buffer(buf, size: int, scan: FileScan, sink: Sink | None) -> None:
             scan.start_ns = log_time
         if log_time > scan.end_ns:
             scan.end_ns = log_time
-        if sink:
-            sink("message", (cid, seq, log_time, pub_time,
-                             bytes(body[offset + _MESSAGE_HEAD.size: offset + length])))
-
-    while pos < size:
-        if pos + 9 > size:
-            scan.problems.append(f"ends inside a record header at byte {pos}")
-            break
-        opcode, length = _RECORD.unpack_from(buf, pos)
-        end = pos + 9 + length
-        if opcode == 0 or opcode > _MAX_OPCODE or end > size:
-            if end > size and 0 < opcode <= _MAX_OPCODE:
-                what = f"ends inside a record (opcode {opcode:#04x}) at byte {pos}"
-            else:
-                what = f"garbage at byte {pos}"
-            nxt = _resync(buf, pos + 1, size)
-            if nxt is None:
-                scan.problems.append(what)
-                break
-            scan.problems.append(what + f"; resumed at the chunk at byte {nxt}")
-            scan.corrupt_chunks += 1
-            pos = nxt
-            continue
-        body = buf[pos + 9: end]
-        try:
-            if opcode == _OP_CHUNK:
-                try:
-                    chunk = _parse_chunk(body)
-                    records = _chunk_records(chunk)
-                except Exception as exc:  # noqa: BLE001
-                    scan.corrupt_chunks += 1
-                    scan.problems.append(f"damaged chunk at byte {pos} skipped ({exc})")
-                else:
-                    compressions.add(chunk.compression)
-                    _walk_chunk(records, on_schema, on_channel, on_message, scan)
-            elif opcode == _OP_MESSAGE:
-                on_message(body, 0, length)
-            elif opcode == _OP_SCHEMA:
-                on_schema(_read(Schema, body))
-            elif opcode == _OP_CHANNEL:
-                on_channel(_read(Channel, body))
-            elif opcode == _OP_HEADER:
-                header = _read(Header, body)
-                scan.profile, scan.library = header.profile, header.library
-            elif opcode == _OP_METADATA:
-                record = _read(Metadata, body)
-                scan.metadata.append(record)
-                if sink:
-                    sink("metadata", record)
-            elif opcode == _OP_ATTACHMENT:
-                if sink:
-                    sink("attachment", _read(Attachment, body))
-            elif opcode == _OP_FOOTER:
-                footer = end + len(MAGIC) <= size and buf[end: end + len(MAGIC)] == MAGIC
-                if not footer:
-                    scan.problems.append("footer without closing magic")
-                pos = end
-                scan.intact_bytes = pos + (len(MAGIC) if footer else 0)
-                break
-            # indexes, statistics, summary offsets, data end: rebuilt by the writer
-        except Exception as exc:  # noqa: BLE001 - a record that does not parse
-            scan.problems.append(f"unreadable record (opcode {opcode:#04x}) at byte {pos}: "
-                                 f"{exc}")
-            nxt = _resync(buf, end, size)
-            if nxt is None:
-                break
-            pos = nxt
-            continue
-        pos = end
-        scan.intact_bytes = pos
-    if not footer and not any(p.startswith("ends inside") for p in scan.problems):
-        if scan.intact_bytes >= size:
-            scan.problems.append("ends without summary and footer (writer did not finish)")
-    scan.complete = footer and scan.corrupt_chunks == 0 and scan.orphan_messages == 0 \
-        and not scan.problems
-    scan.compression = "zstd" if "zstd" in compressions else (
-        "lz4" if "lz4" in compressions else ("" if compressions else "zstd"))
-
-
-def _walk_chunk(data: bytes, on_schema, on_channel, on_message, scan: FileScan) -> None:
-    pos, size = 0, len(data)
-    while pos + 9 <= size:
-        opcode, length = _RECORD.unpack_from(data, pos)
-        start, end = pos + 9, pos + 9 + length
-        if end > size:
-            scan.problems.append("a chunk's records overrun the chunk")
-            return
-        if opcode == _OP_MESSAGE:
-            on_message(data, start, length)
-        elif opcode == _OP_SCHEMA:
-            on_schema(_read(Schema, data[start:end]))
-        elif opcode == _OP_CHANNEL:
-            on_channel(_read(Channel, data[start:end]))
-        pos = end
+        if self.sink:
+            self.sink("message", (cid, seq, log_time, pub_time,
+                                  bytes(body[offset + _MESSAGE_HEAD.size: offset + length])))
 
 
 # --------------------------------------------------------------------------- repairing
@@ -381,7 +418,7 @@ class _Rewriter:
         self._writer = Writer(self._handle, chunk_size=DEFAULT_CHUNK_SIZE,
                               compression=_COMPRESSIONS.get(compression, CompressionType.ZSTD),
                               index_types=IndexType.ALL)
-        self._writer.start(profile=profile or "ros2", library=library or "airbrake_ros.bag")
+        self._writer.start(profile=profile or layout.PROFILE, library=library or layout.LIBRARY)
         self._schemas: dict[int, int] = {}
         self._channels: dict[int, int] = {}
 
@@ -421,19 +458,6 @@ class _Rewriter:
             pass
 
 
-_INDEX_RE = re.compile(r"_(\d+)\.mcap$")
-
-
-def bag_files(directory: str | os.PathLike[str]) -> list[Path]:
-    """The ``*.mcap`` files of a bag directory in split order (``x_0``, ``x_1``, ...)."""
-    files = [p for p in Path(directory).iterdir() if p.is_file() and p.name.endswith(".mcap")]
-
-    def key(p: Path):
-        m = _INDEX_RE.search(p.name)
-        return (p.name[: m.start()] if m else p.name[:-5], int(m.group(1)) if m else -1)
-    return sorted(files, key=key)
-
-
 def _load_yaml(path: Path) -> Any:
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -467,23 +491,16 @@ def _topic_entry(channel: Channel, schema: Schema | None, count: int) -> dict[st
         qos = parse_qos_profiles(channel.metadata.get("offered_qos_profiles", ""))
     except (ValueError, TypeError):
         qos = []
-    return {
-        "topic_metadata": {
-            "name": channel.topic,
-            "type": schema.name if schema is not None else "",
-            "serialization_format": channel.message_encoding or "cdr",
-            "offered_qos_profiles": qos,
-            "type_description_hash": channel.metadata.get("topic_type_hash", ""),
-        },
-        "message_count": count,
-    }
+    return layout.topic_entry(channel.topic, schema.name if schema is not None else "", qos,
+                              channel.metadata.get("topic_type_hash", ""), count,
+                              serialization_format=channel.message_encoding or "cdr")
 
 
 def _build_metadata(scans: list[tuple[str, FileScan]], custom_data: dict | None,
                     ros_distro: str) -> dict[str, Any]:
     topics: dict[str, dict[str, Any]] = {}
     files = []
-    total, start, end = 0, _EMPTY_START, 0
+    total, start, end = 0, EMPTY_START_NS, 0
     for name, scan in scans:
         for cid, channel in scan.channels.items():
             schema = scan.schemas.get(channel.schema_id)
@@ -502,26 +519,10 @@ def _build_metadata(scans: list[tuple[str, FileScan]], custom_data: dict | None,
         total += n
         if n:
             start, end = min(start, scan.start_ns), max(end, scan.end_ns)
-        files.append({
-            "path": name,
-            "starting_time": {"nanoseconds_since_epoch": scan.start_ns if n else _EMPTY_START},
-            "duration": {"nanoseconds": (scan.end_ns - scan.start_ns) if n else 0},
-            "message_count": n,
-        })
-    return {
-        "version": BAG_VERSION,
-        "storage_identifier": "mcap",
-        "duration": {"nanoseconds": (end - start) if total else 0},
-        "starting_time": {"nanoseconds_since_epoch": start if total else _EMPTY_START},
-        "message_count": total,
-        "topics_with_message_count": list(topics.values()),
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [name for name, _ in scans],
-        "files": files,
-        "custom_data": dict(custom_data) if custom_data else None,
-        "ros_distro": ros_distro,
-    }
+        files.append(layout.file_entry(name, n, scan.start_ns, scan.end_ns))
+    return layout.bagfile_information(
+        message_count=total, start_ns=start, end_ns=end, topics=list(topics.values()),
+        files=files, custom_data=custom_data, ros_distro=ros_distro)
 
 
 def _differences(old: Any, new: dict[str, Any]) -> list[str]:
@@ -580,91 +581,36 @@ def recover_bag(directory: str | os.PathLike[str], *, keep_original: bool = True
             files that contradict each other.
         OSError: the repaired files or ``metadata.yaml`` cannot be written.
     """
-    path = Path(directory)
-    if not path.exists():
-        raise RecoveryError(f"bag {str(path)!r} does not exist")
-    if not path.is_dir():
-        raise RecoveryError(f"bag {str(path)!r} is not a directory (give the bag directory, "
-                            "which holds the .mcap files)")
-    progress = _load_yaml(path / IN_PROGRESS_FILE)
-    progress = progress if isinstance(progress, dict) else {}
-    alive = _writer_alive(progress)
-    if alive is not None and not force:
-        raise RecoveryError(
-            f"bag {str(path)!r} is still being recorded by process {alive} (see "
-            f"{IN_PROGRESS_FILE}); stop the recorder first (or force)")
+    path = _bag_directory(directory)
+    progress = _in_progress(path, force)
     files = bag_files(path)
     if not files:
         raise RecoveryError(f"bag {str(path)!r} holds no .mcap file")
-    meta_path = path / "metadata.yaml"
+    meta_path = path / layout.METADATA_FILE
     meta_existed = meta_path.exists()
     old_meta = _load_yaml(meta_path) if meta_existed else None
     old_info = (old_meta or {}).get("rosbag2_bagfile_information") \
         if isinstance(old_meta, dict) else None
     old_info = old_info if isinstance(old_info, dict) else {}
 
-    reports: list[FileReport] = []
-    kept: list[tuple[str, FileScan]] = []
-    rosbag2_records: list[Metadata] = []
-    for file in files:
-        scan = scan_mcap(file)
-        rosbag2_records += [m for m in scan.metadata if m.name == "rosbag2"]
-        report = FileReport(file.name, "intact", scan.message_count, scan.size_bytes,
-                            scan.dropped_bytes, scan.corrupt_chunks, scan.orphan_messages)
-        if not scan.is_mcap or (not scan.channels and scan.message_count == 0):
-            report.status = "unreadable"
-            report.detail = "; ".join(scan.problems) or "no channels and no messages"
-            if scan.is_mcap or scan.size_bytes == 0:
-                backup = file.with_name(file.name + ".orig")
-                os.replace(file, backup)
-                report.backup = backup.name
-            reports.append(report)
-            if log:
-                log(f"{file.name}: nothing to recover ({report.detail})")
-            continue
-        if not scan.complete:
-            if log:
-                log(f"{file.name}: {'; '.join(scan.problems)}: rewriting")
-            report.detail = "; ".join(scan.problems)
-            scan = _repair(file, scan, keep_original, report)
-            report.status = "repaired"
-            report.messages = scan.message_count
-        reports.append(report)
-        kept.append((file.name, scan))
+    reports, kept, rosbag2_records = _recover_files(files, keep_original, log)
     if not kept:
         raise RecoveryError(
             f"bag {str(path)!r}: no MCAP data to recover ("
             + "; ".join(f"{r.name}: {r.detail}" for r in reports) + ")")
-
-    def from_rosbag2_record() -> dict:
-        for record in reversed(rosbag2_records):
-            doc = yaml.safe_load(record.metadata.get("serialized_metadata", "") or "{}")
-            if isinstance(doc, dict):
-                return doc
-        return {}
-
     if custom_data is None:
-        custom_data = progress.get("custom_data") if "custom_data" in progress else \
-            old_info.get("custom_data") if "custom_data" in old_info else \
-            from_rosbag2_record().get("custom_data")
+        custom_data = next((s["custom_data"] for s in _sources(progress, old_info,
+                                                                rosbag2_records)
+                            if "custom_data" in s), None)
     if ros_distro is None:
-        ros_distro = progress.get("ros_distro") or old_info.get("ros_distro") or \
-            from_rosbag2_record().get("ros_distro") or os.environ.get("ROS_DISTRO") or "jazzy"
+        ros_distro = next((s["ros_distro"] for s in _sources(progress, old_info,
+                                                              rosbag2_records)
+                           if s.get("ros_distro")), None) \
+            or os.environ.get("ROS_DISTRO") or "jazzy"
     info = _build_metadata(kept, custom_data if isinstance(custom_data, dict) else None,
                            str(ros_distro))
-    if not meta_existed:
-        changes, action = [], "written"
-    else:
-        changes = _differences(old_meta, info) if old_meta is not None else [
-            "the old one was not readable YAML"]
-        action = "rewritten" if (changes or rebuild_metadata or any(
-            r.status != "intact" for r in reports)) else "unchanged"
-    if action != "unchanged":
-        if meta_path.exists():
-            os.replace(meta_path, meta_path.with_name("metadata.yaml.orig"))
-        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
-                              default_flow_style=False)
-        write_text_atomically(meta_path, text)
+    rewrite = rebuild_metadata or any(r.status != "intact" for r in reports)
+    action, changes = _write_metadata(meta_path, info, meta_existed, old_meta, rewrite)
     if progress or (path / IN_PROGRESS_FILE).exists():
         try:
             (path / IN_PROGRESS_FILE).unlink()
@@ -674,6 +620,98 @@ def recover_bag(directory: str | os.PathLike[str], *, keep_original: bool = True
                           {t["topic_metadata"]["name"]: t["message_count"]
                            for t in info["topics_with_message_count"]},
                           action, changes)
+
+
+def _bag_directory(directory: str | os.PathLike[str]) -> Path:
+    path = Path(directory)
+    if not path.exists():
+        raise RecoveryError(f"bag {str(path)!r} does not exist")
+    if not path.is_dir():
+        raise RecoveryError(f"bag {str(path)!r} is not a directory (give the bag directory, "
+                            "which holds the .mcap files)")
+    return path
+
+
+def _in_progress(path: Path, force: bool) -> dict:
+    """What ``recording_in_progress.yaml`` says (or {}); refuses a bag still recorded."""
+    progress = _load_yaml(path / IN_PROGRESS_FILE)
+    progress = progress if isinstance(progress, dict) else {}
+    alive = _writer_alive(progress)
+    if alive is not None and not force:
+        raise RecoveryError(
+            f"bag {str(path)!r} is still being recorded by process {alive} (see "
+            f"{IN_PROGRESS_FILE}); stop the recorder first (or force)")
+    return progress
+
+
+def _recover_files(files: list[Path], keep_original: bool, log: Callable[[str], None] | None
+                   ) -> tuple[list[FileReport], list[tuple[str, FileScan]], list[Metadata]]:
+    """Each file checked and repaired if need be: the reports, the scans of the files with
+    data and the files' ``rosbag2`` metadata records."""
+    reports: list[FileReport] = []
+    kept: list[tuple[str, FileScan]] = []
+    rosbag2_records: list[Metadata] = []
+    for file in files:
+        scan = scan_mcap(file)
+        rosbag2_records += [m for m in scan.metadata if m.name == "rosbag2"]
+        report = FileReport(file.name, "intact", scan.message_count, scan.size_bytes,
+                            scan.dropped_bytes, scan.corrupt_chunks, scan.orphan_messages)
+        reports.append(report)
+        if not scan.is_mcap or (not scan.channels and scan.message_count == 0):
+            _set_aside_unreadable(file, scan, report, log)
+            continue
+        if not scan.complete:
+            if log:
+                log(f"{file.name}: {'; '.join(scan.problems)}: rewriting")
+            report.detail = "; ".join(scan.problems)
+            scan = _repair(file, scan, keep_original, report)
+            report.status = "repaired"
+            report.messages = scan.message_count
+        kept.append((file.name, scan))
+    return reports, kept, rosbag2_records
+
+
+def _set_aside_unreadable(file: Path, scan: FileScan, report: FileReport,
+                          log: Callable[[str], None] | None) -> None:
+    report.status = "unreadable"
+    report.detail = "; ".join(scan.problems) or "no channels and no messages"
+    if scan.is_mcap or scan.size_bytes == 0:
+        backup = file.with_name(file.name + ".orig")
+        os.replace(file, backup)
+        report.backup = backup.name
+    if log:
+        log(f"{file.name}: nothing to recover ({report.detail})")
+
+
+def _sources(progress: dict, old_info: dict, records: list[Metadata]):
+    """Where ``custom_data`` and ``ros_distro`` are looked up, in order: the in-progress
+    file, the old ``metadata.yaml``, the last readable ``rosbag2`` record of the files
+    (parsed only when asked for)."""
+    yield progress
+    yield old_info
+    for record in reversed(records):
+        doc = yaml.safe_load(record.metadata.get("serialized_metadata", "") or "{}")
+        if isinstance(doc, dict):
+            yield doc
+            return
+    yield {}
+
+
+def _write_metadata(meta_path: Path, info: dict[str, Any], existed: bool, old_meta: Any,
+                    rewrite: bool) -> tuple[str, list[str]]:
+    """Write ``metadata.yaml`` unless the existing one agrees (and no ``rewrite``); the
+    action taken and why the old one differed. The old one is kept as ``.orig``."""
+    if not existed:
+        changes, action = [], "written"
+    else:
+        changes = _differences(old_meta, info) if old_meta is not None else [
+            "the old one was not readable YAML"]
+        action = "rewritten" if (changes or rewrite) else "unchanged"
+    if action != "unchanged":
+        if meta_path.exists():
+            os.replace(meta_path, meta_path.with_name("metadata.yaml.orig"))
+        write_text_atomically(meta_path, layout.metadata_text(info))
+    return action, changes
 
 
 def _repair(file: Path, scan: FileScan, keep_original: bool, report: FileReport) -> FileScan:

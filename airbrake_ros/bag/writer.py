@@ -52,31 +52,19 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from airbrake_ros.system.atomic_file import write_text_atomically
 
+from . import layout
 from . import qos as qos_mod
+from .layout import DEFAULT_CHUNK_SIZE, EMPTY_START_NS, IN_PROGRESS_FILE, storage_file_name
 from .msgdef import message_definition, normalize_type_name, type_description_hash
+from .recover import RecoveryError, recover_bag
 
 __all__ = [
-    "BAG_VERSION",
-    "DEFAULT_CHUNK_SIZE",
-    "IN_PROGRESS_FILE",
     "BagExistsError",
     "BagStorageError",
     "BagWriter",
     "BagWriterError",
-    "storage_file_name",
     "verified_type_hash",
 ]
-
-#: rosbag2 metadata version written (ROS 2 Jazzy writes 9; rosbags 0.11 reads up to 9).
-BAG_VERSION = 9
-#: Uncompressed chunk size: small so that a crash loses little (see module docstring).
-DEFAULT_CHUNK_SIZE = 64 * 1024
-#: Written when a bag is opened, removed when it is closed: marks an unfinished recording
-#: and keeps what ``metadata.yaml`` would hold that the MCAP file does not (custom data).
-IN_PROGRESS_FILE = "recording_in_progress.yaml"
-#: rosbag2's starting_time for a bag without messages (time_point max).
-_EMPTY_START = 2**63 - 1
-_LIBRARY = "airbrake_ros.bag"
 
 
 class BagWriterError(RuntimeError):
@@ -102,11 +90,6 @@ class BagStorageError(OSError):
 
     def __str__(self) -> str:
         return self.message
-
-
-def storage_file_name(base: str, index: int) -> str:
-    """``<base>_<index>.mcap``: rosbag2's name of file ``index`` of a bag."""
-    return f"{base}_{index}.mcap"
 
 
 def verified_type_hash(type_name: str, definition: str) -> str:
@@ -197,19 +180,13 @@ class _File:
         self.stream: _UnbufferedStream | None = None
         self.mcap: Writer | None = None
         self.schemas: dict[str, int] = {}
-        self.start = _EMPTY_START
+        self.start = EMPTY_START_NS
         self.end = 0
         self.count = 0
         self.broken: OSError | None = None
 
     def info(self) -> dict[str, Any]:
-        start = self.start if self.count else _EMPTY_START
-        return {
-            "path": self.path.name,
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "duration": {"nanoseconds": (self.end - self.start) if self.count else 0},
-            "message_count": self.count,
-        }
+        return layout.file_entry(self.path.name, self.count, self.start, self.end)
 
 
 _COMPRESSION = {
@@ -314,7 +291,7 @@ class BagWriter:
         self._base = stem[:-2] if stem.endswith("_0") else stem
 
         self.path = path
-        self.metadata_path = path / "metadata.yaml"
+        self.metadata_path = path / layout.METADATA_FILE
         self.in_progress_path = path / IN_PROGRESS_FILE
         self.compression = "" if _COMPRESSION[key] is CompressionType.NONE else str(key)
         self._compression = _COMPRESSION[key]
@@ -329,7 +306,7 @@ class BagWriter:
         )
         self._topics: dict[str, _Topic] = {}
         self._files: list[_File] = []
-        self._start = _EMPTY_START
+        self._start = EMPTY_START_NS
         self._end = 0
         self._count = 0
         self._closed = False
@@ -579,35 +556,12 @@ class BagWriter:
         Counts are those handed to the storage; after a storage failure :meth:`close`
         writes the counts found in the files instead.
         """
-        count = self._count
-        start = self._start if count else _EMPTY_START
-        duration = (self._end - self._start) if count else 0
-        return {
-            "version": BAG_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": count,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": t.name,
-                        "type": t.type_name,
-                        "serialization_format": "cdr",
-                        "offered_qos_profiles": [dict(d) for d in t.qos],
-                        "type_description_hash": t.type_hash,
-                    },
-                    "message_count": t.count,
-                }
-                for t in self._topics.values()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [f.path.name for f in self._files],
-            "files": [f.info() for f in self._files],
-            "custom_data": dict(self._custom_data) or None,
-            "ros_distro": self.ros_distro,
-        }
+        return layout.bagfile_information(
+            message_count=self._count, start_ns=self._start, end_ns=self._end,
+            topics=[layout.topic_entry(t.name, t.type_name, t.qos, t.type_hash, t.count)
+                    for t in self._topics.values()],
+            files=[f.info() for f in self._files], custom_data=self._custom_data,
+            ros_distro=self.ros_distro)
 
     def close(self) -> None:
         """Finish the MCAP file (last chunk, summary, indexes) and write ``metadata.yaml``.
@@ -625,12 +579,9 @@ class BagWriter:
         if any(f.broken is not None for f in self._files):
             self._close_after_failure()
             return
-        info = self.metadata()
-        text = yaml.safe_dump(
-            {"rosbag2_bagfile_information": info}, sort_keys=False, default_flow_style=False
-        )
         try:
-            write_text_atomically(self.metadata_path, text, fsync=self._fsync)
+            write_text_atomically(self.metadata_path, layout.metadata_text(self.metadata()),
+                                  fsync=self._fsync)
         except OSError as exc:
             raise BagStorageError(
                 f"bag {str(self.path)!r}: cannot write metadata.yaml: {exc.strerror or exc}; "
@@ -639,8 +590,6 @@ class BagWriter:
         self._remove_in_progress_file()
 
     def _close_after_failure(self) -> None:
-        from .recover import RecoveryError, recover_bag
-
         broken = ", ".join(f"{f.path.name} ({f.broken.strerror or f.broken})"
                            for f in self._files if f.broken is not None)
         try:
@@ -718,7 +667,7 @@ class BagWriter:
                 use_statistics=True,
                 use_summary_offsets=True,
             )
-            file.mcap.start(profile="ros2", library=_LIBRARY)
+            file.mcap.start(profile=layout.PROFILE, library=layout.LIBRARY)
             for topic in self._topics.values():
                 self._register(file, topic)
         except OSError as exc:
@@ -748,7 +697,7 @@ class BagWriter:
 
     def _write_in_progress_file(self) -> None:
         doc = {
-            "writer": _LIBRARY,
+            "writer": layout.LIBRARY,
             "pid": os.getpid(),
             "host": socket.gethostname(),
             "started": self._started_wall,

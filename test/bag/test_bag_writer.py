@@ -32,7 +32,8 @@ from airbrake_ros.bag.reader import (
     bag_summary,
     read_messages,
 )
-from airbrake_ros.bag.writer import BAG_VERSION, BagExistsError, BagWriter, BagWriterError
+from airbrake_ros.bag.layout import BAG_VERSION
+from airbrake_ros.bag.writer import BagExistsError, BagWriter, BagWriterError
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue

@@ -21,6 +21,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import FluidPressure
 
 from airbrake_ros.bag import writer as writer_mod
+from airbrake_ros.bag.layout import IN_PROGRESS_FILE, bag_files
 from airbrake_ros.bag.reader import (
     BagReadError,
     MissingMetadataError,
@@ -30,8 +31,8 @@ from airbrake_ros.bag.reader import (
     open_bag,
     read_messages,
 )
-from airbrake_ros.bag.recover import RecoveryError, bag_files, recover_bag, scan_mcap
-from airbrake_ros.bag.writer import IN_PROGRESS_FILE, BagStorageError, BagWriter
+from airbrake_ros.bag.recover import RecoveryError, recover_bag, scan_mcap
+from airbrake_ros.bag.writer import BagStorageError, BagWriter
 
 T0 = 1_700_000_000_000_000_000
 TYPE = "sensor_msgs/msg/FluidPressure"

@@ -25,7 +25,6 @@ test tool's address at any time: ``drop`` (``fault_percent`` of the status frame
 
 from __future__ import annotations
 
-import os
 import random
 import signal
 import sys
@@ -40,8 +39,10 @@ from airbrake_ros.core import parameters as core_params
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.core.valve_driver import ValveCommand, ValveDriver, ValveDriverParameters
 from airbrake_ros.system.realtime import set_realtime_priority
+from airbrake_ros.system.ros_args import node_parameters
 
 NODE_NAME = "valve_emulator"
 PLANT_SECTION = "plant_sim"
@@ -315,59 +316,10 @@ class ValveEmulator:
 
 # ------------------------------------------------------------------ command line and run
 
-def parse_ros_args(argv: list[str]) -> tuple[list[str], dict]:
-    """``--params-file`` files and ``-p name:=value`` overrides of a node command line.
-
-    Accepts the ``--ros-args ... [--]`` form the bench uses (and plain ``--params-file``);
-    remappings, log levels and enclaves are accepted and ignored (no ROS here).
-    """
-    files: list[str] = []
-    overrides: dict = {}
-    takes_value = {"-r", "--remap", "--log-level", "-e", "--enclave", "--log-config-file"}
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a in ("--ros-args", "--"):
-            i += 1
-            continue
-        if a == "--params-file":
-            if i + 1 >= len(argv):
-                raise ParameterError("--params-file", "needs a file name")
-            files.append(argv[i + 1])
-            i += 2
-            continue
-        if a in ("-p", "--param"):
-            if i + 1 >= len(argv) or ":=" not in argv[i + 1]:
-                raise ParameterError(a, "expects name:=value")
-            name, text = argv[i + 1].split(":=", 1)
-            value = core_params._yaml_load(text) if text.strip() else ""
-            overrides[name.strip()] = "" if value is None else value
-            i += 2
-            continue
-        if a in takes_value:
-            i += 2
-            continue
-        if a.startswith("--") and a in ("--disable-stdout-logs", "--disable-rosout-logs",
-                                        "--enable-stdout-logs", "--enable-rosout-logs",
-                                        "--disable-external-lib-logs"):
-            i += 1
-            continue
-        raise ParameterError(a, "unexpected command-line argument")
-    return files, overrides
-
-
-_IGNORED = ("use_sim_time", "qos_overrides.", "start_type_description_service")
-
-
 def load_configuration(argv: list[str]):
-    """(EmulatorSettings, CanBusSettings, ValveDriverParameters, PlantParameters)."""
-    files, overrides = parse_ros_args(argv)
-    for f in files:
-        if not os.path.isfile(f):
-            raise ParameterError("--params-file", f"{f}: no such file")
-    values = core_params.read_params_files(files, NODE_NAME)
-    values.update(overrides)
-    values = {k: v for k, v in values.items() if not k.startswith(_IGNORED)}
+    """(EmulatorSettings, CanBusSettings, ValveDriverParameters, PlantParameters) of the
+    node command line ``argv`` (:mod:`airbrake_ros.system.ros_args`)."""
+    files, values = node_parameters(argv, NODE_NAME)
     sets = (EmulatorSettings, CanBusSettings, ValveDriverParameters)
     known = sorted(s.name for cls in sets for s in core_params.specs(cls))
     for name in sorted(values):
@@ -393,90 +345,148 @@ def _log(message: str) -> None:
     print(f"[valve_emulator] {message}", flush=True)
 
 
+class _ReopeningBus:
+    """The module's python-can bus: opened with doubling back-off, reopened when it breaks.
+
+    Five failed sends in a row count as a broken bus (a full transmit buffer that does
+    not drain: nobody reads).
+    """
+
+    SEND_FAILURE_LIMIT = 5
+
+    def __init__(self, bus_settings, settings: EmulatorSettings, stats: Counter,
+                 log: Callable[[str], None], clock: Callable[[], float]):
+        self.bus_settings = bus_settings
+        self.bus = None
+        self._clock = clock
+        self.next_open_s = clock()
+        self._initial_s = settings.reconnect_initial_s
+        self._max_s = settings.reconnect_max_s
+        self._backoff_s = self._initial_s
+        self._send_failures = 0
+        self._stats = stats
+        self._log = log
+
+    def try_open(self, now_s: float) -> bool:
+        """Open the bus if the back-off allows; True when it is open now."""
+        if now_s < self.next_open_s:
+            return False
+        b = self.bus_settings
+        try:
+            self.bus = open_bus(b)
+        except Exception as exc:  # noqa: BLE001 - whatever the interface raises
+            self._stats["bus_open_failed"] += 1
+            failures = self._stats["bus_open_failed"]
+            if failures in (1, 10) or failures % 100 == 0:
+                self._log(f"cannot open the bus ({describe(exc)}); retrying")
+            self.next_open_s = now_s + self._backoff_s
+            self._backoff_s = min(self._backoff_s * 2.0, self._max_s)
+            return False
+        self._log(f"bus open: {b.interface} {b.channel}"
+                  + (f" at {b.host}:{b.port}" if b.interface in ("socketcand", "remote")
+                     else ""))
+        self._backoff_s, self._send_failures = self._initial_s, 0
+        return True
+
+    def receive(self, timeout_s: float):
+        """(a frame or None, why the bus is lost or None)."""
+        try:
+            msg = self.bus.recv(timeout_s)
+        except Exception as exc:  # noqa: BLE001
+            return None, describe(exc)
+        if msg is None and not transport_alive(self.bus):
+            return None, "connection closed by the server"
+        return msg, None
+
+    def send(self, frames: list[tuple[int, bytes]]) -> str | None:
+        """Send ``frames`` in order; why the bus is lost, or None."""
+        for can_id, data in frames:
+            try:
+                self.bus.send(make_message(can_id, data),
+                              timeout=self.bus_settings.send_timeout_s)
+                self._send_failures = 0
+            except Exception as exc:  # noqa: BLE001 - full buffer, broken pipe, ...
+                self._stats["send_failed"] += 1
+                self._send_failures += 1
+                if self._send_failures >= self.SEND_FAILURE_LIMIT:
+                    return f"send failed: {describe(exc)}"
+        return None
+
+    def drop(self) -> None:
+        """The bus broke: shut it down, reopen it after the current back-off."""
+        self.close()
+        self.next_open_s = self._clock() + self._backoff_s
+
+    def close(self) -> None:
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            except Exception:  # noqa: BLE001
+                pass
+        self.bus = None
+
+
+def _received_frame(emu: ValveEmulator, msg, now_s: float, log) -> list[tuple[int, bytes]]:
+    """``emu``'s answer to a python-can frame; a frame it cannot handle is counted."""
+    try:
+        data = bytes(msg.data[:msg.dlc]) if msg.data is not None else b""
+        return emu.handle_frame(int(msg.arbitration_id), data, now_s,
+                                is_extended=bool(msg.is_extended_id),
+                                is_error_frame=bool(msg.is_error_frame),
+                                is_remote=bool(msg.is_remote_frame))
+    except Exception as exc:  # noqa: BLE001 - never crash on a received frame
+        emu.stats["frame_handling_errors"] += 1
+        log(f"frame handling error: {describe(exc)}")
+        return []
+
+
+def _without_bus(emu: ValveEmulator, link: _ReopeningBus, now_s: float,
+                 stop: threading.Event, clock: Callable[[], float]) -> None:
+    """No bus: the sensors keep sampling (nothing to send them on) until it opens."""
+    emu.advance_to(now_s)
+    emu.due_frames(now_s)
+    if link.try_open(now_s):
+        emu.decoder.reset_counters()
+        return
+    stop.wait(min(max(min(link.next_open_s, emu.next_deadline()) - clock(), 0.001), 0.05))
+
+
+def _on_bus(emu: ValveEmulator, link: _ReopeningBus, now_s: float,
+            clock: Callable[[], float], log) -> None:
+    """Wait for a frame until the next status frames are due, answer it, send what is due."""
+    msg, lost = link.receive(min(max(emu.next_deadline() - now_s, 0.0), 0.05))
+    now_s = clock()
+    out = _received_frame(emu, msg, now_s, log) if msg is not None else []
+    out += emu.due_frames(now_s)
+    if lost is None:
+        lost = link.send(out)
+    if lost:
+        log(f"bus lost ({lost}); reopening")
+        link.drop()
+
+
 def run(settings: EmulatorSettings, bus_settings, driver_params: ValveDriverParameters,
         plant_params: PlantParameters, stop: threading.Event, *,
         clock: Callable[[], float] = time.monotonic, log=_log) -> ValveEmulator:
     """The module's loop over a python-can bus (reopened whenever it breaks)."""
     emu = ValveEmulator(plant_params, driver_params, settings, now_s=clock(), log=log)
-    bus = None
-    backoff = settings.reconnect_initial_s
-    next_open = clock()
-    tx_failures = 0
-    next_report = clock() + settings.report_period_s if settings.report_period_s else None
-    while not stop.is_set():
-        now = clock()
-        if next_report is not None and now >= next_report:
-            next_report = now + settings.report_period_s
-            log(f"t={emu.time_s:.2f} s, chamber {emu.plant.chamber_pressure_gauge_pa / 1e5:.3f}"
-                f" bar, fault {emu.fault}, {dict(emu.stats)}")
-        if bus is None:
-            emu.advance_to(now)
-            emu.due_frames(now)  # the sensors keep sampling; nothing to send them on
-            if now >= next_open:
-                try:
-                    bus = open_bus(bus_settings)
-                    log(f"bus open: {bus_settings.interface} {bus_settings.channel}"
-                        + (f" at {bus_settings.host}:{bus_settings.port}"
-                           if bus_settings.interface in ("socketcand", "remote") else ""))
-                    backoff, tx_failures = settings.reconnect_initial_s, 0
-                    emu.decoder.reset_counters()
-                except Exception as exc:  # noqa: BLE001 - whatever the interface raises
-                    emu.stats["bus_open_failed"] += 1
-                    if emu.stats["bus_open_failed"] in (1, 10) or \
-                            emu.stats["bus_open_failed"] % 100 == 0:
-                        log(f"cannot open the bus ({describe(exc)}); retrying")
-                    next_open = now + backoff
-                    backoff = min(backoff * 2.0, settings.reconnect_max_s)
-            if bus is None:
-                stop.wait(min(max(min(next_open, emu.next_deadline()) - clock(), 0.001),
-                              0.05))
-            continue
-        timeout = min(max(emu.next_deadline() - now, 0.0), 0.05)
-        out: list[tuple[int, bytes]] = []
-        try:
-            msg = bus.recv(timeout)
-        except Exception as exc:  # noqa: BLE001
-            msg, lost = None, describe(exc)
-        else:
-            lost = None
-            if msg is None and not transport_alive(bus):
-                lost = "connection closed by the server"
-        now = clock()
-        if msg is not None:
-            try:
-                data = bytes(msg.data[:msg.dlc]) if msg.data is not None else b""
-                out += emu.handle_frame(int(msg.arbitration_id), data, now,
-                                        is_extended=bool(msg.is_extended_id),
-                                        is_error_frame=bool(msg.is_error_frame),
-                                        is_remote=bool(msg.is_remote_frame))
-            except Exception as exc:  # noqa: BLE001 - never crash on a received frame
-                emu.stats["frame_handling_errors"] += 1
-                log(f"frame handling error: {describe(exc)}")
-        out += emu.due_frames(now)
-        for can_id, data in out:
-            if lost:
-                break
-            try:
-                bus.send(make_message(can_id, data), timeout=bus_settings.send_timeout_s)
-                tx_failures = 0
-            except Exception as exc:  # noqa: BLE001 - full buffer, broken pipe, ...
-                emu.stats["send_failed"] += 1
-                tx_failures += 1
-                if tx_failures >= 5:
-                    lost = f"send failed: {describe(exc)}"
-        if lost:
-            log(f"bus lost ({lost}); reopening")
-            try:
-                bus.shutdown()
-            except Exception:  # noqa: BLE001
-                pass
-            bus = None
-            next_open = clock() + backoff
-    if bus is not None:
-        try:
-            bus.shutdown()
-        except Exception:  # noqa: BLE001
-            pass
+    link = _ReopeningBus(bus_settings, settings, emu.stats, log, clock)
+    period = settings.report_period_s
+    next_report = clock() + period if period else None
+    try:
+        while not stop.is_set():
+            now = clock()
+            if next_report is not None and now >= next_report:
+                next_report = now + period
+                log(f"t={emu.time_s:.2f} s, chamber "
+                    f"{emu.plant.chamber_pressure_gauge_pa / PA_PER_BAR:.3f} bar, fault "
+                    f"{emu.fault}, {dict(emu.stats)}")
+            if link.bus is None:
+                _without_bus(emu, link, now, stop, clock)
+            else:
+                _on_bus(emu, link, now, clock, log)
+    finally:
+        link.close()
     return emu
 
 
@@ -505,7 +515,7 @@ def main(args: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     _realtime(settings.realtime_priority)
-    _log(f"ready: supply {plant.supply_pressure_gauge_pa / 1e5:.2f} bar gauge, status every "
+    _log(f"ready: supply {plant.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, status every "
          f"{settings.status_period_s * 1e3:.0f} ms, command timeout "
          f"{driver_params.command_timeout_s} s -> {driver_params.safe_state}, fault "
          f"{settings.fault}")

@@ -30,14 +30,12 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
+from airbrake_msgs.msg import ValveState
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
-from airbrake_msgs.msg import ValveState
-from airbrake_ros.ros import dds_transport
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.can.bridge_engine import CanBridgeEngine, EngineCallbacks
 from airbrake_ros.can.bus import CanBusSettings
 from airbrake_ros.core.can import codec as cc
@@ -45,8 +43,13 @@ from airbrake_ros.core.can import link as can_link
 from airbrake_ros.core.can.link import LinkParameters
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
-from airbrake_ros.ros import common
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import dds_transport, diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.executor import run
+from airbrake_ros.ros.qos import CONTROL_QOS
+from airbrake_ros.ros.valve_side import create_valve_side_publishers
+from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
@@ -101,15 +104,15 @@ class CanBridgeNode(Node):
             raise ParameterError("dbc_file", str(exc)) from None
 
         self._pub_pressure, self._pub_supply, self._pub_state = \
-            common.create_valve_side_publishers(self)
+            create_valve_side_publishers(self)
         self._pub_brakes = None
         if self.settings.publish_vehicle_brakes:
             self._pub_brakes = self.create_publisher(
-                FluidPressure, VEHICLE_BRAKE_PRESSURE, common.CONTROL_QOS)
-        self.diagnostics = common.Diagnostics(self)
+                FluidPressure, VEHICLE_BRAKE_PRESSURE, CONTROL_QOS)
+        self.diagnostics = diagnostics.Diagnostics(self)
         self._diag_lock = threading.Lock()
         self.create_subscription(ValveCommandMsg, topics.VALVE_COMMAND, self._on_command,
-                                 common.CONTROL_QOS)
+                                 CONTROL_QOS)
         self._commands = 0
         self._not_forwarded = 0
         self._frame_stamps = 0
@@ -136,7 +139,7 @@ class CanBridgeNode(Node):
                                       on_state=self._on_state, on_brakes=self._on_brakes,
                                       on_transition=self._on_transition))
         self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics,
-                          clock=common.steady_clock())
+                          clock=stamps.steady_clock())
         b = self.bus_settings
         where = f" at {b.host}:{b.port}" if b.interface in ("socketcand", "remote") else ""
         self.get_logger().info(
@@ -166,7 +169,7 @@ class CanBridgeNode(Node):
                            exhaust_duty=msg.exhaust_duty, mode=msg.mode,
                            sequence=msg.sequence)
         with self._samples_lock:
-            sample = self._sample_counters.get(common.stamp_ns(msg.header.stamp))
+            sample = self._sample_counters.get(stamps.stamp_ns(msg.header.stamp))
         why = self.engine.submit_command(cmd, sample)
         if why is not None:
             self._not_forwarded += 1
@@ -255,7 +258,7 @@ class CanBridgeNode(Node):
             self._sample_counters[stamp_ns] = ps.counter
             while len(self._sample_counters) > 64:
                 self._sample_counters.popitem(last=False)
-        stamp = common.to_time_msg(stamp_ns)
+        stamp = stamps.to_time_msg(stamp_ns)
         self._publish(self._pub_pressure, FluidPressure(
             header=Header(stamp=stamp, frame_id="brake_chamber"),
             fluid_pressure=ps.chamber_pressure_pa,
@@ -270,7 +273,7 @@ class CanBridgeNode(Node):
         nan = math.nan
         e = self.engine
         self._publish(self._pub_state, ValveState(
-            header=Header(stamp=common.to_time_msg(self._stamp(frame_t)), frame_id="valve"),
+            header=Header(stamp=stamps.to_time_msg(self._stamp(frame_t)), frame_id="valve"),
             supply_opening=st.supply_duty, exhaust_opening=st.exhaust_duty,
             pilot_pressure_pa=nan, spool_position_m=nan, chamber_volume_m3=nan,
             chamber_temperature_k=nan, pushrod_stroke_m=nan, mode=st.mode,
@@ -283,7 +286,7 @@ class CanBridgeNode(Node):
         if self._pub_brakes is None or b.application_pressure_pa is None:
             return
         self._publish(self._pub_brakes, FluidPressure(
-            header=Header(stamp=common.to_time_msg(self._stamp(frame_t)),
+            header=Header(stamp=stamps.to_time_msg(self._stamp(frame_t)),
                           frame_id=f"j1939_sa_{b.source_address:02x}"),
             fluid_pressure=b.application_pressure_pa + self.settings.atmospheric_pressure_pa,
             variance=0.0))
@@ -317,17 +320,17 @@ class CanBridgeNode(Node):
         safe = self.driver_params.safe_state
         if state == can_link.OK:
             if self.engine.link.controller_timed_out(now):
-                level = common.WARN
+                level = diagnostics.WARN
                 message = ("no controller command yet" if self._commands == 0 else
                            f"no controller command for "
                            f"{self.driver_params.command_timeout_s} s")
                 message += f": safe state {safe} commanded"
             else:
-                level, message = common.OK, "status frames valid, commands forwarded"
+                level, message = diagnostics.OK, "status frames valid, commands forwarded"
         elif state == can_link.WAITING:
-            level, message = common.WARN, f"{snap['detail']}; safe state {safe} commanded"
+            level, message = diagnostics.WARN, f"{snap['detail']}; safe state {safe} commanded"
         else:
-            level = common.ERROR
+            level = diagnostics.ERROR
             message = f"{snap['fault']}: {snap['detail']}; safe state {safe} commanded"
         values = dict(snap)
         values["faults"] = ",".join(f"{k}={v}" for k, v in sorted(snap["faults"].items()))
@@ -350,33 +353,15 @@ class CanBridgeNode(Node):
 
 # --- the DDS transport (chosen before rclpy.init: the participant is made there) ---------
 
-def _ros_args(argv: list[str]) -> list[str]:
-    """The tokens of every ``--ros-args ... [--]`` block of a command line."""
-    out, inside = [], False
-    for a in argv:
-        if a == "--ros-args":
-            inside = True
-        elif a == "--":
-            inside = False
-        elif inside:
-            out.append(a)
-    return out
-
-
 def requested_dds_transport(argv: list[str], environ=os.environ) -> str:
     """``dds_transport`` as the command line's parameter files and ``-p`` give it (else
     ``AIRBRAKE_DDS_TRANSPORT``, else udp_loopback). A malformed command line gives the
     default here: the node reports it properly."""
-    from airbrake_ros.core import parameters as core_params
-    from airbrake_ros.can.valve_emulator import parse_ros_args
     default = environ.get(dds_transport.ENV, "") or BridgeSettings.dds_transport
     try:
-        files, overrides = parse_ros_args(_ros_args(argv))
-        values = core_params.read_params_files([f for f in files if os.path.isfile(f)],
-                                               "can_bridge")
+        _files, values = node_parameters(ros_args_tokens(argv), "can_bridge")
     except Exception:  # noqa: BLE001 - ParameterError, OSError, YAML: the node reports it
         return default
-    values.update(overrides)
     value = values.get("dds_transport", default)
     return value if value in dds_transport.CHOICES else default
 
@@ -386,13 +371,13 @@ def configure_dds_transport(argv: list[str], environ=os.environ) -> str:
     ``dds_transport`` parameter; what was done, one line. The bridge is where the
     shared-memory stall hurt most: it froze the CAN receive thread (doc/can.md)."""
     choice = requested_dds_transport(argv, environ)
-    environ[dds_transport.ENV] = choice      # and common.run does the same, not more
+    environ[dds_transport.ENV] = choice      # and executor.run does the same, not more
     return dds_transport.configure(choice, environ)
 
 
 def main(args=None) -> int:
     configure_dds_transport(list(sys.argv if args is None else args))
-    return common.run(CanBridgeNode, args)
+    return run(CanBridgeNode, args)
 
 
 if __name__ == "__main__":

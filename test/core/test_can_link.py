@@ -6,14 +6,20 @@ import time
 
 import pytest
 
+from airbrake_ros.can.valve_emulator import EmulatorSettings, ValveEmulator, load_configuration
 from airbrake_ros.core.can import codec as cc
-from airbrake_ros.core.can.link import (DISCONNECTED, FAULT, OK, WAITING, LinkParameters,
-                                        LinkSupervisor)
+from airbrake_ros.core.can.link import (
+    DISCONNECTED,
+    FAULT,
+    OK,
+    WAITING,
+    LinkParameters,
+    LinkSupervisor,
+)
 from airbrake_ros.core.parameters import ParameterError, build
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.valve_driver import ValveDriverParameters
-from airbrake_ros.can.valve_emulator import (EmulatorSettings, ValveEmulator,
-                                               load_configuration, parse_ros_args)
+from airbrake_ros.system.ros_args import node_parameters, parse_ros_args, ros_args_tokens
 
 BOTH = ("VALVE_PRESSURES", "VALVE_STATE")
 
@@ -151,8 +157,8 @@ def test_parameters_are_checked():
 
 @pytest.fixture(scope="module")
 def plant_params():
-    from airbrake_ros.system.config import config_dir
     from airbrake_ros.core.parameters import load
+    from airbrake_ros.system.config import config_dir
     return load(PlantParameters, [config_dir() / "plant.yaml"], "plant_sim")
 
 
@@ -263,6 +269,22 @@ def test_emulator_command_line_like_a_node(tmp_path):
         parse_ros_args(["--ros-args", "--bogus"])
 
 
+def test_node_parameters_of_a_full_command_line(tmp_path):
+    """What can_bridge reads before rclpy.init: the --ros-args blocks of its argv, the
+    files' node and wildcard sections, overrides winning, rclpy's own parameters left out."""
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    port: 1\n    use_sim_time: false\n"
+                 "can_bridge:\n  ros__parameters:\n    dds_transport: rmw_default\n"
+                 "valve_emulator:\n  ros__parameters:\n    port: 2\n")
+    argv = ["can_bridge", "--ros-args", "--params-file", str(f), "--", "extra",
+            "--ros-args", "-p", "port:=3"]
+    assert ros_args_tokens(argv) == ["--params-file", str(f), "-p", "port:=3"]
+    files, values = node_parameters(ros_args_tokens(argv), "can_bridge")
+    assert files == [str(f)] and values == {"port": 3, "dds_transport": "rmw_default"}
+    with pytest.raises(ParameterError, match="no such file"):
+        node_parameters(["--params-file", str(tmp_path / "missing.yaml")], "can_bridge")
+
+
 # -------------------------------------------------- bridge engine + emulator, virtual bus
 
 def test_engine_and_emulator_over_the_virtual_bus(plant_params):
@@ -270,8 +292,8 @@ def test_engine_and_emulator_over_the_virtual_bus(plant_params):
     virtual bus; silence of the emulator -> safe state; its return -> forwarding."""
     from airbrake_ros.can.bridge_engine import CanBridgeEngine, EngineCallbacks
     from airbrake_ros.can.bus import CanBusSettings
-    from airbrake_ros.core.valve_driver import ValveCommand
     from airbrake_ros.can.valve_emulator import run
+    from airbrake_ros.core.valve_driver import ValveCommand
     channel = f"airbrake-test-{time.monotonic_ns()}"
     bus_settings = CanBusSettings(interface="virtual", channel=channel)
     pressures, transitions = [], []

@@ -10,12 +10,27 @@ from pathlib import Path
 import numpy as np
 
 from airbrake_ros.bag.reader import read_messages
-from airbrake_ros.core.metrics import StepMetrics, format_table, step_metrics
+from airbrake_ros.core.closed_loop import LoopRecord
+from airbrake_ros.core.metrics import (
+    HoldMetrics,
+    StepMetrics,
+    duties_of_commands,
+    format_table,
+    hold_metrics,
+    integral_absolute_error,
+    root_mean_square_error_bar,
+    step_metrics,
+    summarise_holds,
+    switchings_per_s,
+)
 from airbrake_ros.core.physical_bound import bound_rise_time_s
 from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.core.pwm import DEFAULT_DEADBAND
 from airbrake_ros.interface import topics
 
 BAR = 1.0e5
+#: The rise-time goal concerns charges of at least this size (issue 11, section 4).
+RISE_GOAL_MIN_STEP_BAR = 1.0
 
 
 @dataclass
@@ -33,6 +48,20 @@ class ExperimentRecord:
     supply_opening: np.ndarray
     exhaust_opening: np.ndarray
     controller: str
+
+
+def record_from_loop(loop: LoopRecord, controller: str,
+                     pwm_deadband: float = DEFAULT_DEADBAND) -> ExperimentRecord:
+    """An offline twin run as the bench would record it: the commands at the pressure
+    samples, their duties by the PWM rule; the solenoid openings are not simulated
+    outputs of the twin and stay empty."""
+    supply, exhaust = duties_of_commands(loop.u, pwm_deadband)
+    empty = np.zeros(0)
+    return ExperimentRecord(
+        t_s=loop.t_s, pressure_pa=loop.pressure_pa, reference_pa=loop.reference_pa,
+        command_t_s=loop.t_s, u=loop.u, supply_duty=supply, exhaust_duty=exhaust,
+        state_t_s=empty, supply_opening=empty, exhaust_opening=empty,
+        controller=controller)
 
 
 def _stamp_s(msg) -> float:
@@ -90,10 +119,70 @@ def analyse(record: ExperimentRecord, plant_params: PlantParameters) -> list[Ste
     return rows
 
 
-def write_metrics(path: Path, rows: list[StepMetrics], info: dict) -> None:
+def holds(record: ExperimentRecord) -> list[HoldMetrics]:
+    """Every hold of the record with its settled tracking (``core.metrics.hold_metrics``)."""
+    return hold_metrics(record.t_s, record.reference_pa, record.pressure_pa,
+                        command_t_s=record.command_t_s, supply_duty=record.supply_duty,
+                        exhaust_duty=record.exhaust_duty)
+
+
+def _worst(values) -> float:
+    values = [v for v in values if math.isfinite(v)]
+    return max(values) if values else math.nan
+
+
+def summary(record: ExperimentRecord, rows: list[StepMetrics],
+            hold_rows: list[HoldMetrics] | None = None) -> dict:
+    """The figures of a whole run (the scoreboard's columns; NaN where none applies).
+
+    ``iae_bar_s`` and ``rms_error_bar`` over the whole record; ``worst_overshoot_bar``
+    over the steps and the holds (a hold reached by a ramp has no step),
+    ``worst_overshoot_percent`` over the steps (percent of the step); the worst settled
+    hold at 0.3 bar or more (``core.metrics.summarise_holds``); solenoid switchings per
+    second of the whole run; the largest rise time over physical bound among the charges
+    of at least 1 bar (``charges_not_risen``: how many of those never reach 90 %).
+    """
+    hold_rows = holds(record) if hold_rows is None else hold_rows
+    big_charges = [m for m in rows if m.direction == "charge"
+                   and m.target_bar - m.start_pressure_bar >= RISE_GOAL_MIN_STEP_BAR]
+    e = record.reference_pa - record.pressure_pa
+    return {
+        "iae_bar_s": integral_absolute_error(record.t_s, e) / BAR,
+        "rms_error_bar": root_mean_square_error_bar(record.reference_pa,
+                                                    record.pressure_pa),
+        "worst_overshoot_bar": _worst([m.overshoot_bar for m in rows]
+                                      + [h.overshoot_bar for h in hold_rows] + [0.0]),
+        "worst_overshoot_percent": _worst([m.overshoot_percent for m in rows]),
+        **summarise_holds(hold_rows),
+        "switchings_per_s": switchings_per_s(record.command_t_s, record.supply_duty,
+                                             record.exhaust_duty),
+        "worst_rise_ratio_to_bound": _worst([m.rise_time_ratio_to_bound
+                                             for m in big_charges]),
+        "charges_not_risen": sum(1 for m in big_charges if not math.isfinite(m.rise_time_s)),
+        "steps_not_settled": sum(1 for m in rows if not math.isfinite(m.settling_time_s)),
+    }
+
+
+def finite_or_none(doc):
+    """``doc`` with every NaN or infinity replaced by None (JSON has neither)."""
+    if isinstance(doc, float) and not math.isfinite(doc):
+        return None
+    if isinstance(doc, dict):
+        return {k: finite_or_none(v) for k, v in doc.items()}
+    if isinstance(doc, (list, tuple)):
+        return [finite_or_none(v) for v in doc]
+    return doc
+
+
+def write_metrics(path: Path, rows: list[StepMetrics], info: dict,
+                  record: ExperimentRecord) -> None:
+    """``metrics.json``: ``info``, the run's :func:`summary`, every hold and every step."""
+    hold_rows = holds(record)
     doc = dict(info)
+    doc["summary"] = summary(record, rows, hold_rows)
+    doc["holds"] = [h.to_dict() for h in hold_rows]
     doc["steps"] = [m.to_dict() for m in rows]
-    path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    path.write_text(json.dumps(finite_or_none(doc), indent=2, allow_nan=False) + "\n")
 
 
 def plot(record: ExperimentRecord, path: Path, title: str) -> None:
@@ -131,5 +220,5 @@ def plot(record: ExperimentRecord, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-__all__ = ["ExperimentRecord", "load_record", "analyse", "write_metrics", "plot",
-           "format_table"]
+__all__ = ["ExperimentRecord", "record_from_loop", "load_record", "analyse", "holds",
+           "summary", "finite_or_none", "write_metrics", "plot", "format_table"]

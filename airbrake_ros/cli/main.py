@@ -46,6 +46,8 @@ def run_bench(args: argparse.Namespace) -> int:
 def run_compare(args: argparse.Namespace) -> int:
     """The same scenario once per controller on the bench, then side by side."""
     from airbrake_ros.analysis import comparison
+    if args.suite:
+        return run_compare_suite(args)
     out = Path(args.out).resolve()
     rows, records = {}, {}
     for controller in args.controllers:
@@ -62,6 +64,21 @@ def run_compare(args: argparse.Namespace) -> int:
     comparison.plot_comparison(records, out / "comparison.png", title)
     print(f"compare: {out / 'comparison.txt'}, {out / 'comparison.md'}, "
           f"{out / 'comparison.png'}")
+    return 0
+
+
+def run_compare_suite(args: argparse.Namespace) -> int:
+    """Every scenario of a suite with each controller on the offline twin: the scoreboard."""
+    from airbrake_ros.analysis import suite
+    if args.bench != "sim" or args.clock != "lockstep" or args.params_file:
+        raise ValueError("--suite runs on the offline twin of the lockstep sim bench; "
+                         "--bench, --clock and --params-file do not apply to it (yet)")
+    out = Path(args.out).resolve()
+    board = suite.run_suite(args.suite, args.controllers, plot_dir=out / "plots",
+                            log=lambda m: print(m, flush=True))
+    print("\n" + suite.markdown(board))
+    md, js = suite.write_scoreboard(board, out)
+    print(f"compare: {md}, {js}, {out / 'plots'}")
     return 0
 
 
@@ -115,7 +132,11 @@ def main(argv: list[str] | None = None) -> int:
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
     compare.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                         default=["pid", "gs_mpc"])
+                         default=["pid", "gs_mpc"],
+                         help="the first is the baseline of a suite's ratios")
+    compare.add_argument("--suite", default=None,
+                         help="a name in config/suites/ or a suite file: every scenario "
+                              "of it on the offline twin, one scoreboard (--scenario unused)")
     _add_bench_arguments(compare)
     robust = sub.add_parser("robustness", help="both controllers on the offline twin "
                             "for supply, chamber volume and sensor noise variants")

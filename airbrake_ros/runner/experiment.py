@@ -137,7 +137,7 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
                  # in realtime mode the plant runs before the start too: no meaningful factor
                  "real_time_factor": (sim_s / session.wall_s
                                       if lockstep and session.wall_s > 0 else None)})
-    records.write_metrics(out / "metrics.json", rows, info)
+    records.write_metrics(out / "metrics.json", rows, info, record)
     records.plot(record, out / "plot.png",
                  f"{scenario}: {controller}, {clock}, supply "
                  f"{info['supply_pressure_gauge_bar']:.1f} bar")

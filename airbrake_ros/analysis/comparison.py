@@ -83,7 +83,7 @@ def markdown_side_by_side(rows: dict[str, list[StepMetrics]]) -> str:
     out = ["| " + " | ".join(cells) + " |", "|" + "---|" * len(cells)]
     for i in range(n):
         first = rows[names[0]][i]
-        row = [f"{first.start_pressure_bar:.0f} -> {first.target_bar:.0f} bar",
+        row = [f"{first.start_pressure_bar:.1f} -> {first.target_bar:.1f} bar",
                _fmt(first.physical_bound_rise_time_s, ".3f")]
         for attr, spec in (("rise_time_s", ".3f"), ("rise_time_ratio_to_bound", ".2f"),
                            ("settling_time_s", ".2f"), ("overshoot_percent", ".2f"),

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from airbrake_ros.can.bus import CanBusSettings, describe, make_message, open_bus, transport_alive
+from airbrake_ros.can.protocol import valve_protocol
 from airbrake_ros.core import parameters as core_params
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.parameters import ParameterError, param
@@ -91,7 +92,7 @@ class ValveEmulator:
                  settings: EmulatorSettings, protocol: cc.ValveProtocol | None = None, *,
                  now_s: float = 0.0, log: Callable[[str], None] = lambda m: None):
         self.settings = settings
-        self.protocol = protocol or cc.ValveProtocol(settings.dbc_file or None)
+        self.protocol = protocol or valve_protocol(settings.dbc_file)
         self.plant = ValvePlant(plant_params, dt_s=settings.integration_step_s)
         self.plant.reset(chamber_pressure_pa=plant_params.atmospheric_pressure_pa
                          + settings.initial_chamber_pressure_gauge_pa)
@@ -500,7 +501,7 @@ def main(args: list[str] | None = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
     try:
         settings, bus_settings, driver_params, plant = load_configuration(argv)
-        cc.ValveProtocol(settings.dbc_file or None)  # a bad DBC fails here, not later
+        valve_protocol(settings.dbc_file)  # a bad DBC fails here, not later
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 2

@@ -38,6 +38,7 @@ from std_msgs.msg import Header
 
 from airbrake_ros.can.bridge_engine import CanBridgeEngine, EngineCallbacks
 from airbrake_ros.can.bus import CanBusSettings
+from airbrake_ros.can.protocol import valve_protocol
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.can import link as can_link
 from airbrake_ros.core.can.link import LinkParameters
@@ -99,7 +100,7 @@ class CanBridgeNode(Node):
             raise ParameterError("use_sim_time", "the valve behind CAN keeps its own clock: "
                                  "run the CAN bench in realtime (false)")
         try:
-            protocol = cc.ValveProtocol(self.settings.dbc_file or None)
+            protocol = valve_protocol(self.settings.dbc_file)
         except (OSError, ValueError, KeyError) as exc:
             raise ParameterError("dbc_file", str(exc)) from None
 

@@ -5,15 +5,26 @@ import random
 
 import pytest
 
+from airbrake_ros.can.protocol import default_dbc_path
 from airbrake_ros.core.can import codec as cc
-from airbrake_ros.core.can.codec import (BRIDGE_RX, EMULATOR_RX, AliveCounter, CounterCheck,
-                                         FaultRequest, FrameDecoder, ValveProtocol,
-                                         ValveStatus, compose_id, crc8_sae_j1850, parse_id)
+from airbrake_ros.core.can.codec import (
+    BRIDGE_RX,
+    EMULATOR_RX,
+    AliveCounter,
+    CounterCheck,
+    FaultRequest,
+    FrameDecoder,
+    ValveProtocol,
+    ValveStatus,
+    compose_id,
+    crc8_sae_j1850,
+    parse_id,
+)
 
 
 @pytest.fixture(scope="module")
 def proto():
-    return ValveProtocol()
+    return ValveProtocol(default_dbc_path())
 
 
 # ------------------------------------------------------------------------------ CRC-8

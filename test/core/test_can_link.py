@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from airbrake_ros.can.protocol import valve_protocol
 from airbrake_ros.can.valve_emulator import EmulatorSettings, ValveEmulator, load_configuration
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.can.link import (
@@ -297,7 +298,7 @@ def test_engine_and_emulator_over_the_virtual_bus(plant_params):
     channel = f"airbrake-test-{time.monotonic_ns()}"
     bus_settings = CanBusSettings(interface="virtual", channel=channel)
     pressures, transitions = [], []
-    engine = CanBridgeEngine(bus_settings, params(), cc.ValveProtocol(),
+    engine = CanBridgeEngine(bus_settings, params(), valve_protocol(),
                              callbacks=EngineCallbacks(
                                  on_pressures=lambda v, t, f: pressures.append(v),
                                  on_transition=transitions.append)).start()

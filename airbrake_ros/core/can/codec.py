@@ -195,15 +195,8 @@ FAULTS = ("none", "drop", "corrupt_crc", "freeze_counter", "counter_jump", "wron
 REJECT_REASONS = ("unknown_id", "dlc", "crc", "counter_repeated", "counter_jump",
                   "out_of_range", "error_frame", "remote_frame", "malformed")
 
-DEFAULT_DBC = "airbrake_valve.dbc"
-
 KPA = 1000.0
 PERCENT = 100.0
-
-
-def default_dbc_path() -> Path:
-    from airbrake_ros.system.config import config_dir
-    return config_dir() / DEFAULT_DBC
 
 
 @lru_cache(maxsize=8)
@@ -297,12 +290,17 @@ _COUNTED = ("VALVE_COMMAND", "VALVE_PRESSURES", "VALVE_STATE")
 class ValveProtocol:
     """The DBC of the valve (cantools) plus CRC and counter rules; encodes frames.
 
+    ``dbc_path``: the DBC file (the bench's is ``config/airbrake_valve.dbc``, which
+    :func:`airbrake_ros.can.protocol.valve_protocol` finds); a file that lacks a message
+    or breaks a rule of the protocol (CRC in byte 0, counter in bits 8-11, 8-byte
+    extended frames) raises ValueError.
+
     Encoders take SI values (Pa absolute, duties 0..1) and return ``(can_id, data)``;
     the CRC is filled in, the counter is the caller's (an :class:`AliveCounter`).
     """
 
-    def __init__(self, dbc_path: str | Path | None = None):
-        path = Path(dbc_path) if dbc_path else default_dbc_path()
+    def __init__(self, dbc_path: str | Path):
+        path = Path(dbc_path)
         self.dbc_path = path
         self.db = _load_dbc(str(path.resolve()))
         self.messages = {}
@@ -490,28 +488,36 @@ class FrameDecoder:
         jid = parse_id(can_id)
         name = self._by_key.get((jid.pgn, jid.source_address))
         if name is None:
-            if self.decode_brakes and jid.pgn == PGN_BRAKES:
-                if is_remote:
-                    return self._ignore("foreign", "BRAKES")
-                return self._decode_brakes(jid, data)
-            if jid.pgn in self._expected_pgns or jid.source_address in self._senders:
-                return self._reject("unknown_id")
-            return self._ignore("foreign")
+            return self._decode_unexpected(jid, data, is_remote)
         if name == "EMULATOR_FAULT_REQUEST" and jid.destination_address != \
                 self.protocol.j1939[name].destination_address:
             return self._ignore("foreign", name)  # a request to another module
         if is_remote:
             return self._reject("remote_frame", name)
+        return self._decode_expected(name, data)
+
+    def _decode_unexpected(self, jid: J1939Id, data: bytes, is_remote: bool) -> DecodeResult:
+        """A frame that is none of the expected messages: a vehicle's BRAKES, an unknown
+        identifier of a known sender (or a known PGN from another sender), or foreign."""
+        if self.decode_brakes and jid.pgn == PGN_BRAKES:
+            if is_remote:
+                return self._ignore("foreign", "BRAKES")
+            return self._decode_brakes(jid, data)
+        if jid.pgn in self._expected_pgns or jid.source_address in self._senders:
+            return self._reject("unknown_id")
+        return self._ignore("foreign")
+
+    def _decode_expected(self, name: str, data: bytes) -> DecodeResult:
+        """An expected message's checks in order: length, CRC, alive counter, ranges."""
         msg = self.protocol.messages[name]
         if len(data) != msg.length:
             return self._reject("dlc", name)
         if data[0] != frame_crc(self.protocol.data_id(name), data):
             return self._reject("crc", name)
-        prefix = _SIGNAL_PREFIX[name]
         values = msg.decode(data, decode_choices=False, scaling=True)
         check = self._counters.get(name)
         if check is not None:
-            reason = check.check(int(values[prefix + "Counter"]))
+            reason = check.check(int(values[_SIGNAL_PREFIX[name] + "Counter"]))
             if reason is not None:
                 return self._reject(reason, name)
         for sig, lo, hi in self.protocol.ranges[name]:

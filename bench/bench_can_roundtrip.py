@@ -175,12 +175,12 @@ def run_ros(args, port, procs, start_emulator) -> dict:
     from airbrake_msgs.msg import ValveCommand, ValveState
     from airbrake_ros.can.bus import CanBusSettings, open_bus
     from airbrake_ros.core.can import codec as cc
-    from airbrake_ros.ros import common
+    from airbrake_ros.ros.qos import CONTROL_QOS
     from airbrake_ros.interface import topics
 
     rclpy.init(args=[])
     node = rclpy.create_node("bench_can_roundtrip")
-    pub = node.create_publisher(ValveCommand, topics.VALVE_COMMAND, common.CONTROL_QOS)
+    pub = node.create_publisher(ValveCommand, topics.VALVE_COMMAND, CONTROL_QOS)
     state = {"pressure_t": None, "pressures": 0, "echo": {}, "diag": {}, "first_p": {}}
     seq = [0]
     pending = {}
@@ -204,8 +204,8 @@ def run_ros(args, port, procs, start_emulator) -> dict:
                 state["diag"]["_level"] = s.level
 
     node.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, on_pressure,
-                             common.CONTROL_QOS)
-    node.create_subscription(ValveState, topics.VALVE_STATE, on_state, common.CONTROL_QOS)
+                             CONTROL_QOS)
+    node.create_subscription(ValveState, topics.VALVE_STATE, on_state, CONTROL_QOS)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
 
     def spin_until(cond, timeout):

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The middleware's own floor: a bare rclpy ping-pong between two processes.
 
-Two processes built like the bench's nodes (``airbrake_ros.ros.common.run``: the same
+Two processes built like the bench's nodes (``airbrake_ros.ros.executor.run``: the same
 executor, hence ``AIRBRAKE_EXECUTOR`` applies; the same ``CONTROL_QOS``; the same
 message types):
 
@@ -179,15 +179,15 @@ def _pong_node():
     from sensor_msgs.msg import FluidPressure
 
     from airbrake_msgs.msg import ValveCommand
-    from airbrake_ros.ros import common
+    from airbrake_ros.ros.qos import CONTROL_QOS
 
     class Pong(Node):
         def __init__(self):
             super().__init__("bench_pong")
-            self._pub = self.create_publisher(ValveCommand, "/bench/pong", common.CONTROL_QOS)
+            self._pub = self.create_publisher(ValveCommand, "/bench/pong", CONTROL_QOS)
             self._seq = 0
             self.create_subscription(FluidPressure, "/bench/ping", self._on_ping,
-                                     common.CONTROL_QOS)
+                                     CONTROL_QOS)
 
         def _on_ping(self, msg):
             self._seq += 1
@@ -203,14 +203,15 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
     from std_msgs.msg import Header
 
     from airbrake_msgs.msg import ValveCommand
-    from airbrake_ros.ros import common
+    from airbrake_ros.ros import stamps
+    from airbrake_ros.ros.qos import CONTROL_QOS
 
     class Ping(Node):
         def __init__(self):
             super().__init__("bench_ping")
-            self._pub = self.create_publisher(FluidPressure, "/bench/ping", common.CONTROL_QOS)
+            self._pub = self.create_publisher(FluidPressure, "/bench/ping", CONTROL_QOS)
             self.create_subscription(ValveCommand, "/bench/pong", self._on_pong,
-                                     common.CONTROL_QOS)
+                                     CONTROL_QOS)
             self._sent: dict[int, int] = {}     # stamp -> perf_counter_ns before publish
             self._rtt: list[int] = []
             self._periods: list[int] = []
@@ -242,12 +243,12 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
             if measuring:
                 self._sent_n += 1
             self._pub.publish(FluidPressure(
-                header=Header(stamp=common.to_time_msg(stamp), frame_id="ping"),
+                header=Header(stamp=stamps.to_time_msg(stamp), frame_id="ping"),
                 fluid_pressure=1.0e5))
 
         def _on_pong(self, msg):  # (rclpy 7.1's EventsExecutor has no message info)
             now = time.perf_counter_ns()
-            t0 = self._sent.pop(common.stamp_ns(msg.header.stamp), None)
+            t0 = self._sent.pop(stamps.stamp_ns(msg.header.stamp), None)
             if t0 is None or t0 < 0:
                 return
             self._answered += 1
@@ -267,11 +268,10 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
 
 
 def role_main(args) -> int:
-    from airbrake_ros.ros import common
+    from airbrake_ros.ros.executor import run
     if args.role == "pong":
-        return common.run(_pong_node, args=[sys.argv[0]])
-    return common.run(_ping_factory(args.duration, args.warmup, args.result),
-                      args=[sys.argv[0]])
+        return run(_pong_node, args=[sys.argv[0]])
+    return run(_ping_factory(args.duration, args.warmup, args.result), args=[sys.argv[0]])
 
 
 # --- orchestration ----------------------------------------------------------------------

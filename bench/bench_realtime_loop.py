@@ -39,9 +39,9 @@ latency (round trip / 2). The PID loop has 2 such hops from sample to delivered 
 the gs_mpc loop 3 (plant -> estimator -> MPC -> plant).
 
 ``--executor single,events`` repeats everything with ``AIRBRAKE_EXECUTOR=events``
-(rclpy's EventsExecutor in ``common.run``); ``--rt-priority N`` starts every process of
-the loop (not the recorder) and the observer SCHED_FIFO N (needs root; the notes' 1 kHz
-figures);
+(rclpy's EventsExecutor in ``airbrake_ros.ros.executor.run``); ``--rt-priority N`` starts
+every process of the loop (not the recorder) and the observer SCHED_FIFO N (needs root; the
+notes' 1 kHz figures);
 ``--timer-slack-ns 1`` sets the timer slack of every process. ``--gs-solver`` overrides
 ``gs_mpc``'s solver (default: what ``config/gs_mpc.yaml`` says).
 
@@ -100,7 +100,7 @@ class Observer:
         from sensor_msgs.msg import FluidPressure
 
         from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
-        from airbrake_ros.ros import common
+        from airbrake_ros.ros.stamps import stamp_ns
         from airbrake_ros.interface import topics
 
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -112,7 +112,7 @@ class Observer:
         self.commands: list[tuple] = []
         self.status: list[tuple] = []     # (stamp, compute_time_s, status)
         self.diag: list[tuple] = []       # (callback time, name, {key: value})
-        sn = common.stamp_ns
+        sn = stamp_ns
 
         def timed(store):
             def cb(msg, info):
@@ -122,7 +122,7 @@ class Observer:
 
         n = self.node
         n.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, timed(self.samples), qos)
-        n.create_subscription(StateEstimate, "/brake/state_estimate", timed(self.estimates),
+        n.create_subscription(StateEstimate, topics.STATE_ESTIMATE, timed(self.estimates),
                               qos)
         n.create_subscription(ValveCommand, topics.VALVE_COMMAND, timed(self.commands), qos)
         n.create_subscription(

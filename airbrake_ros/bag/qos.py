@@ -32,8 +32,11 @@ field by field, so the writer derives both from the same dictionaries.
 Profiles taken from ``node.get_publishers_info_by_topic()`` report ``history: unknown`` and
 ``depth: 0`` (DDS does not propagate history); that is what rosbag2 records too.
 
-Converting *to* the rosbag2 form is duck-typed (no rclpy import); converting back builds
-``rclpy.qos.QoSProfile`` objects.
+Everything here is plain data and imports no rclpy: converting *to* the rosbag2 form is
+duck-typed (an rclpy ``QoSProfile`` or anything with its attributes), and the rules that
+choose a recorder's or a player's QoS (:func:`subscription_policies_for_offers`,
+:func:`playback_profile_for_offers`) answer in rosbag2 mappings. Building
+``rclpy.qos.QoSProfile`` objects from them is :mod:`airbrake_ros.ros.bag_qos`.
 """
 
 from __future__ import annotations
@@ -45,18 +48,16 @@ import yaml
 
 __all__ = [
     "INFINITE_NS",
-    "duration_from_dict",
+    "duration_ns_from_dict",
     "duration_to_dict",
-    "offered_qos_profiles",
-    "playback_qos_for_offers",
+    "playback_profile_for_offers",
+    "policy_number",
     "qos_dicts_to_yaml",
-    "qos_from_dict",
-    "qos_profiles_from_yaml",
     "qos_profiles_to_dicts",
     "qos_profiles_to_yaml",
     "qos_to_dict",
     "parse_qos_profiles",
-    "subscription_qos_for_offers",
+    "subscription_policies_for_offers",
 ]
 
 #: ``RMW_DURATION_INFINITE`` in nanoseconds (rclpy prints such a Duration as "Infinite").
@@ -79,8 +80,11 @@ _POLICIES = {
     "durability": _DURABILITY,
     "liveliness": _LIVELINESS,
 }
-_UNKNOWN = {"history": 3, "reliability": 3, "durability": 3, "liveliness": 4}
-_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+#: The rmw number of each policy's ``unknown``.
+UNKNOWN_POLICY = {"history": 3, "reliability": 3, "durability": 3, "liveliness": 4}
+#: The policies of a profile (an rmw enumeration each) and its durations.
+POLICIES = tuple(_POLICIES)
+DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 _KEYS = (
     "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
     "liveliness_lease_duration", "avoid_ros_namespace_conventions",
@@ -111,7 +115,9 @@ def duration_to_dict(value: Any) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def _duration_ns_from_dict(value: Any, key: str) -> int:
+def duration_ns_from_dict(value: Any, key: str = "duration") -> int:
+    """Nanoseconds of a ``{'sec', 'nsec'}`` mapping (legacy infinities -> infinite);
+    ``key`` names it in the error."""
     if not isinstance(value, Mapping) or "sec" not in value or "nsec" not in value:
         raise ValueError(f"QoS '{key}' must be a mapping with 'sec' and 'nsec', got {value!r}")
     sec, nsec = value["sec"], value["nsec"]
@@ -120,13 +126,6 @@ def _duration_ns_from_dict(value: Any, key: str) -> int:
     if (sec, nsec) in _LEGACY_INFINITE:
         return INFINITE_NS
     return min(sec * 1_000_000_000 + nsec, INFINITE_NS)
-
-
-def duration_from_dict(value: Mapping[str, int]) -> Any:
-    """rclpy ``Duration`` of a ``{'sec', 'nsec'}`` mapping (legacy infinities -> infinite)."""
-    from rclpy.duration import Duration
-
-    return Duration(nanoseconds=_duration_ns_from_dict(value, "duration"))
 
 
 # --------------------------------------------------------------------------- profiles
@@ -167,11 +166,11 @@ def qos_to_dict(profile: Any) -> dict[str, Any]:
             "depth": depth,
             "reliability": _policy_name("reliability", profile["reliability"]),
             "durability": _policy_name("durability", profile["durability"]),
-            "deadline": duration_to_dict(_duration_ns_from_dict(profile["deadline"], "deadline")),
-            "lifespan": duration_to_dict(_duration_ns_from_dict(profile["lifespan"], "lifespan")),
+            "deadline": duration_to_dict(duration_ns_from_dict(profile["deadline"], "deadline")),
+            "lifespan": duration_to_dict(duration_ns_from_dict(profile["lifespan"], "lifespan")),
             "liveliness": _policy_name("liveliness", profile["liveliness"]),
             "liveliness_lease_duration": duration_to_dict(
-                _duration_ns_from_dict(
+                duration_ns_from_dict(
                     profile["liveliness_lease_duration"], "liveliness_lease_duration"
                 )
             ),
@@ -193,46 +192,9 @@ def qos_to_dict(profile: Any) -> dict[str, Any]:
         raise TypeError(f"not a QoS profile: {profile!r} ({exc})") from None
 
 
-def qos_from_dict(data: Mapping[str, Any]) -> Any:
-    """rclpy ``QoSProfile`` of one rosbag2 mapping (v9 names or v4-8 integers)."""
-    from rclpy.duration import Duration
-    from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
-        LivelinessPolicy,
-        QoSProfile,
-        ReliabilityPolicy,
-    )
-
-    norm = qos_to_dict(data)
-    enums = {
-        "history": HistoryPolicy,
-        "reliability": ReliabilityPolicy,
-        "durability": DurabilityPolicy,
-        "liveliness": LivelinessPolicy,
-    }
-    values: dict[str, Any] = {}
-    for kind, enum in enums.items():
-        number = {v: k for k, v in _POLICIES[kind].items()}[norm[kind]]
-        try:
-            values[kind] = enum(number)
-        except ValueError:  # e.g. liveliness manual_by_node, gone from rclpy
-            values[kind] = enum(_UNKNOWN[kind])
-    return QoSProfile(
-        history=values["history"],
-        depth=norm["depth"],
-        reliability=values["reliability"],
-        durability=values["durability"],
-        deadline=Duration(nanoseconds=_duration_ns_from_dict(norm["deadline"], "deadline")),
-        lifespan=Duration(nanoseconds=_duration_ns_from_dict(norm["lifespan"], "lifespan")),
-        liveliness=values["liveliness"],
-        liveliness_lease_duration=Duration(
-            nanoseconds=_duration_ns_from_dict(
-                norm["liveliness_lease_duration"], "liveliness_lease_duration"
-            )
-        ),
-        avoid_ros_namespace_conventions=norm["avoid_ros_namespace_conventions"],
-    )
+def policy_number(kind: str, name: str) -> int:
+    """The rmw number of policy ``name`` (``reliable``, ...) of ``kind`` (``reliability``...)."""
+    return {v: k for k, v in _POLICIES[kind].items()}[name]
 
 
 def parse_qos_profiles(data: str | Sequence[Any] | None) -> list[dict[str, Any]]:
@@ -280,55 +242,33 @@ def qos_profiles_to_yaml(profiles: str | Sequence[Any] | None) -> str:
     return qos_dicts_to_yaml(parse_qos_profiles(profiles))
 
 
-def qos_profiles_from_yaml(data: str | Sequence[Any] | None) -> list[Any]:
-    """rclpy ``QoSProfile`` objects from channel-metadata text or a metadata.yaml list."""
-    return [qos_from_dict(d) for d in parse_qos_profiles(data)]
-
-
-# --------------------------------------------------------------------------- helpers
-def offered_qos_profiles(node: Any, topic: str) -> list[Any]:
-    """QoS profiles offered by the current publishers of ``topic`` (what rosbag2 records)."""
-    return [info.qos_profile for info in node.get_publishers_info_by_topic(topic)]
-
-
-def subscription_qos_for_offers(profiles: Sequence[Any], depth: int = 10) -> Any:
-    """A recorder's subscription QoS that matches all the given publisher offers.
+# --------------------------------------------------------------------------- choosing
+def subscription_policies_for_offers(profiles: Sequence[Any]) -> dict[str, str]:
+    """Reliability and durability of a recorder's subscription that matches every offer.
 
     Same rule as rosbag2's ``Rosbag2QoS::adapt_request_to_offers``: reliable only if every
-    publisher is reliable, transient-local only if every publisher is; deadline, lifespan
-    and liveliness left at their defaults (compatible with any offer).
+    publisher is reliable (or there is none yet), transient-local only if every publisher
+    is; deadline, lifespan and liveliness stay at their defaults (compatible with any offer).
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     dicts = parse_qos_profiles(list(profiles))
     all_reliable = bool(dicts) and all(d["reliability"] == "reliable" for d in dicts)
     all_transient = bool(dicts) and all(d["durability"] == "transient_local" for d in dicts)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if all_reliable or not dicts
-        else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if all_transient
-        else DurabilityPolicy.VOLATILE,
-    )
+    return {"reliability": "reliable" if all_reliable or not dicts else "best_effort",
+            "durability": "transient_local" if all_transient else "volatile"}
 
 
-def playback_qos_for_offers(profiles: str | Sequence[Any] | None, depth: int = 10) -> Any:
-    """A player's publisher QoS for recorded offers (rosbag2's
-    ``adapt_offer_to_recorded_offers``): the recorded profile with keep-last ``depth``
-    history when all offers agree on reliability, durability, deadline and liveliness,
-    otherwise the default profile (reliable, volatile, keep-last ``depth``)."""
-    from rclpy.qos import HistoryPolicy, QoSProfile
-
+def playback_profile_for_offers(profiles: str | Sequence[Any] | None
+                                ) -> dict[str, Any] | None:
+    """The recorded offer a player offers again (rosbag2's ``adapt_offer_to_recorded_offers``):
+    the recorded profile when all offers agree on reliability, durability, deadline and
+    liveliness (``unknown`` policies as ``system_default``), else None (the default
+    profile). History and depth are the player's."""
     dicts = parse_qos_profiles(profiles)
     compat = ("reliability", "durability", "deadline", "liveliness", "liveliness_lease_duration")
-    if dicts and all(all(d[k] == dicts[0][k] for k in compat) for d in dicts):
-        chosen = dict(dicts[0])
-        for kind in ("reliability", "durability", "liveliness"):
-            if chosen[kind] == "unknown":
-                chosen[kind] = "system_default"
-        profile = qos_from_dict(chosen)
-        profile.history = HistoryPolicy.KEEP_LAST
-        profile.depth = depth
-        return profile
-    return QoSProfile(depth=depth)
+    if not dicts or not all(all(d[k] == dicts[0][k] for k in compat) for d in dicts):
+        return None
+    chosen = dict(dicts[0])
+    for kind in ("reliability", "durability", "liveliness"):
+        if chosen[kind] == "unknown":
+            chosen[kind] = "system_default"
+    return chosen

@@ -3,7 +3,7 @@
 Messages go out in log-time order at the wall time ``start + (log time - first log time)
 / rate``; the payloads are the recorded CDR bytes, unchanged (header stamps included).
 Each topic is offered with the QoS its publishers offered when it was recorded
-(rosbag2's rule, :func:`airbrake_ros.bag.qos.playback_qos_for_offers`).
+(rosbag2's rule, :func:`airbrake_ros.ros.bag_qos.playback_qos_for_offers`).
 
 Parameters select the topics (``topics``, ``topic_regex``, ``exclude_regex``), rename them
 (``remap: ['/from:=/to']``, besides ``--ros-args -r /from:=/to``), choose the part of the
@@ -28,7 +28,20 @@ import time
 from dataclasses import dataclass
 from typing import Iterator
 
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from airbrake_ros.bag.msgdef import import_message_type
+from airbrake_ros.bag.reader import BagReadError, open_bag
 from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.interface import topics
+from airbrake_ros.ros import diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.bag_qos import playback_qos_for_offers
+from airbrake_ros.ros.qos import CLOCK_QOS
 
 NS = 1_000_000_000
 
@@ -114,133 +127,152 @@ def merge_clock(messages, ticks: Iterator[int] | None):
         yield msg.log_time_ns, msg
 
 
-def main(args=None) -> int:  # noqa: C901 - one straight sequence of steps
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.executors import ExternalShutdownException
+class Player:
+    """Publishes the selected topics of an open bag from ``node``, paced by the wall clock."""
 
-    from airbrake_ros.ros import params as ros_params
-    from airbrake_ros.bag.msgdef import import_message_type
-    from airbrake_ros.bag.qos import playback_qos_for_offers
-    from airbrake_ros.bag.reader import BagReadError, open_bag
-    from airbrake_ros.ros import common
-    from airbrake_ros.interface import topics
+    def __init__(self, node: Node, bag, settings: PlayerSettings, remap: dict[str, str]):
+        self.node, self.bag, self.s, self.remap = node, bag, settings, remap
+        self.log = node.get_logger()
+        self.topics = self._topics_to_play()
+        self.publishers = {topic: self._publisher(topic) for topic in self.topics}
+        self.clock_pub = node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS) \
+            if settings.publish_clock else None
+        self.diagnostics = diagnostics.Diagnostics(node)
+        self.start_ns = bag.start_ns + int(round(settings.start_offset_s * NS))
+        self.stop_ns = self.start_ns + int(round(settings.duration_s * NS)) \
+            if settings.duration_s > 0 else None
+        if self.start_ns > bag.end_ns:
+            raise PlayError(f"start_offset_s {settings.start_offset_s} is beyond the bag's "
+                            f"end ({(bag.end_ns - bag.start_ns) / NS:.3f} s)")
+        self.published = 0
+        self.passes = 0
 
+    def _topics_to_play(self) -> list[str]:
+        chosen = select_topics(list(self.bag.topics), self.s)
+        clock_kept = self.remap.get(topics.CLOCK, topics.CLOCK) == topics.CLOCK
+        if self.s.publish_clock and topics.CLOCK in chosen and clock_kept:
+            chosen.remove(topics.CLOCK)
+            self.log.info("publish_clock: the recorded /clock is not played")
+        if not chosen:
+            raise PlayError(f"no topic to play (selection matched none of "
+                            f"{sorted(self.bag.topics)})")
+        return chosen
+
+    def _publisher(self, topic: str):
+        type_name = self.bag.topics[topic]["type"]
+        try:
+            msg_type = import_message_type(type_name)
+        except (LookupError, ValueError) as exc:
+            raise PlayError(f"cannot play {topic}: {exc} (leave the topic out with "
+                            "topics or exclude_regex)") from None
+        qos = playback_qos_for_offers(self.bag.topics[topic]["qos"], depth=self.s.qos_depth)
+        return self.node.create_publisher(msg_type, self.remap.get(topic, topic), qos)
+
+    def play(self) -> None:
+        s = self.s
+        self.log.info(f"playing {len(self.topics)} topics of {self.bag.path} from "
+                      f"{s.start_offset_s:.3f} s, rate {s.rate}"
+                      + (", loop" if s.loop else "") + (", /clock" if self.clock_pub else ""))
+        if s.wait_for_subscribers:
+            self._wait_for_subscribers()
+        if s.delay_s and not _sleep(s.delay_s):
+            return
+        while rclpy.ok():
+            self._play_once()
+            if not s.loop:
+                break
+        if rclpy.ok():
+            self._linger()
+            self.log.info(f"played {self.published} messages in {self.passes} pass(es)")
+
+    def _wait_for_subscribers(self) -> None:
+        wanted = self.s.wait_for_subscribers
+        deadline = time.monotonic() + self.s.wait_timeout_s
+        while rclpy.ok() and any(p.get_subscription_count() < wanted
+                                 for p in self.publishers.values()):
+            if time.monotonic() > deadline:
+                short = [t for t, p in self.publishers.items()
+                         if p.get_subscription_count() < wanted]
+                self.log.warning(f"playing although {short} have fewer than {wanted} "
+                                 "subscribers")
+                return
+            time.sleep(0.02)
+
+    def _play_once(self) -> None:
+        """One pass over the selected part of the bag (ends early at shutdown)."""
+        self.passes += 1
+        wall0 = time.monotonic_ns()
+        next_diag = wall0
+        ticks = clock_ticks(self.start_ns, self.stop_ns, int(round(self.s.clock_period_s * NS))) \
+            if self.clock_pub is not None else None
+        stream = self.bag.messages(self.topics, start_ns=self.start_ns, stop_ns=self.stop_ns)
+        for bag_t, msg in merge_clock(stream, ticks):
+            now = _sleep_until(wall0 + int((bag_t - self.start_ns) / self.s.rate))
+            if now is None:
+                return
+            if msg is None:
+                self.clock_pub.publish(Clock(clock=stamps.to_time_msg(bag_t)))
+            else:
+                self.publishers[msg.topic].publish(msg.data)
+                self.published += 1
+            if now >= next_diag:
+                next_diag = now + int(self.s.diagnostics_period_s * NS)
+                self._report(bag_t)
+
+    def _report(self, bag_t: int) -> None:
+        self.diagnostics.publish([("player", diagnostics.OK, "playing", {
+            "bag": str(self.bag.path), "bag_time_s": f"{(bag_t - self.bag.start_ns) / NS:.3f}",
+            "published": self.published, "pass": self.passes})])
+
+    def _linger(self) -> None:
+        """Wait for the reliable subscribers' acknowledgements, one deadline for all."""
+        end = time.monotonic() + self.s.linger_s
+        for pub in self.publishers.values():
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS)))
+            except Exception:  # noqa: BLE001 - best effort at the end
+                pass
+
+
+def _sleep(seconds: float) -> bool:
+    """Sleep ``seconds`` of wall time; False if rclpy shut down meanwhile."""
+    end = time.monotonic() + seconds
+    while rclpy.ok():
+        left = end - time.monotonic()
+        if left <= 0:
+            return True
+        time.sleep(min(left, 0.05))
+    return False
+
+
+def _sleep_until(target_ns: int) -> int | None:
+    """Sleep until monotonic time ``target_ns``; the time then, None at shutdown."""
+    now = time.monotonic_ns()
+    while now < target_ns:
+        if not rclpy.ok():
+            return None
+        time.sleep(min(target_ns - now, 50_000_000) / NS)
+        now = time.monotonic_ns()
+    return now if rclpy.ok() else None
+
+
+def main(args=None) -> int:
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     bag = None
     code = 0
     try:
         node = rclpy.create_node("bag_player")
-        s: PlayerSettings = ros_params.declare(node, PlayerSettings)
+        settings: PlayerSettings = ros_params.declare(node, PlayerSettings)
         ros_params.reject_unknown_overrides(node)
-        if not s.bag_path:
+        if not settings.bag_path:
             raise ParameterError("bag_path", "required: the bag directory to play")
-        remap = parse_remap(s.remap)
-        log = node.get_logger()
-        bag = open_bag(s.bag_path)
-        topics = select_topics(list(bag.topics), s)
-        if s.publish_clock and topics.CLOCK in topics and remap.get(topics.CLOCK,
-                                                                    topics.CLOCK) == topics.CLOCK:
-            topics.remove(topics.CLOCK)
-            log.info("publish_clock: the recorded /clock is not played")
-        if not topics:
-            raise PlayError(f"no topic to play (selection matched none of "
-                            f"{sorted(bag.topics)})")
-        publishers = {}
-        for topic in topics:
-            type_name = bag.topics[topic]["type"]
-            try:
-                msg_type = import_message_type(type_name)
-            except (LookupError, ValueError) as exc:
-                raise PlayError(f"cannot play {topic}: {exc} (leave the topic out with "
-                                "topics or exclude_regex)") from None
-            qos = playback_qos_for_offers(bag.topics[topic]["qos"], depth=s.qos_depth)
-            publishers[topic] = node.create_publisher(msg_type, remap.get(topic, topic), qos)
-        clock_pub = None
-        if s.publish_clock:
-            from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, topics.CLOCK, common.CLOCK_QOS)
-        diagnostics = common.Diagnostics(node)
-
-        start_ns = bag.start_ns + int(round(s.start_offset_s * NS))
-        stop_ns = start_ns + int(round(s.duration_s * NS)) if s.duration_s > 0 else None
-        if start_ns > bag.end_ns:
-            raise PlayError(f"start_offset_s {s.start_offset_s} is beyond the bag's end "
-                            f"({(bag.end_ns - bag.start_ns) / NS:.3f} s)")
-        log.info(f"playing {len(topics)} topics of {bag.path} from "
-                 f"{s.start_offset_s:.3f} s, rate {s.rate}"
-                 + (", loop" if s.loop else "") + (", /clock" if clock_pub else ""))
-
-        def wait(seconds: float) -> bool:
-            end = time.monotonic() + seconds
-            while rclpy.ok():
-                left = end - time.monotonic()
-                if left <= 0:
-                    return True
-                time.sleep(min(left, 0.05))
-            return False
-
-        if s.wait_for_subscribers:
-            deadline = time.monotonic() + s.wait_timeout_s
-            while rclpy.ok() and any(p.get_subscription_count() < s.wait_for_subscribers
-                                     for p in publishers.values()):
-                if time.monotonic() > deadline:
-                    short = [t for t, p in publishers.items()
-                             if p.get_subscription_count() < s.wait_for_subscribers]
-                    log.warning(f"playing although {short} have fewer than "
-                                f"{s.wait_for_subscribers} subscribers")
-                    break
-                time.sleep(0.02)
-        if s.delay_s and not wait(s.delay_s):
-            return 0
-
-        published = 0
-        diag_period_ns = int(s.diagnostics_period_s * NS)
-        rate = s.rate
-        passes = 0
-        while rclpy.ok():
-            passes += 1
-            wall0 = time.monotonic_ns()
-            next_diag = wall0
-            ticks = clock_ticks(start_ns, stop_ns, int(round(s.clock_period_s * NS))) \
-                if clock_pub is not None else None
-            stream = bag.messages(topics, start_ns=start_ns,
-                                  stop_ns=None if stop_ns is None else stop_ns)
-            bag_t = start_ns
-            for bag_t, msg in merge_clock(stream, ticks):
-                target = wall0 + int((bag_t - start_ns) / rate)
-                now = time.monotonic_ns()
-                while now < target:
-                    if not rclpy.ok():
-                        break
-                    time.sleep(min(target - now, 50_000_000) / NS)
-                    now = time.monotonic_ns()
-                if not rclpy.ok():
-                    break
-                if msg is None:
-                    clock_pub.publish(Clock(clock=common.to_time_msg(bag_t)))
-                else:
-                    publishers[msg.topic].publish(msg.data)
-                    published += 1
-                if now >= next_diag:
-                    next_diag = now + diag_period_ns
-                    diagnostics.publish([("player", common.OK, "playing", {
-                        "bag": str(bag.path), "bag_time_s": f"{(bag_t - bag.start_ns) / NS:.3f}",
-                        "published": published, "pass": passes})])
-            if not s.loop:
-                break
-        if rclpy.ok():
-            end = time.monotonic() + s.linger_s  # one deadline for all publishers
-            for pub in publishers.values():
-                left = end - time.monotonic()
-                if left <= 0:
-                    break
-                try:
-                    pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS)))
-                except Exception:  # noqa: BLE001 - best effort at the end
-                    pass
-            log.info(f"played {published} messages in {passes} pass(es)")
+        remap = parse_remap(settings.remap)
+        bag = open_bag(settings.bag_path)
+        Player(node, bag, settings, remap).play()
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2

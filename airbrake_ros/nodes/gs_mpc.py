@@ -18,18 +18,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from airbrake_msgs.msg import ControllerStatus, StateEstimate, ValveCommand
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
-from airbrake_ros.core.parameters import param
 from airbrake_ros.core.control.scheduling import ControllerBank
-from airbrake_ros.ros import common
+from airbrake_ros.core.parameters import param
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import diagnostics
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
+from airbrake_ros.ros.qos import CONTROL_QOS
 
 BAR = 1.0e5
 _STATUS = {STATUS_SATURATED: ControllerStatus.STATUS_SATURATED,
@@ -50,7 +52,7 @@ class GsMpcSettings:
 
 class GsMpcNode(ControlLoopNode):
     controller_name = "gs_mpc"
-    trigger_topic = "/brake/state_estimate"
+    trigger_topic = topics.STATE_ESTIMATE
     trigger_type = StateEstimate
 
     def __init__(self):
@@ -64,7 +66,7 @@ class GsMpcNode(ControlLoopNode):
         self.state_sizes = [d.A.shape[0] + 1 for d in designs]
         self._supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
         self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
-                                 common.CONTROL_QOS)
+                                 CONTROL_QOS)
         self._last_estimate_ns: int | None = None
         self._stale = False
         self._clamped = 0
@@ -144,12 +146,12 @@ class GsMpcNode(ControlLoopNode):
             header=header, sequence=self._sequence, controller=self.controller_name,
             status=ControllerStatus.STATUS_WAITING,
             status_message="state estimate stale: safe command", solver_iterations=-1))
-        self.diagnostics.publish([("gs_mpc", common.ERROR, "state estimate stale: safe "
+        self.diagnostics.publish([("gs_mpc", diagnostics.ERROR, "state estimate stale: safe "
                                    "command", {"reference_clamped": self._clamped})])
 
 
 def main(args=None) -> int:
-    return common.run(GsMpcNode, args)
+    return run(GsMpcNode, args)
 
 
 if __name__ == "__main__":

@@ -17,16 +17,18 @@ from __future__ import annotations
 
 import math
 
+from airbrake_msgs.msg import StateEstimate, ValveCommand
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
-from airbrake_msgs.msg import StateEstimate, ValveCommand
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.control.scheduling import EstimatorBank
-from airbrake_ros.ros import common
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopSettings
+from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
+from airbrake_ros.ros.qos import CONTROL_QOS
 
 BAR = 1.0e5
 
@@ -41,17 +43,16 @@ class KalmanEstimatorNode(Node):
         self._sync = self.loop.synchronize_reference == "always" or (
             self.loop.synchronize_reference == "auto"
             and self.get_parameter("use_sim_time").value)
-        self._pub = self.create_publisher(StateEstimate, "/brake/state_estimate",
-                                          common.CONTROL_QOS)
+        self._pub = self.create_publisher(StateEstimate, topics.STATE_ESTIMATE, CONTROL_QOS)
         self.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure,
-                                 common.CONTROL_QOS)
+                                 CONTROL_QOS)
         self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
-                                 self._on_reference, common.CONTROL_QOS)
+                                 self._on_reference, CONTROL_QOS)
         self.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
-                                 common.CONTROL_QOS)
-        self.diagnostics = common.Diagnostics(self)
+                                 CONTROL_QOS)
+        self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
-                          clock=common.steady_clock())
+                          clock=stamps.steady_clock())
         self._reference: FluidPressure | None = None
         self._pending: list[FluidPressure] = []
         self._last_stamp_ns: int | None = None   # last sample corrected
@@ -70,7 +71,7 @@ class KalmanEstimatorNode(Node):
         self._drain()
 
     def _on_command(self, msg: ValveCommand) -> None:
-        stamp = common.stamp_ns(msg.header.stamp)
+        stamp = stamps.stamp_ns(msg.header.stamp)
         if self._last_stamp_ns is None or stamp != self._last_stamp_ns or self._predicted:
             return  # answers an older sample, or already accounted for
         # the command the solenoids realise (0 inside the PWM dead band), not msg.u
@@ -80,7 +81,7 @@ class KalmanEstimatorNode(Node):
         self._drain()
 
     def _on_pressure(self, msg: FluidPressure) -> None:
-        stamp = common.stamp_ns(msg.header.stamp)
+        stamp = stamps.stamp_ns(msg.header.stamp)
         if self._last_stamp_ns is not None and stamp <= self._last_stamp_ns:
             return  # a re-published sample: already treated
         self._pending.append(msg)
@@ -92,8 +93,8 @@ class KalmanEstimatorNode(Node):
         if not self._predicted:
             return False  # the command answering the previous sample is not in yet
         return self._reference is not None and (
-            common.stamp_ns(self._reference.header.stamp)
-            >= common.stamp_ns(sample.header.stamp))
+            stamps.stamp_ns(self._reference.header.stamp)
+            >= stamps.stamp_ns(sample.header.stamp))
 
     def _drain(self) -> None:
         while self._pending and self._ready(self._pending[0]):
@@ -113,7 +114,7 @@ class KalmanEstimatorNode(Node):
             self.bank.reset(y_measured=y, u_applied=0.0)
         estimates, weights, rho, _messages = self.bank.correct(y, reference)
         self._weights = weights
-        self._last_stamp_ns = common.stamp_ns(sample.header.stamp)
+        self._last_stamp_ns = stamps.stamp_ns(sample.header.stamp)
         self._predicted = False
         self._steps += 1
         state, predicted, innovation = self.bank.blend(estimates, weights)
@@ -131,13 +132,13 @@ class KalmanEstimatorNode(Node):
                   "innovation_bar": f"{self._last_innovation:.5f}",
                   "weights": ", ".join(f"{w:.3f}" for w in self._weights),
                   "model": str(self.model_path)}
-        level, message = (common.WARN, "no pressure sample yet") if self._steps == 0 else \
-            (common.OK, "estimating")
+        level, message = (diagnostics.WARN, "no pressure sample yet") if self._steps == 0 else \
+            (diagnostics.OK, "estimating")
         self.diagnostics.publish([("estimator", level, message, values)])
 
 
 def main(args=None) -> int:
-    return common.run(KalmanEstimatorNode, args)
+    return run(KalmanEstimatorNode, args)
 
 
 if __name__ == "__main__":

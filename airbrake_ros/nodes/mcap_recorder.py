@@ -29,12 +29,13 @@ from dataclasses import dataclass
 
 from rclpy.node import Node
 
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.bag.msgdef import import_message_type
-from airbrake_ros.bag.qos import subscription_qos_for_offers
 from airbrake_ros.bag.writer import BagStorageError, BagWriter
 from airbrake_ros.core.parameters import ParameterError, param
-from airbrake_ros.ros import common
+from airbrake_ros.ros import diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.bag_qos import offered_qos_profiles, subscription_qos_for_offers
+from airbrake_ros.ros.executor import run
 
 
 @dataclass(frozen=True)
@@ -133,10 +134,10 @@ class McapRecorderNode(Node):
         self._failures = 0
         self._closed = False
         self.close_error = ""
-        self.diagnostics = common.Diagnostics(self)
+        self.diagnostics = diagnostics.Diagnostics(self)
         # Wall-clock timers: under use_sim_time a sim-time timer would not fire before the
         # simulator starts /clock, and the simulator waits for the recorder to match.
-        wall = common.steady_clock()
+        wall = stamps.steady_clock()
         self.create_timer(s.discovery_period_s, self._discover, clock=wall)
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=wall)
         self.create_timer(s.flush_period_s, self._flush, clock=wall)
@@ -165,7 +166,7 @@ class McapRecorderNode(Node):
                     f"not recording {topic}: several types {types}",
                     throttle_duration_sec=10.0)
                 continue
-            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            offered = offered_qos_profiles(self, topic)
             if not offered:
                 continue  # only subscribers so far: wait for a publisher to learn its QoS
             try:
@@ -276,15 +277,15 @@ class McapRecorderNode(Node):
         values["scheduling"] = self.scheduling
         if self.writer.failed is not None or self._write_error:
             values["write_error"] = self._write_error
-            level, message = common.ERROR, (
+            level, message = diagnostics.ERROR, (
                 f"cannot write the bag ({self._write_error}); {self._dropped} messages "
                 "dropped, everything before is on disk")
         elif self._dropped:
-            level, message = common.WARN, (
+            level, message = diagnostics.WARN, (
                 f"recording {len(self._recorded)} topics; {self._dropped} messages were "
                 "dropped during a storage failure")
         else:
-            level, message = common.OK, f"recording {len(self._recorded)} topics"
+            level, message = diagnostics.OK, f"recording {len(self._recorded)} topics"
         self.diagnostics.publish([("recorder", level, message, values)])
 
     def close(self) -> None:
@@ -313,7 +314,7 @@ def _factory() -> McapRecorderNode:
 
 
 def main(args=None) -> int:
-    code = common.run(_factory, args)
+    code = run(_factory, args)
     if code == 0 and any(node.close_error for node in _nodes):
         return 1
     return code

@@ -8,10 +8,11 @@ The gains are dynamic parameters (validated with the same ranges when changed).
 from __future__ import annotations
 
 from airbrake_msgs.msg import ControllerStatus
-from airbrake_ros.ros import params as ros_params
+
 from airbrake_ros.core.control.pid import PidController, PidParameters
-from airbrake_ros.ros import common
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.ros.executor import run
 
 BAR = 1.0e5
 
@@ -45,7 +46,7 @@ class PidControllerNode(ControlLoopNode):
 
 
 def main(args=None) -> int:
-    return common.run(PidControllerNode, args)
+    return run(PidControllerNode, args)
 
 
 if __name__ == "__main__":

@@ -23,21 +23,28 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
+from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
+from airbrake_msgs.msg import ValveState
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
-from airbrake_msgs.msg import ValveState
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import ParameterError, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
-from airbrake_ros.core.valve_driver import (MODE_NAMES, ValveCommand, ValveDriver,
-                                            ValveDriverParameters)
-from airbrake_ros.ros import common
+from airbrake_ros.core.valve_driver import (
+    MODE_NAMES,
+    ValveCommand,
+    ValveDriver,
+    ValveDriverParameters,
+)
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.executor import run
+from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS
+from airbrake_ros.ros.valve_side import create_valve_side_publishers
 
 
 @dataclass(frozen=True)
@@ -99,10 +106,10 @@ class PlantSimNode(Node):
         self._steps_per_period = round(s.control_period_s / s.integration_step_s)
 
         self._pub_pressure, self._pub_supply, self._pub_state = \
-            common.create_valve_side_publishers(self)
+            create_valve_side_publishers(self)
         self._sub_command = self.create_subscription(
-            ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, common.CONTROL_QOS)
-        self.diagnostics = common.Diagnostics(self)
+            ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
+        self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
 
         self._running = False
@@ -113,7 +120,7 @@ class PlantSimNode(Node):
         self._republished = 0
         self._samples = 0
         if s.clock_mode == "lockstep":
-            self._pub_clock = self.create_publisher(Clock, topics.CLOCK, common.CLOCK_QOS)
+            self._pub_clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
             self.create_service(Trigger, "~/start", self._on_start)
             self.create_timer(0.05, self._lockstep_watchdog)
         else:
@@ -152,7 +159,7 @@ class PlantSimNode(Node):
                            exhaust_duty=msg.exhaust_duty, mode=msg.mode,
                            sequence=msg.sequence)
         if self.settings.clock_mode == "lockstep":
-            if not self._running or common.stamp_ns(msg.header.stamp) != self._sample_stamp_ns:
+            if not self._running or stamps.stamp_ns(msg.header.stamp) != self._sample_stamp_ns:
                 self._ignored_commands += 1  # answers an older sample (a re-publication)
                 return
             self._submit(cmd)
@@ -189,10 +196,10 @@ class PlantSimNode(Node):
         plant = self.plant
         if stamp_ns is None:
             stamp_ns = round(plant.time_s * 1e9)
-            self._pub_clock.publish(Clock(clock=common.to_time_msg(stamp_ns)))
+            self._pub_clock.publish(Clock(clock=stamps.to_time_msg(stamp_ns)))
         self._sample_stamp_ns = stamp_ns
         self._sample_wall_ns = self.get_clock().now().nanoseconds
-        stamp = common.to_time_msg(stamp_ns)
+        stamp = stamps.to_time_msg(stamp_ns)
         noise = self.settings.sensor_noise_std_pa
         measured = plant.chamber_pressure_pa + (self._rng.gauss(0.0, noise) if noise else 0.0)
         self._pub_pressure.publish(FluidPressure(
@@ -227,20 +234,20 @@ class PlantSimNode(Node):
                   "chamber_pressure_gauge_bar": f"{self.plant.chamber_pressure_gauge_pa / 1e5:.4f}"}
         values.update({f"rejected_{k}": v for k, v in d.rejected.items()})
         if d.accepted_count == 0:
-            level, message = common.WARN, f"no command yet: safe state {MODE_NAMES[mode]}"
+            level, message = diagnostics.WARN, f"no command yet: safe state {MODE_NAMES[mode]}"
         elif d.timed_out:
-            level, message = common.ERROR, (
+            level, message = diagnostics.ERROR, (
                 f"command timeout ({d.params.command_timeout_s} s): safe state "
                 f"{MODE_NAMES[mode]}")
         elif d.rejected_count:
-            level, message = common.WARN, f"{d.rejected_count} commands rejected"
+            level, message = diagnostics.WARN, f"{d.rejected_count} commands rejected"
         else:
-            level, message = common.OK, "commands applied"
+            level, message = diagnostics.OK, "commands applied"
         self.diagnostics.publish([("valve driver", level, message, values)])
 
 
 def main(args=None) -> int:
-    return common.run(PlantSimNode, args)
+    return run(PlantSimNode, args)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ bring the loop into its periodic steady state, and ``excitation_periods`` whole 
 follow, after which u is the P control alone again. Command (and status) sequence number
 s belongs to excitation sample k = s - 1 - settling steps - pre-roll steps; k = 0 starts
 the first whole period. The excitation of every step is published in
-``ControllerStatus.excitation`` so that the identification finds it in the bag. Works on any bench: simulator or CAN bridge.
+``ControllerStatus.excitation`` so that the identification finds it in the bag. Works on
+any bench: simulator or CAN bridge.
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from airbrake_msgs.msg import ControllerStatus
-from airbrake_ros.ros import params as ros_params
-from airbrake_ros.core.parameters import param
+
 from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
-from airbrake_ros.ros import common
+from airbrake_ros.core.parameters import param
+from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
+from airbrake_ros.ros.executor import run
 
 BAR = 1.0e5
 
@@ -79,7 +81,7 @@ class PrbsExciterNode(ControlLoopNode):
 
 
 def main(args=None) -> int:
-    return common.run(PrbsExciterNode, args)
+    return run(PrbsExciterNode, args)
 
 
 if __name__ == "__main__":

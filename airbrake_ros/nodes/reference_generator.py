@@ -19,11 +19,13 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-from airbrake_ros.ros import common
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros import stamps
+from airbrake_ros.ros.executor import run
+from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS
 
 
 @dataclass(frozen=True)
@@ -51,10 +53,10 @@ class ReferenceGeneratorNode(Node):
             from airbrake_ros.core.parameters import ParameterError
             raise ParameterError("csv_profile_path", str(exc)) from None
         self._pub = self.create_publisher(FluidPressure, topics.REFERENCE_PRESSURE,
-                                          common.CONTROL_QOS)
+                                          CONTROL_QOS)
         self._start_ns = None
         if self.get_parameter("use_sim_time").value:
-            self.create_subscription(Clock, topics.CLOCK, self._on_clock, common.CLOCK_QOS)
+            self.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
         else:
             self._started = self.settings.autostart
             self.create_service(Trigger, "~/start", self._on_start)
@@ -65,11 +67,11 @@ class ReferenceGeneratorNode(Node):
     def _publish(self, stamp_ns: int, scenario_t_s: float) -> None:
         value = self.profile(scenario_t_s) + self.settings.atmospheric_pressure_pa
         self._pub.publish(FluidPressure(
-            header=Header(stamp=common.to_time_msg(stamp_ns), frame_id="reference"),
+            header=Header(stamp=stamps.to_time_msg(stamp_ns), frame_id="reference"),
             fluid_pressure=value, variance=0.0))
 
     def _on_clock(self, msg: Clock) -> None:
-        t_ns = common.stamp_ns(msg.clock)
+        t_ns = stamps.stamp_ns(msg.clock)
         self._publish(t_ns, t_ns * 1e-9 - self.settings.scenario_start_time_s)
 
     def _on_start(self, request, response):
@@ -89,7 +91,7 @@ class ReferenceGeneratorNode(Node):
 
 
 def main(args=None) -> int:
-    return common.run(ReferenceGeneratorNode, args)
+    return run(ReferenceGeneratorNode, args)
 
 
 if __name__ == "__main__":

@@ -27,16 +27,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+from airbrake_msgs.msg import ControllerStatus, ValveCommand
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from airbrake_msgs.msg import ControllerStatus, ValveCommand
-from airbrake_ros.ros import params as ros_params
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.pwm import duties_from_u
-from airbrake_ros.ros import common
 from airbrake_ros.interface import topics
+from airbrake_ros.ros import diagnostics, stamps
+from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.qos import CONTROL_QOS
 
 
 @dataclass(frozen=True)
@@ -81,19 +82,19 @@ class ControlLoopNode(Node):
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
         self._pub_command = self.create_publisher(
-            ValveCommand, topics.VALVE_COMMAND, common.CONTROL_QOS)
+            ValveCommand, topics.VALVE_COMMAND, CONTROL_QOS)
         self._pub_status = self.create_publisher(
-            ControllerStatus, topics.CONTROLLER_STATUS, common.CONTROL_QOS)
+            ControllerStatus, topics.CONTROLLER_STATUS, CONTROL_QOS)
         self.create_subscription(self.trigger_type, self.trigger_topic, self._on_pressure,
-                                 common.CONTROL_QOS)
+                                 CONTROL_QOS)
         if self.uses_reference_topic:
             self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
-                                     self._on_reference, common.CONTROL_QOS)
+                                     self._on_reference, CONTROL_QOS)
         else:
             self._sync = False
-        self.diagnostics = common.Diagnostics(self)
+        self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
-                          clock=common.steady_clock())
+                          clock=stamps.steady_clock())
         self._reference: FluidPressure | None = None
         self._pending: FluidPressure | None = None
         self._last_stamp_ns = -1
@@ -135,11 +136,11 @@ class ControlLoopNode(Node):
             return False
         if not self._sync:
             return True
-        return (common.stamp_ns(self._reference.header.stamp)
-                >= common.stamp_ns(sample.header.stamp))
+        return (stamps.stamp_ns(self._reference.header.stamp)
+                >= stamps.stamp_ns(sample.header.stamp))
 
     def _on_pressure(self, msg: FluidPressure) -> None:
-        t_ns = common.stamp_ns(msg.header.stamp)
+        t_ns = stamps.stamp_ns(msg.header.stamp)
         if t_ns == self._last_stamp_ns and self._last_command is not None:
             self._pub_command.publish(self._last_command)  # re-published sample
             return
@@ -152,7 +153,7 @@ class ControlLoopNode(Node):
 
     # --- one control step -----------------------------------------------------------
     def _step(self, sample: FluidPressure) -> None:
-        t_ns = common.stamp_ns(sample.header.stamp)
+        t_ns = stamps.stamp_ns(sample.header.stamp)
         self._last_stamp_ns = t_ns
         self.trigger_msg = sample
         atm = self.loop.atmospheric_pressure_pa
@@ -160,7 +161,7 @@ class ControlLoopNode(Node):
         measured = measured_abs - atm
         reference = self.fixed_reference_gauge_pa()
         if reference is None and self._reference is not None:
-            age_s = (t_ns - common.stamp_ns(self._reference.header.stamp)) * 1e-9
+            age_s = (t_ns - stamps.stamp_ns(self._reference.header.stamp)) * 1e-9
             if age_s <= self.loop.reference_timeout_s:
                 reference = self.reference_gauge_pa(self._reference.fluid_pressure - atm)
         start = time.perf_counter()
@@ -199,9 +200,9 @@ class ControlLoopNode(Node):
         values = {"steps": self._steps, "steps_without_reference": self._waiting_steps,
                   "synchronize_reference": self._sync}
         if self._steps == 0:
-            level, message = common.WARN, "no pressure sample yet"
+            level, message = diagnostics.WARN, "no pressure sample yet"
         elif self._last_status == ControllerStatus.STATUS_WAITING:
-            level, message = common.WARN, "no current reference: sending the safe command"
+            level, message = diagnostics.WARN, "no current reference: sending the safe command"
         else:
-            level, message = common.OK, "controlling"
+            level, message = diagnostics.OK, "controlling"
         self.diagnostics.publish([("control loop", level, message, values)])

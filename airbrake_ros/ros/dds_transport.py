@@ -16,7 +16,7 @@ second loses some over UDP (socket buffer) where shared memory kept up (measured
 bench/bench_can_roundtrip.py: at 4000 status frames/s 1425 of 2000 pressure messages a
 second arrived against 1999). So it is a choice, not the default: ``can_bridge`` takes it
 (its ``dds_transport`` parameter), and :func:`configure`, called by
-:func:`airbrake_ros.ros.common.run` for every node, takes it when
+:func:`airbrake_ros.ros.executor.run` for every node, takes it when
 ``AIRBRAKE_DDS_TRANSPORT=udp_loopback`` is set, as the CAN bench does for all its nodes
 (``dds_transport`` of ``config/bench_can.yaml``). It leaves things alone for another rmw,
 another discovery range, ``ROS_STATIC_PEERS`` or a Fast DDS profile file of the user's.

@@ -488,8 +488,9 @@ def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,  # noqa: C9
         from rclpy.executors import SingleThreadedExecutor
 
         from airbrake_ros.bag.msgdef import import_message_type
-        from airbrake_ros.bag.qos import playback_qos_for_offers
-        from airbrake_ros.ros import common
+        from airbrake_ros.ros import stamps
+        from airbrake_ros.ros.bag_qos import playback_qos_for_offers
+        from airbrake_ros.ros.qos import CLOCK_QOS
 
         rclpy.init(args=[])
         started = True
@@ -553,7 +554,7 @@ def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,  # noqa: C9
         clock_pub = None
         if mode == "lockstep":
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, CLOCK, common.CLOCK_QOS)
+            clock_pub = node.create_publisher(Clock, CLOCK, CLOCK_QOS)
         replayed: dict[str, dict[int, Any]] = {t: {} for t in outputs}
 
         def make_callback(topic: str, type_name: str):
@@ -593,7 +594,7 @@ def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,  # noqa: C9
         # --- the steps --------------------------------------------------------------
         def publish_step(step: Step) -> None:
             if clock_pub is not None:
-                clock_pub.publish(Clock(clock=common.to_time_msg(step.stamp_ns)))
+                clock_pub.publish(Clock(clock=stamps.to_time_msg(step.stamp_ns)))
             for m in step.before:
                 pubs[m.topic].publish(m.data)
             pubs[step.trigger.topic].publish(step.trigger.data)

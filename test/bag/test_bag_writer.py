@@ -23,6 +23,7 @@ import pytest
 import yaml
 
 from airbrake_ros.bag import msgdef, qos as bag_qos
+from airbrake_ros.ros import bag_qos as ros_bag_qos
 from airbrake_ros.bag.msgdef import SEPARATOR, import_message_type, message_definition
 from airbrake_ros.bag.reader import (
     BagNotFoundError,
@@ -310,7 +311,7 @@ def test_type_description_hash_from_rosidl():
 def test_qos_round_trip_and_rosbag2_form():
     profiles = [QOS_RELIABLE, QOS_BEST_EFFORT, QOS_TRANSIENT, QOS_OFFERED]
     text = bag_qos.qos_profiles_to_yaml(profiles)
-    back = bag_qos.qos_profiles_from_yaml(text)
+    back = ros_bag_qos.qos_profiles_from_yaml(text)
     assert back == profiles
     dicts = yaml.safe_load(text)
     assert dicts[0] == {
@@ -330,7 +331,8 @@ def test_qos_round_trip_and_rosbag2_form():
     assert dicts[3]["history"] == "unknown" and dicts[3]["depth"] == 0
     assert dicts[3]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     assert bag_qos.qos_profiles_to_yaml([]) == "[]"
-    assert bag_qos.qos_profiles_from_yaml("") == [] == bag_qos.qos_profiles_from_yaml("[]")
+    assert ros_bag_qos.qos_profiles_from_yaml("") == [] == \
+        ros_bag_qos.qos_profiles_from_yaml("[]")
 
 
 def test_qos_reads_older_rosbag2_forms():
@@ -351,7 +353,7 @@ def test_qos_reads_older_rosbag2_forms():
             sec: 2147483647
             nsec: 4294967295
           avoid_ros_namespace_conventions: false""")
-    (profile,) = bag_qos.qos_profiles_from_yaml(legacy)
+    (profile,) = ros_bag_qos.qos_profiles_from_yaml(legacy)
     assert profile.history == HistoryPolicy.UNKNOWN
     assert profile.reliability == ReliabilityPolicy.BEST_EFFORT
     assert profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -379,15 +381,15 @@ def test_qos_agrees_with_rosbags():
 
 
 def test_subscription_and_playback_qos():
-    sub = bag_qos.subscription_qos_for_offers([QOS_RELIABLE, QOS_TRANSIENT])
+    sub = ros_bag_qos.subscription_qos_for_offers([QOS_RELIABLE, QOS_TRANSIENT])
     assert sub.reliability == ReliabilityPolicy.RELIABLE
     assert sub.durability == DurabilityPolicy.VOLATILE
-    sub = bag_qos.subscription_qos_for_offers([QOS_RELIABLE, QOS_BEST_EFFORT])
+    sub = ros_bag_qos.subscription_qos_for_offers([QOS_RELIABLE, QOS_BEST_EFFORT])
     assert sub.reliability == ReliabilityPolicy.BEST_EFFORT
-    assert bag_qos.subscription_qos_for_offers([QOS_TRANSIENT]).durability == (
+    assert ros_bag_qos.subscription_qos_for_offers([QOS_TRANSIENT]).durability == (
         DurabilityPolicy.TRANSIENT_LOCAL
     )
-    play = bag_qos.playback_qos_for_offers(bag_qos.qos_profiles_to_yaml([QOS_OFFERED]))
+    play = ros_bag_qos.playback_qos_for_offers(bag_qos.qos_profiles_to_yaml([QOS_OFFERED]))
     assert play.history == HistoryPolicy.KEEP_LAST and play.depth == 10
     assert play.deadline.nanoseconds == bag_qos.INFINITE_NS
 
@@ -446,7 +448,7 @@ def test_write_and_read_back(tmp_path):
         assert meta["type"] == type_name
         assert meta["serialization_format"] == "cdr"
         assert isinstance(meta["offered_qos_profiles"], list)  # v9: a list, not a string
-        assert bag_qos.qos_profiles_from_yaml(meta["offered_qos_profiles"]) == profiles
+        assert ros_bag_qos.qos_profiles_from_yaml(meta["offered_qos_profiles"]) == profiles
         assert meta["type_description_hash"] == msgdef.type_description_hash(type_name)
 
     summary = bag_summary(bag)
@@ -490,7 +492,7 @@ def test_mcap_records_match_rosbag2(tmp_path):
                                 ("/clock", [QOS_TRANSIENT, QOS_OFFERED])]:
             channel = channels[topic]
             assert channel.message_encoding == "cdr"
-            assert bag_qos.qos_profiles_from_yaml(
+            assert ros_bag_qos.qos_profiles_from_yaml(
                 channel.metadata["offered_qos_profiles"]) == profiles
             assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
         metadata = list(reader.iter_metadata())
@@ -548,7 +550,7 @@ def test_reads_bags_written_by_rosbags(tmp_path):
     summary = bag_summary(bag)
     assert summary["counts"] == {"/clock": 3}
     (qos_dict,) = summary["topics"]["/clock"]["qos"]
-    assert bag_qos.qos_from_dict(qos_dict).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert ros_bag_qos.qos_from_dict(qos_dict).reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos_dict["depth"] == 7
 
 
@@ -740,7 +742,7 @@ def test_record_live_publisher_with_raw_subscription(tmp_path, ros_domain_id):
         offers = []
         while not offers and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            offers = bag_qos.offered_qos_profiles(rec_node, topic)
+            offers = ros_bag_qos.offered_qos_profiles(rec_node, topic)
         assert offers, "publisher not discovered"
 
         writer = BagWriter(tmp_path / "live")
@@ -753,7 +755,7 @@ def test_record_live_publisher_with_raw_subscription(tmp_path, ros_domain_id):
             received.append(data)
 
         rec_node.create_subscription(
-            FluidPressure, topic, on_message, bag_qos.subscription_qos_for_offers(offers),
+            FluidPressure, topic, on_message, ros_bag_qos.subscription_qos_for_offers(offers),
             raw=True)
         while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)

@@ -175,11 +175,11 @@ class Rig:
 
         from airbrake_msgs.msg import ValveCommand, ValveState
         from airbrake_ros.core.pwm import duties_from_u
-        from airbrake_ros.ros import common
+        from airbrake_ros.ros.qos import CONTROL_QOS
         from airbrake_ros.interface import topics
         self.ValveCommand = ValveCommand
         self.pub = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND,
-                                              common.CONTROL_QOS)
+                                              CONTROL_QOS)
         self.pressures: list[tuple[float, float]] = []
         self.supply: list[float] = []
         self.states: list = []
@@ -208,14 +208,14 @@ class Rig:
                                            {kv.key: kv.value for kv in st.values}))
 
         self.node.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, on_pressure,
-                                      common.CONTROL_QOS)
+                                      CONTROL_QOS)
         self.node.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE,
                                       lambda m: self.supply.append(m.fluid_pressure),
-                                      common.CONTROL_QOS)
+                                      CONTROL_QOS)
         self.node.create_subscription(ValveState, topics.VALVE_STATE, self.states.append,
-                                      common.CONTROL_QOS)
+                                      CONTROL_QOS)
         self.node.create_subscription(FluidPressure, "/vehicle/brake_application_pressure",
-                                      self.brakes.append, common.CONTROL_QOS)
+                                      self.brakes.append, CONTROL_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -526,7 +526,7 @@ def test_dds_transport_choice():
                                 else None, env)
         assert env == before, (before, env)
     # the bridge: udp_loopback unless told otherwise; its parameter wins over the
-    # environment, and is what common.run then sees
+    # environment, and is what executor.run then sees
     env = dict(local)
     assert "no shared memory" in configure_dds_transport(["can_bridge"], env)
     env = dict(local, AIRBRAKE_DDS_TRANSPORT="udp_loopback")

@@ -1,0 +1,92 @@
+"""How every node process runs: ``main()`` is ``run(NodeClass)``.
+
+:func:`run` configures the DDS transport, initialises rclpy, spins the node in the
+executor :func:`make_executor` chooses until SIGINT/SIGTERM, and cleans up; a bad
+parameter ends the process with exit code 2 and one line, not a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from airbrake_ros.core.parameters import ParameterError
+from airbrake_ros.ros import dds_transport
+
+
+def make_executor(node: Node):
+    """A SingleThreadedExecutor; ``AIRBRAKE_EXECUTOR=events`` selects the EventsExecutor.
+
+    The EventsExecutor has lower latency and CPU use (shared notes; bench/
+    bench_realtime_loop.py), but in rclpy 7.1.x its ``spin()`` keeps a core at 100 % and
+    ignores SIGINT (with or without timers), so :func:`run` drives it with ``spin_once``;
+    it is experimental and rejects subscription callbacks that take the message info, so
+    it is not the default.
+    """
+    if os.environ.get("AIRBRAKE_EXECUTOR", "single") == "events":
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Create the node, spin until shutdown (SIGINT/SIGTERM), clean up; the exit code.
+
+    A bad parameter ends the process with code 2 and one line that names the parameter and
+    the accepted range, not a traceback.
+    """
+    dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
+    rclpy.init(args=sys.argv if args is None else args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        _spin(make_executor(node))
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if not _shut_down_meanwhile():
+            raise
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def _spin(executor) -> None:
+    if isinstance(executor, SingleThreadedExecutor):
+        executor.spin()
+        return
+    # rclpy 7.1's EventsExecutor.spin() keeps a core busy and never returns on SIGINT;
+    # spin_once with a timeout blocks in the events queue and sees the shutdown.
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def _shut_down_meanwhile() -> bool:
+    """Whether the context shut down under a failing callback.
+
+    SIGINT shuts the context down under the executor; a message being taken at that
+    instant fails to convert (rclpy 7.1), sometimes before the context reports the
+    shutdown. After a shutdown that is not an error: give it a moment to show.
+    """
+    deadline = time.monotonic() + 1.0
+    while rclpy.ok() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return not rclpy.ok()

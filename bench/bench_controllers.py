@@ -47,8 +47,10 @@ import numpy as np
 
 from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
 from airbrake_ros.core.control.mpc import MpcController, MpcParameters
+from airbrake_ros.core.control.scheduling import ControllerDesign, GainScheduledMpc
+from airbrake_ros.core.models.second_order import SecondOrderModel
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import build
-from airbrake_ros.core.control.scheduling import GainScheduledMpc
 
 TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0}
 
@@ -58,10 +60,9 @@ TABLE1 = {2.0: (0.01497, 0.01529, -1.923, 0.9226), 3.0: (0.01482, 0.01585, -1.91
 TABLE2 = {2.0: (50, 10), 3.0: (60, 12), 4.0: (68, 14)}
 
 
-def model(point: float):
+def model(point: float) -> StateSpaceModel:
     b1, b2, a1, a2 = TABLE1[point]
-    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-            np.array([[b1, b2]]))
+    return SecondOrderModel(b1, b2, a1, a2).to_state_space()
 
 
 def reference(k: int) -> float:
@@ -77,7 +78,8 @@ def percentiles(samples_ns: list[int]) -> dict:
 
 def closed_loop(ctrl_step, n: int, warmup: int, plant=None):
     """Run ``ctrl_step(k, y) -> (u, timed_ns)`` in a loop on the 4 bar plant."""
-    A, B, C = plant if plant is not None else model(4.0)
+    plant = plant if plant is not None else model(4.0)
+    A, B, C = plant.A, plant.B, plant.C
     x0, x1 = 0.0, 0.0
     a00, a01, a10, a11 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     b0, b1 = B[0, 0], B[1, 0]
@@ -95,13 +97,13 @@ def closed_loop(ctrl_step, n: int, warmup: int, plant=None):
 def bench_mpc(n: int, warmup: int, solver: str) -> dict:
     """One MPC step at P = 68, M = 14 on the 4 bar model: Eq. 15 unconstrained, or the QP
     with command, move and soft pressure bounds (active in places)."""
-    A, B, C = model(4.0)
+    plant = model(4.0)
     bounds = {} if solver == "closed_form" else dict(
         u_min=-1.0, u_max=1.0, du_max=0.2, pressure_max_bar=1.1)
-    mpc = MpcController(A, B, C, build(MpcParameters, dict(
+    mpc = MpcController(plant, build(MpcParameters, dict(
         prediction_horizon=68, control_horizon=14, move_weight=1.0, solver=solver,
         **bounds)))
-    kf = KalmanFilter(A, B, C, KalmanParameters())
+    kf = KalmanFilter(plant, KalmanParameters())
     perf = time.perf_counter_ns
     statuses, iterations, slack = {}, [], 0
 
@@ -130,10 +132,10 @@ def bench_shipped(n: int, warmup: int) -> dict:
     """One sample of the controller of config/gs_mpc.yaml (three filters, the active
     MPCs with the active-set QP, the blend) on the nonlinear plant's paper steps."""
     from airbrake_ros.analysis import comparison
-    from airbrake_ros.system import config as config_files
+    from airbrake_ros.analysis.twin import offline_controller
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
-    from airbrake_ros.analysis.gain_schedule import offline_controller
+    from airbrake_ros.system import config as config_files
 
     plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     gs = offline_controller()
@@ -153,9 +155,9 @@ def bench_shipped(n: int, warmup: int) -> dict:
 
 
 def bench_kalman(n: int, warmup: int) -> dict:
-    A, B, C = model(4.0)
-    kf = KalmanFilter(A, B, C, KalmanParameters())
-    mpc = MpcController(A, B, C, build(MpcParameters, dict(
+    plant = model(4.0)
+    kf = KalmanFilter(plant, KalmanParameters())
+    mpc = MpcController(plant, build(MpcParameters, dict(
         prediction_horizon=68, control_horizon=14)))
     perf = time.perf_counter_ns
     pending = [0.0]
@@ -177,8 +179,8 @@ def bench_gain_scheduled(n: int, warmup: int) -> dict:
     designs = []
     for p in (2.0, 3.0, 4.0):
         P, M = TABLE2[p]
-        A, B, C = model(4.0 if p == 2.0 else p)  # Table 1's 2 bar row has a pole at 1.005
-        designs.append((p, A, B, C, build(MpcParameters, dict(
+        plant = model(4.0 if p == 2.0 else p)  # Table 1's 2 bar row has a pole at 1.005
+        designs.append(ControllerDesign(p, plant, build(MpcParameters, dict(
             prediction_horizon=P, control_horizon=M, move_weight=1.0)),
             KalmanParameters()))
     gs = GainScheduledMpc(designs)
@@ -214,7 +216,7 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
     import control as ct
     import control.optimal as opt
 
-    A, B, C = model(4.0)
+    plant = model(4.0)
     P, M = TABLE2[4.0]
     r1 = 1.0
     deadline = time.perf_counter() + budget_s
@@ -224,11 +226,12 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
         constraints = []
         if variant == "move_bound":
             params.update(solver="osqp", du_max=PC_DU_MAX)
-        ours = MpcController(A, B, C, build(MpcParameters, params))
-        Aa, Ba, Ca = ours.A_aug, ours.B_aug, ours.C_aug
-        plant = ct.ss(Aa, Ba, Ca, 0, dt=0.01)
+        ours = MpcController(plant, build(MpcParameters, params))
+        aug = ours.augmented_model
+        Aa, Ba, Ca = aug.A, aug.B, aug.C
+        pc_plant = ct.ss(Aa, Ba, Ca, 0, dt=0.01)
         if variant == "move_bound":
-            constraints = [opt.input_range_constraint(plant, -PC_DU_MAX, PC_DU_MAX)]
+            constraints = [opt.input_range_constraint(pc_plant, -PC_DU_MAX, PC_DU_MAX)]
         c = Ca.reshape(-1)
         tail = np.array([c @ np.linalg.matrix_power(Aa, j) for j in range(P - M + 1)])
         ref = [0.0]
@@ -241,7 +244,7 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
             e = tail @ x - ref[0]
             return float(e @ e)
 
-        ctrl = opt.create_mpc_iosystem(plant, np.arange(M + 1) * 0.01, cost,
+        ctrl = opt.create_mpc_iosystem(pc_plant, np.arange(M + 1) * 0.01, cost,
                                        constraints, terminal_cost=terminal)
         x = np.zeros(Aa.shape[0])
         xc = np.zeros(ctrl.nstates)
@@ -272,7 +275,7 @@ def bench_python_control(steps: int, budget_s: float, warmup: int = 3) -> dict:
             k += 1
         # interleaved with 80 ms solves ours runs with cold caches: time it again on the
         # same inputs in a loop of its own (a fresh controller: same u_prev, same plans)
-        again = MpcController(A, B, C, build(MpcParameters, params))
+        again = MpcController(plant, build(MpcParameters, params))
         t_warm = []
         for i, (xi, ri) in enumerate(inputs):
             t2 = perf()

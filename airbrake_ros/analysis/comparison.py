@@ -138,8 +138,8 @@ def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, flo
 def offline_gs_mpc(files: Sequence[str | Path] = (), **options
                    ) -> Callable[[float, float, float], float]:
     """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller
-    (``options``: those of :func:`airbrake_ros.analysis.gain_schedule.offline_controller`)."""
-    from airbrake_ros.analysis.gain_schedule import offline_controller
+    (``options``: those of :func:`airbrake_ros.analysis.twin.offline_controller`)."""
+    from airbrake_ros.analysis.twin import offline_controller
     gs = offline_controller(files, **options)
     gs.reset(y_measured=0.0, u_applied=0.0)
     return lambda t, r, y: gs.make_step(y / BAR, r / BAR)

@@ -31,9 +31,11 @@ import numpy as np
 
 from airbrake_ros.core.closed_loop import simulate
 from airbrake_ros.core.ident import qmarkov
-from airbrake_ros.core.ident.arx import arx2
+from airbrake_ros.core.ident.arx import arx_least_squares
+from airbrake_ros.core.ident.fit import nrmse_fit_percent
 from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
 from airbrake_ros.core.models import lpv
+from airbrake_ros.core.models.second_order import SecondOrderModel
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters
 
@@ -169,7 +171,7 @@ def simulate_point_record(plant: PlantParameters, exp: PointExperiment) -> Point
 @dataclass
 class PointResult:
     experiment: PointExperiment
-    model: "lpv.SecondOrderModel"
+    model: SecondOrderModel
     identification: object          # qmarkov.IdentificationResult
     arx_theta: tuple                # the independent least-squares ARX estimate
     warnings: list
@@ -195,11 +197,12 @@ def identify_point(record: PointRecord, *, order: int = 2, q: int | None = None
         feedback_gain=exp.kp_per_bar, sample_time_s=prbs.output_period_s)
     elapsed = time.perf_counter() - start
     theta = tuple(float(v) for v in result.theta)
-    model = lpv.SecondOrderModel(*theta, sample_time_s=prbs.output_period_s,
-                                 operating_point_gauge_pa=exp.operating_point_gauge_bar * BAR)
-    arx = arx2(record.u, record.output_deviation_bar)
+    model = SecondOrderModel(*theta, sample_time_s=prbs.output_period_s,
+                             operating_point_gauge_pa=exp.operating_point_gauge_bar * BAR)
+    num, den = arx_least_squares(record.u, record.output_deviation_bar)
     return PointResult(experiment=exp, model=model, identification=result,
-                       arx_theta=tuple(float(v) for v in arx), identify_s=elapsed,
+                       arx_theta=tuple(float(v) for v in (*num[1:], *den[1:])),
+                       identify_s=elapsed,
                        warnings=warnings + list(result.warnings))
 
 
@@ -211,10 +214,10 @@ def _linear_closed_loop(model, kp: float, excitation, reference_dev_bar,
     the known actuator, not of the identified dynamics, so it is applied here too.
     Plain floats: the loop runs thousands of times inside the fit-ceiling search.
     """
-    a, b, c, _d = model.to_state_space()
-    (a11, a12), (a21, a22) = np.asarray(a, dtype=float).tolist()
-    b1, b2 = np.asarray(b, dtype=float).ravel().tolist()
-    c1, c2 = np.asarray(c, dtype=float).ravel().tolist()
+    ss = model.to_state_space()
+    (a11, a12), (a21, a22) = ss.A.tolist()
+    b1, b2 = ss.B.ravel().tolist()
+    c1, c2 = ss.C.ravel().tolist()
     x1 = x2 = 0.0
     out = []
     for e, r in zip(np.asarray(excitation, dtype=float).tolist(),
@@ -286,7 +289,7 @@ def fit_percent(model, data: ValidationData) -> tuple[float, float]:
                         / np.linalg.norm(measured - measured.mean()))
     predicted = _linear_closed_loop(model, data.kp_per_bar, data.step_excitation,
                                     np.zeros(data.step_excitation.size))
-    fit_steps = lpv.nrmse_fit_percent(data.step_measured_bar, predicted)
+    fit_steps = nrmse_fit_percent(data.step_measured_bar, predicted)
     return float(fit_prbs), float(fit_steps)
 
 
@@ -308,8 +311,8 @@ def fit_ceiling_percent(model, data: ValidationData, max_evaluations: int = 1500
 
     def residual(theta):
         try:
-            candidate = lpv.SecondOrderModel(*theta, sample_time_s=ts,
-                                             operating_point_gauge_pa=op)
+            candidate = SecondOrderModel(*theta, sample_time_s=ts,
+                                         operating_point_gauge_pa=op)
             r = _prbs_residual(candidate, data)
         except (ValueError, OverflowError, FloatingPointError):
             return np.full(data.prbs_measured_bar.size, 1e3)

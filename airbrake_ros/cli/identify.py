@@ -14,13 +14,13 @@ from pathlib import Path
 
 from airbrake_ros.analysis import identification as ident
 from airbrake_ros.core.ident.prbs import PrbsParameters
-from airbrake_ros.core.models import lpv
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.runner.identification import run_experiments
 from airbrake_ros.runner.session import BenchError
 from airbrake_ros.system import config as config_files
+from airbrake_ros.system import lpv_file
 from airbrake_ros.system.atomic_file import write_text_atomically
 
 
@@ -74,12 +74,12 @@ def run(args: argparse.Namespace) -> int:
     for result in results:
         _print_result(result)
     model = ident.lpv_from_results(results, bag_dirs)
-    paper = lpv.load_lpv(config_files.path("lpv_paper.yaml"))
+    paper = lpv_file.load_paper_lpv()
     write_text_atomically(out / "report.md", ident.report_markdown(results, paper, timings))
     ident.plot_validation(results, plant, out / "validation.png")
-    lpv.save_lpv(model, out / "lpv_identified.yaml")
+    lpv_file.save_lpv(model, out / "lpv_identified.yaml")
     if args.config_out:
-        lpv.save_lpv(model, Path(args.config_out))
+        lpv_file.save_lpv(model, Path(args.config_out))
     print(f"identify: report {out / 'report.md'}\nidentify: model {out / 'lpv_identified.yaml'}"
           + (f"\nidentify: installed {args.config_out}" if args.config_out else ""))
     return 0

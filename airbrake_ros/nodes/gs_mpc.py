@@ -63,7 +63,7 @@ class GsMpcNode(ControlLoopNode):
         self.bank = ControllerBank(designs, self.sched)
         self.points_pa = [d.point_bar * BAR + self.loop.atmospheric_pressure_pa
                           for d in designs]
-        self.state_sizes = [d.A.shape[0] + 1 for d in designs]
+        self.state_sizes = [d.model.order + 1 for d in designs]
         self._supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
         self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
                                  CONTROL_QOS)

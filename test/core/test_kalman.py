@@ -5,15 +5,22 @@ import math
 import numpy as np
 import pytest
 
-from airbrake_ros.core.control.kalman import (PAPER_TABLE2_GAINS, KalmanFilter, KalmanParameters,
-                                      kalman_gain, observer_spectral_radius, riccati_step)
+from airbrake_ros.core.control.kalman import (
+    PAPER_TABLE2_GAINS,
+    KalmanFilter,
+    KalmanParameters,
+    kalman_gain,
+    observer_spectral_radius,
+    riccati_step,
+)
 from airbrake_ros.core.control.mpc import incremental_model
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import ParameterError, build
 
 
 def tf2ss(b1, b2, a1, a2):
-    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-            np.array([[b1, b2]]))
+    return StateSpaceModel(np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
+                           np.array([[b1, b2]]))
 
 
 PAPER_4BAR = tf2ss(0.01474, 0.01851, -1.9, 0.902)
@@ -22,12 +29,12 @@ STABLE = tf2ss(0.2, 0.1, -1.5, 0.6)
 
 def eq5(a1, a2):
     """The paper's Eq. 5 realisation of the simplified model Eq. 4."""
-    return (np.array([[-a1, 0.48 * a1], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-            np.array([[-0.0078 * a1, a2]]))
+    return StateSpaceModel(np.array([[-a1, 0.48 * a1], [1.0, 0.0]]),
+                           np.array([[1.0], [0.0]]), np.array([[-0.0078 * a1, a2]]))
 
 
 def kf(model=PAPER_4BAR, **kw):
-    return KalmanFilter(*model, build(KalmanParameters, kw))
+    return KalmanFilter(model, build(KalmanParameters, kw))
 
 
 # ------------------------------------------------------------------- gains (Eq. 17-18)
@@ -39,7 +46,7 @@ def test_steady_state_gain_is_the_limit_of_the_riccati_recursion(form, model):
     ss = kf(model, form=form, gain_mode="steady_state")
     np.testing.assert_allclose(tv.gain_steady, ss.gain_steady, rtol=1e-8)
     # independently: iterate Eq. 18 with numpy from P(0) and compare the limit
-    A, C, W, V = tv.A_f, tv.C_f, tv.W, tv.V
+    A, C, W, V = tv.filter_model.A, tv.filter_model.C, tv.W, tv.V
     P = 5.0 * np.eye(tv.n_f)
     for _ in range(20000):
         P = riccati_step(A, C, P, W, V)
@@ -59,7 +66,8 @@ def test_filter_follows_eq16_to_18_literally():
     model = STABLE
     f = kf(model, process_noise_variance=1e-3, measurement_noise_variance=1e-2,
            initial_covariance=2.0)
-    A, B, C, W, V = f.A_f, f.B_f, f.C_f, f.W, f.V
+    fm = f.filter_model
+    A, B, C, W, V = fm.A, fm.B, fm.C, f.W, f.V
     rng = np.random.default_rng(4)
     x_hat = np.zeros((3, 1))
     P = 2.0 * np.eye(3)
@@ -82,8 +90,9 @@ def test_filtered_estimate_is_the_measurement_update_of_the_prior():
     prior = np.array(f.state_prior)
     est = f.correct(0.5)
     P = f.covariance_steady
-    M = P @ f.C_f.T / (f.V + (f.C_f @ P @ f.C_f.T).item())
-    e = 0.5 - (f.C_f @ prior).item()
+    C = f.filter_model.C
+    M = P @ C.T / (f.V + (C @ P @ C.T).item())
+    e = 0.5 - (C @ prior).item()
     assert est.innovation_bar == pytest.approx(e)
     np.testing.assert_allclose(est.state_filtered, prior + M.ravel() * e)
     np.testing.assert_allclose(est.mpc_state, est.state_filtered)  # filtered by default
@@ -100,7 +109,7 @@ def test_estimation_error_covariance_matches_the_riccati_solution(form):
     w_var, v_var = 2e-3, 1e-2
     f = kf(STABLE, form=form, gain_mode="riccati", process_noise_variance=w_var,
            measurement_noise_variance=v_var)
-    A, B, C = f.A_f, f.B_f, f.C_f
+    A, B, C = f.filter_model.A, f.filter_model.B, f.filter_model.C
     n = f.n_f
     rng = np.random.default_rng(5)
     steps = 20000
@@ -138,7 +147,7 @@ def test_a_wrong_noise_model_gives_a_worse_estimate():
               measurement_noise_variance=4e-4)
     bad = kf(STABLE, form="plain", process_noise_variance=2e-3,
              measurement_noise_variance=100.0)
-    A, C = good.A_f, good.C_f
+    A, C = good.filter_model.A, good.filter_model.C
     x = np.zeros(2)
     e_good, e_bad = [], []
     for k in range(5000):
@@ -158,7 +167,7 @@ def test_a_wrong_noise_model_gives_a_worse_estimate():
 def test_paper_table2_gains_are_a_stable_preset_on_the_eq5_realisation():
     for point, (a1, a2) in {2.0: (-1.923, 0.01529), 3.0: (-1.912, 0.01585),
                             4.0: (-1.9, 0.01851)}.items():
-        f = KalmanFilter(*eq5(a1, a2), KalmanParameters(
+        f = KalmanFilter(eq5(a1, a2), KalmanParameters(
             form="plain", gain_mode="fixed", fixed_gain_preset=f"paper_{point:.0f}bar"))
         np.testing.assert_allclose(f.gain(), PAPER_TABLE2_GAINS[point])
         assert f.spectral_radius < 0.95
@@ -166,17 +175,17 @@ def test_paper_table2_gains_are_a_stable_preset_on_the_eq5_realisation():
 
 
 def test_an_observer_gain_that_makes_a_minus_lc_unstable_is_rejected():
-    A, B, C = PAPER_4BAR
+    A, C = PAPER_4BAR.A, PAPER_4BAR.C
     bad = [0.0, -50.0]  # A - L C then has an eigenvalue outside the unit circle
     assert observer_spectral_radius(A, C, bad) > 1.0
     with pytest.raises(ParameterError) as info:
-        KalmanFilter(A, B, C, KalmanParameters(form="plain", gain_mode="fixed",
+        KalmanFilter(PAPER_4BAR, KalmanParameters(form="plain", gain_mode="fixed",
                                                fixed_gain=bad))
     assert info.value.name == "fixed_gain" and "spectral radius" in str(info.value)
     # a stable one is accepted
     good = kf(PAPER_4BAR, form="plain", gain_mode="steady_state").gain_steady
-    f = KalmanFilter(A, B, C, KalmanParameters(form="plain", gain_mode="fixed",
-                                               fixed_gain=list(good)))
+    f = KalmanFilter(PAPER_4BAR, KalmanParameters(form="plain", gain_mode="fixed",
+                                                  fixed_gain=list(good)))
     assert f.spectral_radius < 1.0
 
 
@@ -222,10 +231,10 @@ def test_bad_parameters_raise_naming_the_parameter(values, name):
 def test_model_dependent_checks(values, name):
     params = build(KalmanParameters, values)
     if name is None:
-        KalmanFilter(*PAPER_4BAR, params)
+        KalmanFilter(PAPER_4BAR, params)
         return
     with pytest.raises(ParameterError) as info:
-        KalmanFilter(*PAPER_4BAR, params)
+        KalmanFilter(PAPER_4BAR, params)
     assert info.value.name == name
 
 
@@ -236,24 +245,25 @@ def test_a_full_psd_process_covariance_is_accepted():
 
 
 def test_bad_model_shapes_are_rejected():
-    A, B, C = STABLE
+    A, B, C = STABLE.A, STABLE.B, STABLE.C
     with pytest.raises(ValueError, match="A must be square"):
-        KalmanFilter(np.ones((2, 3)), B, C)
+        KalmanFilter(StateSpaceModel(np.ones((2, 3)), B, C))
     with pytest.raises(ValueError, match="C must be"):
-        KalmanFilter(A, B, np.ones((2, 2)))
+        KalmanFilter(StateSpaceModel(A, B, np.ones((2, 2))))
 
 
 def test_undetectable_model_is_reported():
     # an unstable mode that the output does not see: no stabilising filter exists
     A = np.array([[1.2, 0.0], [0.0, 0.5]])
     with pytest.raises(ValueError, match="steady-state Kalman filter|not stable"):
-        KalmanFilter(A, [1.0, 1.0], [0.0, 1.0], KalmanParameters(form="plain"))
+        KalmanFilter(StateSpaceModel(A, [1.0, 1.0], [0.0, 1.0]),
+                     KalmanParameters(form="plain"))
 
 
 # ---------------------------------------------------------------------- interface
 
 def test_operating_point_and_measured_start():
-    f = KalmanFilter(*PAPER_4BAR, u_op=0.1, y_op_bar=4.0)
+    f = KalmanFilter(PAPER_4BAR, u_op=0.1, y_op_bar=4.0)
     f.reset(y_measured=3.5, u_applied=0.1)
     est = f.correct(3.5)
     assert est.output_prior_bar == pytest.approx(3.5)
@@ -281,12 +291,11 @@ def test_make_step_returns_the_next_state():
     est = g.step(0.4, 0.2)
     np.testing.assert_allclose(x, est.state_next)
     assert est.state == est.state_next
-    assert est.output_next_bar == pytest.approx(float(g.C_f[0] @ x))
+    assert est.output_next_bar == pytest.approx(float(g.filter_model.C[0] @ x))
 
 
 def test_plain_form_gives_the_mpc_the_increment_and_the_measured_output():
-    A, B, C = STABLE
-    f = KalmanFilter(A, B, C, KalmanParameters(form="plain"), y_op_bar=1.0)
+    f = KalmanFilter(STABLE, KalmanParameters(form="plain"), y_op_bar=1.0)
     e0 = f.correct(1.2)
     np.testing.assert_allclose(e0.mpc_state[:2], 0.0)   # no previous estimate yet
     assert e0.mpc_state[2] == pytest.approx(0.2)
@@ -295,4 +304,4 @@ def test_plain_form_gives_the_mpc_the_increment_and_the_measured_output():
     np.testing.assert_allclose(e1.mpc_state[:2],
                                np.array(e1.state_filtered) - np.array(e0.state_filtered))
     assert e1.mpc_state[2] == pytest.approx(0.25)
-    assert incremental_model(A, B, C)[0].shape == (3, 3)
+    assert incremental_model(STABLE).A.shape == (3, 3)

@@ -1,26 +1,16 @@
-"""The LPV model of sections 3.2-3.3 (airbrake_ros.core.models.lpv) and its file format."""
+"""The second-order model of Eq. 3 / Eq. 5 (airbrake_ros.core.models.second_order) and the
+LPV model of sections 3.2-3.3 (airbrake_ros.core.models.lpv)."""
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from airbrake_ros.system import atomic_file
-from airbrake_ros.core.models import lpv
-from airbrake_ros.core.models.lpv import (
-    LpvFormatError,
-    LpvModel,
-    SecondOrderModel,
-    dump_lpv,
-    eq4_ratios,
-    load_lpv,
-    nrmse_fit_percent,
-    parse_lpv,
-    save_lpv,
-    simplified,
-)
+from airbrake_ros.core.models.lpv import LpvModel, eq4_ratios, simplified
+from airbrake_ros.core.models.second_order import SecondOrderModel
+from airbrake_ros.core.models.statespace import StateSpaceModel
+from airbrake_ros.system.lpv_file import load_lpv, load_paper_lpv
 
 PAPER_FILE = Path(__file__).resolve().parents[2] / "config" / "lpv_paper.yaml"
 
@@ -120,7 +110,6 @@ def test_table1_ratios_are_about_the_papers_constants(paper):
     assert table.mean_theta4_per_theta3 == pytest.approx(-0.4773, abs=1e-4)
     assert table.spread_theta1_per_theta3 == pytest.approx(3.37e-5, rel=0.01)
     assert table.spread_theta4_per_theta3 == pytest.approx(5.03e-3, rel=0.01)
-    assert "-0.0078" in table.to_markdown()
 
 
 def test_preset_is_nearly_integrating_and_ill_conditioned(paper):
@@ -144,7 +133,7 @@ def test_time_constants_only_for_real_poles_in_unit_interval(paper):
 
 
 def test_preset_loads_through_the_config_helper(paper):
-    assert lpv.load_paper_lpv() == paper
+    assert load_paper_lpv() == paper
 
 
 # ----------------------------------------------------------------------------------------
@@ -194,7 +183,8 @@ def test_values_are_plain_floats_and_validated():
 def test_state_space_of_simplified_model_is_eq5_exactly(paper):
     for m in paper:
         alpha1, alpha2 = m.theta3, m.theta2
-        a, b, c, d = simplified(m).to_state_space()
+        ss = simplified(m).to_state_space()
+        a, b, c, d = ss.A, ss.B, ss.C, ss.D
         assert np.array_equal(a, np.array([[-alpha1, 0.48 * alpha1], [1.0, 0.0]]))
         assert np.array_equal(b, np.array([[1.0], [0.0]]))
         assert np.array_equal(c, np.array([[-0.0078 * alpha1, alpha2]]))
@@ -203,7 +193,9 @@ def test_state_space_of_simplified_model_is_eq5_exactly(paper):
 
 def test_state_space_is_the_transfer_function():
     m = model()
-    a, b, c, _ = m.to_state_space()
+    ss = m.to_state_space()
+    a, b, c = ss.A, ss.B, ss.C
+    assert ss.sample_time_s == m.sample_time_s
     for z in (0.3 + 0.4j, -2.0, 1.7j):
         tf = np.polyval(m.numerator, z) / np.polyval(m.denominator, z)
         ss = (c @ np.linalg.solve(z * np.eye(2) - a, b))[0, 0]
@@ -226,7 +218,8 @@ def test_simulation_methods_agree_with_the_difference_equation():
     assert np.allclose(y_ss, y_ref, rtol=1e-10, atol=1e-12)
     assert y_tf[0] == 0.0  # strictly proper
     # and with the generic matrices of to_state_space
-    a, b, c, _ = m.to_state_space()
+    ss = m.to_state_space()
+    a, b, c = ss.A, ss.B, ss.C
     x = np.zeros((2, 1))
     y_mat = []
     for uk in u:
@@ -279,7 +272,7 @@ def test_step_response_reaches_the_dc_gain_of_a_stable_model():
 
 def test_from_state_space_round_trip():
     m = model(p_bar=3.0)
-    back = SecondOrderModel.from_state_space(*m.to_state_space(), sample_time_s=0.01,
+    back = SecondOrderModel.from_state_space(m.to_state_space(),
                                              operating_point_gauge_pa=3e5)
     assert back == m  # the canonical form gives theta back exactly
 
@@ -287,29 +280,33 @@ def test_from_state_space_round_trip():
 def test_similarity_transform_gives_the_same_theta():
     rng = np.random.default_rng(3)
     m = model()
-    a, b, c, d = m.to_state_space()
+    ss = m.to_state_space()
+    a, b, c, d = ss.A, ss.B, ss.C, ss.D
     for _ in range(5):
         t = rng.normal(size=(2, 2)) + 2 * np.eye(2)
         ti = np.linalg.inv(t)
-        back = SecondOrderModel.from_state_space(t @ a @ ti, t @ b, c @ ti, d)
+        back = SecondOrderModel.from_state_space(StateSpaceModel(t @ a @ ti, t @ b, c @ ti, d))
         assert np.allclose(back.theta, m.theta, rtol=1e-9, atol=1e-12)
 
 
 def test_from_state_space_accepts_vectors_and_rejects_bad_shapes():
     m = model()
-    a, b, c, _ = m.to_state_space()
-    vec = SecondOrderModel.from_state_space(a, b.ravel(), c.ravel())
+    ss = m.to_state_space()
+    a, b, c = ss.A, ss.B, ss.C
+    vec = SecondOrderModel.from_state_space(StateSpaceModel(a, b.ravel(), c.ravel()))
     assert np.allclose(vec.theta, m.theta, rtol=1e-14)
     with pytest.raises(ValueError, match="D = 0.5 is not zero"):
-        SecondOrderModel.from_state_space(a, b, c, [[0.5]])
+        SecondOrderModel.from_state_space(StateSpaceModel(a, b, c, [[0.5]]))
     with pytest.raises(ValueError, match="A must be 2x2"):
-        SecondOrderModel.from_state_space(np.eye(3), np.ones(3), np.ones(3))
+        SecondOrderModel.from_state_space(StateSpaceModel(np.eye(3), np.ones(3), np.ones(3)))
     with pytest.raises(ValueError, match="B must be"):
-        SecondOrderModel.from_state_space(a, np.ones((2, 2)), c)
+        SecondOrderModel.from_state_space(StateSpaceModel(a, np.ones((2, 2)), c))
     with pytest.raises(ValueError, match="C must be"):
-        SecondOrderModel.from_state_space(a, b, np.ones((2, 1)))
+        SecondOrderModel.from_state_space(StateSpaceModel(a, b, np.ones((2, 1))))
     with pytest.raises(ValueError, match="non-finite"):
-        SecondOrderModel.from_state_space(a * math.nan, b, c)
+        SecondOrderModel.from_state_space(StateSpaceModel(a * math.nan, b, c))
+    with pytest.raises(ValueError, match="C must be 1x2"):
+        SecondOrderModel.from_state_space(StateSpaceModel(a, b, np.ones((3, 2))))
 
 
 def test_simplified_and_ratios():
@@ -440,209 +437,3 @@ def test_reports(paper):
     rows = paper.comparison_table(half, labels=("paper", "ends"))
     by = {(r["model"], r["operating_point_gauge_bar"]): r for r in rows}
     assert by[("ends", 3.0)]["interpolated"] and not by[("paper", 3.0)]["interpolated"]
-    md = paper.comparison_markdown(other)
-    assert "1.0049" in md and "0.9560+0.0618j" in md
-    table = paper.to_markdown()
-    assert "| 2 bar | 0.01497 | 0.01529 | -1.923 | 0.9226 |" in table
-    assert "| 4 bar | 0.01474 | 0.01851 | -1.9 | 0.902 |" in table
-
-
-# ----------------------------------------------------------------------------------------
-# Files
-
-
-def awkward_lpv():
-    """Floats whose printed digits would not round-trip, an odd operating point."""
-    rng = np.random.default_rng(4)
-    models = []
-    for p in (1.5e5, 2.0e5 + 1.0 / 3.0, 4.123456789e5):
-        theta = (0.01 + rng.normal() * 1e-3, 0.015 + rng.normal() * 1e-3,
-                 -1.9 + rng.normal() * 1e-2, 0.9 + rng.normal() * 1e-2)
-        models.append(SecondOrderModel(*theta, sample_time_s=0.1 / 3.0,
-                                       operating_point_gauge_pa=p))
-    meta = {"fit_percent": {"2 bar": 93.123456789012345, "nested": [1, 2.5e-17, None]},
-            "note": "identified: PRBS 'inversed', 5.8 bar", "count": np.int64(7),
-            "array": np.array([0.1, 0.2]), "unicode": "\u00b1 0.1 bar"}
-    return LpvModel(tuple(models), source='identified "plant_sim" #1: test', metadata=meta)
-
-
-def test_save_load_round_trip_is_bit_exact(tmp_path):
-    m = awkward_lpv()
-    path = save_lpv(m, tmp_path / "lpv.yaml", header="a header\nline two")
-    back = load_lpv(path)
-    assert back.models == m.models  # float ==, all fields
-    for a, b in zip(back, m):
-        assert [x.hex() for x in a.theta] == [x.hex() for x in b.theta]
-        assert a.operating_point_gauge_pa.hex() == b.operating_point_gauge_pa.hex()
-    assert back.source == m.source
-    assert back.metadata["fit_percent"]["2 bar"] == 93.123456789012345
-    assert back.metadata["fit_percent"]["nested"] == [1, 2.5e-17, None]
-    assert back.metadata["count"] == 7 and back.metadata["array"] == [0.1, 0.2]
-    assert back.metadata["unicode"] == "\u00b1 0.1 bar"
-    text = path.read_text()
-    assert text.startswith("# a header\n# line two\n")
-    assert dump_lpv(back, header="a header\nline two") == text  # a fixed point
-
-
-def test_operating_point_written_in_bar_when_exact(paper, tmp_path):
-    text = dump_lpv(paper)
-    assert "operating_point_gauge_bar: 2.0" in text
-    assert "operating_point_gauge_pa" not in text
-    odd = dump_lpv(awkward_lpv())
-    assert "operating_point_gauge_bar: 2.0000033333333334" in odd  # bar * 1e5 is exact
-    assert "operating_point_gauge_pa: 412345.6789" in odd  # 4.123456789 * 1e5 is not
-    assert load_lpv(save_lpv(paper, tmp_path / "p.yaml")) == paper
-
-
-def test_preset_file_is_what_dump_writes_apart_from_comments(paper):
-    body = [ln for ln in PAPER_FILE.read_text().splitlines() if not ln.startswith("#")]
-    dumped = dump_lpv(paper).splitlines()
-    assert body[:dumped.index("  metadata:")] == dumped[:dumped.index("  metadata:")]
-
-
-@pytest.mark.parametrize("failing", ["replace", "fsync", "dump"])
-def test_failed_save_leaves_previous_file_and_no_temp(tmp_path, monkeypatch, failing):
-    path = tmp_path / "lpv.yaml"
-    save_lpv(three_point_lpv(), path)
-    before = path.read_bytes()
-
-    def boom(*args, **kwargs):
-        raise OSError("simulated failure")
-
-    if failing == "replace":
-        monkeypatch.setattr(atomic_file.os, "replace", boom)
-    elif failing == "fsync":
-        monkeypatch.setattr(atomic_file.os, "fsync", boom)
-    else:
-        monkeypatch.setattr(lpv, "dump_lpv", boom)
-    with pytest.raises(OSError, match="simulated failure"):
-        save_lpv(awkward_lpv(), path)
-    assert path.read_bytes() == before
-    assert sorted(os.listdir(tmp_path)) == ["lpv.yaml"]
-
-
-def test_failed_write_midway_leaves_previous_file(tmp_path, monkeypatch):
-    path = tmp_path / "lpv.yaml"
-    save_lpv(three_point_lpv(), path)
-    before = path.read_bytes()
-    real_fdopen = os.fdopen
-
-    class HalfWriter:
-        def __init__(self, stream):
-            self.stream = stream
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.stream.close()
-
-        def write(self, text):
-            self.stream.write(text[: len(text) // 2])
-            self.stream.flush()
-            raise OSError("disk full")
-
-    monkeypatch.setattr(atomic_file.os, "fdopen", lambda *a, **k: HalfWriter(real_fdopen(*a, **k)))
-    with pytest.raises(OSError, match="disk full"):
-        save_lpv(awkward_lpv(), path)
-    assert path.read_bytes() == before
-    assert sorted(os.listdir(tmp_path)) == ["lpv.yaml"]
-
-
-def test_save_keeps_mode_of_replaced_file(tmp_path):
-    path = tmp_path / "lpv.yaml"
-    save_lpv(three_point_lpv(), path)
-    assert path.stat().st_mode & 0o777 == 0o644
-    path.chmod(0o640)
-    save_lpv(three_point_lpv(), path)
-    assert path.stat().st_mode & 0o777 == 0o640
-
-
-def good_text():
-    return dump_lpv(three_point_lpv())
-
-
-@pytest.mark.parametrize("edit, key, match", [
-    (lambda t: t.replace("  sample_time_s: 0.01\n", ""), "lpv_model.sample_time_s",
-     "missing"),
-    (lambda t: t.replace("sample_time_s: 0.01", "sample_time_s: fast"),
-     "lpv_model.sample_time_s", "expected a number"),
-    (lambda t: t.replace("sample_time_s: 0.01", "sample_time_s: -0.01"),
-     "lpv_model.sample_time_s", "must be > 0"),
-    (lambda t: t.replace("theta3: -1.912", "theta3: .nan"),
-     "lpv_model.operating_points[1].theta3", "must be finite"),
-    (lambda t: t.replace("theta3: -1.912", "theta_3: -1.912"),
-     "lpv_model.operating_points[1].theta_3", "did you mean 'theta3'"),
-    (lambda t: t.replace("      theta4: 0.902\n", ""),
-     "lpv_model.operating_points[2].theta4", "missing"),
-    (lambda t: t.replace("theta1: 0.01482", "theta1: [0.01482]"),
-     "lpv_model.operating_points[1].theta1", "expected a number"),
-    (lambda t: t.replace("operating_point_gauge_bar: 3.0", "operating_point_gauge_bar: 2.0"),
-     "lpv_model.operating_points[1].operating_point_gauge_bar", "strictly increasing"),
-    (lambda t: t.replace("operating_point_gauge_bar: 4.0", "operating_point_gauge_bar: 2.5"),
-     "lpv_model.operating_points[2].operating_point_gauge_bar", "strictly increasing"),
-    (lambda t: t.replace("operating_point_gauge_bar: 3.0", "pressure: 3.0"),
-     "lpv_model.operating_points[1].operating_point_gauge_bar", "exactly one"),
-    (lambda t: t.replace("unit: bar", "unit: Pa"), "lpv_model.output.unit", "must be 'bar'"),
-    (lambda t: t.replace('source: "test"', "source: 12"), "lpv_model.source",
-     "expected a string"),
-    (lambda t: t.replace("metadata: {}", "metadata: [1]"), "lpv_model.metadata",
-     "expected a mapping"),
-    (lambda t: t.replace("  metadata: {}", "  metadata: {}\n  extra: 1"), "lpv_model.extra",
-     "unknown key"),
-    (lambda t: t.replace("lpv_model:", "lpv_modl:"), "lpv_modl", "did you mean 'lpv_model'"),
-    (lambda t: t.split("  operating_points:")[0] + "  operating_points: []\n",
-     "lpv_model.operating_points", "non-empty list"),
-    (lambda t: "just a string\n", "lpv_model", "missing"),
-    (lambda t: "lpv_model: [unclosed\n", "lpv_model", "not valid YAML"),
-])
-def test_bad_files_name_the_file_and_the_key(tmp_path, edit, key, match):
-    good = good_text()
-    bad = edit(good)
-    assert bad != good, "the edit did not apply"
-    path = tmp_path / "bad.yaml"
-    path.write_text(bad)
-    with pytest.raises(LpvFormatError, match=match) as info:
-        load_lpv(path)
-    assert info.value.key == key
-    assert str(path) in str(info.value) and f"'{key}'" in str(info.value)
-
-
-def test_parse_reads_exponents_without_sign_and_integers():
-    text = good_text().replace("sample_time_s: 0.01", "sample_time_s: 1e-2").replace(
-        "operating_point_gauge_bar: 2.0", "operating_point_gauge_bar: 2")
-    m = parse_lpv(text)
-    assert m.sample_time_s == 0.01 and m[0].operating_point_gauge_pa == 2e5
-    assert m == parse_lpv(good_text())
-
-
-def test_missing_file_is_a_clear_error(tmp_path):
-    with pytest.raises(FileNotFoundError):
-        load_lpv(tmp_path / "none.yaml")
-
-
-# ----------------------------------------------------------------------------------------
-# Fit
-
-
-def test_nrmse_fit_percent():
-    y = np.array([0.0, 1.0, 2.0, 3.0])
-    assert nrmse_fit_percent(y, y) == 100.0
-    assert nrmse_fit_percent(y, np.full(4, y.mean())) == pytest.approx(0.0, abs=1e-12)
-    y_hat = y + np.array([0.1, -0.1, 0.1, -0.1])
-    expected = 100 * (1 - 0.2 / math.sqrt(5.0))
-    assert nrmse_fit_percent(y, y_hat) == pytest.approx(expected, rel=1e-12)
-    assert nrmse_fit_percent(y, -y) < 0.0
-
-
-def test_nrmse_fit_percent_checks_shapes():
-    with pytest.raises(ValueError, match="differ in length"):
-        nrmse_fit_percent([1.0, 2.0, 3.0], [1.0, 2.0])
-    with pytest.raises(ValueError, match="1-D"):
-        nrmse_fit_percent(np.ones((3, 1)), np.ones(3))
-    with pytest.raises(ValueError, match="constant"):
-        nrmse_fit_percent([1.0, 1.0, 1.0], [1.0, 2.0, 3.0])
-    with pytest.raises(ValueError, match="finite"):
-        nrmse_fit_percent([1.0, math.nan], [1.0, 2.0])
-    with pytest.raises(ValueError, match="at least 2"):
-        nrmse_fit_percent([1.0], [1.0])

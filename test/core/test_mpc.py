@@ -8,16 +8,24 @@ import pytest
 from scipy.optimize import minimize
 
 from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
-from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
-                                   STATUS_SATURATED, MpcController, MpcParameters,
-                                   incremental_model, prediction_matrices)
+from airbrake_ros.core.control.mpc import (
+    STATUS_ERROR,
+    STATUS_FALLBACK,
+    STATUS_OK,
+    STATUS_SATURATED,
+    MpcController,
+    MpcParameters,
+    incremental_model,
+    prediction_matrices,
+)
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import ParameterError, build
 
 
 def tf2ss(b1, b2, a1, a2):
     """(b1 z + b2) / (z^2 + a1 z + a2) in the controllable form of the paper's Eq. 5."""
-    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-            np.array([[b1, b2]]))
+    return StateSpaceModel(np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
+                           np.array([[b1, b2]]))
 
 
 PAPER_4BAR = tf2ss(0.01474, 0.01851, -1.9, 0.902)    # Table 1, 4 bar: poles .972, .928
@@ -26,14 +34,15 @@ PAPER_2BAR = tf2ss(0.01497, 0.01529, -1.923, 0.9226)  # Table 1, 2 bar: a pole a
 
 
 def mpc(model=PAPER_4BAR, **kw):
-    return MpcController(*model, build(MpcParameters, kw))
+    return MpcController(model, build(MpcParameters, kw))
 
 
 # ----------------------------------------------------------------- F and H (Eq. 12-14)
 
 def test_augmented_model_is_the_difference_of_the_plain_model():
-    A, B, C = PAPER_4BAR
-    aa, ba, ca = incremental_model(A, B, C)
+    A, B, C = PAPER_4BAR.A, PAPER_4BAR.B, PAPER_4BAR.C
+    aug = incremental_model(PAPER_4BAR)
+    aa, ba, ca = aug.A, aug.B, aug.C
     assert aa.shape == (3, 3) and ba.shape == (3, 1) and ca.shape == (1, 3)
     np.testing.assert_allclose(aa[:2, :2], A)
     np.testing.assert_allclose(aa[2], [*(C @ A).ravel(), 1.0])
@@ -43,9 +52,9 @@ def test_augmented_model_is_the_difference_of_the_plain_model():
 
 @pytest.mark.parametrize("model", [PAPER_4BAR, STABLE, PAPER_2BAR])
 def test_prediction_matrices_match_a_brute_force_simulation(model):
-    A, B, C = model
+    A, B, C = model.A, model.B, model.C
     P, M = 30, 7
-    ctrl = MpcController(A, B, C, MpcParameters(prediction_horizon=P, control_horizon=M))
+    ctrl = MpcController(model, MpcParameters(prediction_horizon=P, control_horizon=M))
     rng = np.random.default_rng(1)
     for _ in range(5):
         x_prev = rng.normal(size=(2, 1))
@@ -64,8 +73,9 @@ def test_prediction_matrices_match_a_brute_force_simulation(model):
 
 
 def test_h_is_lower_triangular_toeplitz_and_f_the_powers_of_a():
-    aa, ba, ca = incremental_model(*STABLE)
-    F, H = prediction_matrices(aa, ba, ca, 12, 5)
+    aug = incremental_model(STABLE)
+    aa, ba, ca = aug.A, aug.B, aug.C
+    F, H = prediction_matrices(aug, 12, 5)
     assert F.shape == (12, 3) and H.shape == (12, 5)
     assert np.all(np.triu(H, 1) == 0.0)
     for i in range(12):
@@ -106,7 +116,7 @@ def test_eq15_is_the_minimum_of_eq8(weights):
 
 
 def test_step_applies_the_first_move_and_reports_the_prediction():
-    ctrl = MpcController(*STABLE, MpcParameters(prediction_horizon=20, control_horizon=5,
+    ctrl = MpcController(STABLE, MpcParameters(prediction_horizon=20, control_horizon=5,
                                                 move_weight=5.0),
                          u_op=0.1, y_op_bar=3.0, u_initial=0.15)
     x = np.array([0.01, -0.02, 0.05])
@@ -122,7 +132,7 @@ def test_step_applies_the_first_move_and_reports_the_prediction():
 
 
 def test_operating_point_at_rest_gives_no_move():
-    ctrl = MpcController(*PAPER_4BAR, MpcParameters(), u_op=0.2, y_op_bar=4.0)
+    ctrl = MpcController(PAPER_4BAR, MpcParameters(), u_op=0.2, y_op_bar=4.0)
     res = ctrl.step(np.zeros(3), 4.0)
     assert res.u == pytest.approx(0.2, abs=1e-12)
     np.testing.assert_allclose(res.predicted_output_bar, 4.0, atol=1e-12)
@@ -233,9 +243,9 @@ def test_active_set_soft_bound_stays_feasible_when_it_cannot_be_met():
 
 def closed_loop(model_ctrl, plant, kf_params=None, steps=800, reference=1.0,
                 input_disturbance=0.0, noise=0.0, seed=0, **mpc_kw):
-    A, B, C = plant
-    ctrl = MpcController(*model_ctrl, build(MpcParameters, mpc_kw))
-    kf = KalmanFilter(*model_ctrl, kf_params or KalmanParameters())
+    A, B, C = plant.A, plant.B, plant.C
+    ctrl = MpcController(model_ctrl, build(MpcParameters, mpc_kw))
+    kf = KalmanFilter(model_ctrl, kf_params or KalmanParameters())
     rng = np.random.default_rng(seed)
     x = np.zeros((2, 1))
     ys, us, results = [], [], []
@@ -304,8 +314,9 @@ def test_soft_bound_keeps_the_qp_feasible_when_it_cannot_be_met():
 @pytest.mark.parametrize("plant_gain", [1.0, 1.4, 0.7])
 @pytest.mark.parametrize("solver", ["closed_form", "osqp"])
 def test_closed_loop_tracks_a_step_without_offset_on_the_4bar_model(solver, plant_gain):
-    A, B, C = PAPER_4BAR
-    ys, us, results = closed_loop(PAPER_4BAR, (A, B * plant_gain, C), steps=1000,
+    A, B, C = PAPER_4BAR.A, PAPER_4BAR.B, PAPER_4BAR.C
+    ys, us, results = closed_loop(PAPER_4BAR, StateSpaceModel(A, B * plant_gain, C),
+                                  steps=1000,
                                   solver=solver)
     assert np.abs(us).max() <= 1.0
     assert all(r.ok for r in results)
@@ -330,8 +341,8 @@ def test_closed_loop_rejects_an_input_disturbance(model, state_for_mpc):
 def test_closed_loop_with_the_plain_filter_and_the_papers_table2_gain():
     # Eq. 5 realisation of the simplified 4 bar model, Table 2 gain [9.6, 8.4]
     a1, a2 = -1.9, 0.01851
-    eq5 = (np.array([[-a1, 0.48 * a1], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-           np.array([[-0.0078 * a1, a2]]))
+    eq5 = StateSpaceModel(np.array([[-a1, 0.48 * a1], [1.0, 0.0]]),
+                          np.array([[1.0], [0.0]]), np.array([[-0.0078 * a1, a2]]))
     kf = KalmanParameters(form="plain", gain_mode="fixed", fixed_gain_preset="paper_4bar")
     ys, us, results = closed_loop(eq5, eq5, kf_params=kf, steps=1500,
                                   input_disturbance=0.02, noise=0.0)
@@ -432,20 +443,20 @@ def test_bad_parameters_raise_naming_the_parameter(values, name):
 
 def test_directly_constructed_bad_parameters_are_rejected_by_the_controller():
     with pytest.raises(ParameterError) as info:
-        MpcController(*STABLE, MpcParameters(move_weight=-0.5))
+        MpcController(STABLE, MpcParameters(move_weight=-0.5))
     assert info.value.name == "move_weight"
     with pytest.raises(ParameterError) as info:
-        MpcController(*STABLE, MpcParameters(prediction_horizon=5, control_horizon=6))
+        MpcController(STABLE, MpcParameters(prediction_horizon=5, control_horizon=6))
     assert info.value.name == "control_horizon"
 
 
 def test_bad_model_shapes_are_rejected():
-    A, B, C = STABLE
+    A, B, C = STABLE.A, STABLE.B, STABLE.C
     with pytest.raises(ValueError, match="A must be square"):
-        MpcController(np.ones((2, 3)), B, C)
+        MpcController(StateSpaceModel(np.ones((2, 3)), B, C))
     with pytest.raises(ValueError, match="B must be"):
-        MpcController(A, np.ones((2, 2)), C)
+        MpcController(StateSpaceModel(A, np.ones((2, 2)), C))
     with pytest.raises(ValueError, match="C must be"):
-        MpcController(A, B, np.ones(3))
-    ctrl = MpcController(A, B.ravel(), C.ravel())  # flat B and C are fine
+        MpcController(StateSpaceModel(A, B, np.ones(3)))
+    ctrl = MpcController(StateSpaceModel(A, B.ravel(), C.ravel()))  # flat B, C are fine
     assert ctrl.n_aug == 3

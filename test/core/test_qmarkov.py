@@ -14,7 +14,10 @@ import pytest
 
 from airbrake_ros.core.ident import prbs
 from airbrake_ros.core.ident import qmarkov as qm
+from airbrake_ros.core.ident.arx import arx_least_squares
 from airbrake_ros.core.ident.qmarkov import IdentificationError
+from airbrake_ros.core.models.second_order import SecondOrderModel
+from airbrake_ros.core.models.statespace import StateSpaceModel
 
 TABLE1 = {
     2: (0.01497, 0.01529, -1.923, 0.9226),
@@ -56,6 +59,11 @@ def experiment(theta, *, kp=KP, order=7, magnitude=0.8, variant="negated_repeat"
     return e[cut:], y[cut:], u[cut:], s.size
 
 
+def eq5(theta):
+    """The Eq. 3 model of ``theta`` in the controllable form of Eq. 5."""
+    return SecondOrderModel(*theta).to_state_space()
+
+
 def rel_err(theta, ref):
     return np.abs(np.asarray(theta) - np.asarray(ref)) / np.abs(np.asarray(ref))
 
@@ -85,7 +93,7 @@ def test_noise_free_theta_of_table1_to_1e4(op):
     assert res.singular_values[2] / res.singular_values[0] < 1e-9
     # the open-loop plant itself, unstable at 2 bar, comes out of the stable loop
     true_poles = np.sort(np.abs(np.roots([1.0, *TABLE1[op][2:]])))
-    assert np.sort(np.abs(res.model.poles())) == pytest.approx(true_poles, abs=1e-6)
+    assert np.sort(np.abs(res.model.poles)) == pytest.approx(true_poles, abs=1e-6)
     assert res.output_mean == pytest.approx(3.0, abs=1e-9)  # the operating point
     json.dumps(res.report())
 
@@ -118,7 +126,7 @@ def test_lifted_markov_parameters_follow_the_hold_timing():
     # H_j[i] is the response at fast sample jK + i to a unit PRBS value applied (and held)
     # from fast sample 0: H_0[0] = 0 (D = 0), H_0[1] = CB, ...
     theta = TABLE1[3]
-    T = qm.closed_loop_from_open_loop(qm.model_from_theta(theta), KP)
+    T = qm.closed_loop_from_open_loop(eq5(theta), KP)
     pulse = np.zeros(40 * K)
     pulse[:K] = 1.0
     x = np.zeros((2, 1))
@@ -145,7 +153,7 @@ def test_mls_closed_form_equals_the_toeplitz_solution():
     closed = qm.mls_markov_closed_form(rec.excitation, rec.output)
     toeplitz = qm.markov_parameters(rec.excitation, rec.output, length=P).h
     assert closed == pytest.approx(toeplitz, abs=1e-12)
-    T = qm.closed_loop_from_open_loop(qm.model_from_theta(theta), KP)
+    T = qm.closed_loop_from_open_loop(eq5(theta), KP)
     assert closed[:30] == pytest.approx(qm.lift_model(T, K).markov(30), abs=1e-12)
     # the MLS autocorrelation is two-valued, the correction it needs is not negligible
     Ree = qm.autocorrelation(rec.excitation)
@@ -153,7 +161,7 @@ def test_mls_closed_form_equals_the_toeplitz_solution():
 
 
 def test_lift_and_recover_fast_model_roundtrip():
-    G = qm.model_from_theta(TABLE1[2])
+    G = eq5(TABLE1[2])
     T = qm.closed_loop_from_open_loop(G, KP)
     lifted = qm.lift_model(T, K)
     assert lifted.A == pytest.approx(np.linalg.matrix_power(T.A, K))
@@ -164,7 +172,7 @@ def test_lift_and_recover_fast_model_roundtrip():
 
 
 def test_closed_loop_to_open_loop_sign_convention():
-    G = qm.model_from_theta(TABLE1[3])
+    G = eq5(TABLE1[3])
     T = qm.closed_loop_from_open_loop(G, 2.0)
     # T from e to y of the simulated loop u = -Kp y + e
     e = np.zeros(60)
@@ -172,7 +180,8 @@ def test_closed_loop_to_open_loop_sign_convention():
     _, y = simulate_loop(TABLE1[3], 2.0, e)
     assert T.markov(60)[:, 0] == pytest.approx(y, abs=1e-14)
     back = qm.open_loop_from_closed_loop(T, 2.0)
-    assert qm.theta_from_model(back) == pytest.approx(TABLE1[3], rel=1e-12)
+    assert SecondOrderModel.from_state_space(back).theta == pytest.approx(TABLE1[3],
+                                                                     rel=1e-12)
     same = qm.open_loop_from_closed_loop(G, 0.0)
     assert np.array_equal(same.A, G.A) and np.array_equal(same.B, G.B)
     # transfer functions: G = N / (Dc - Kp N)
@@ -243,7 +252,7 @@ def test_markov_and_response_errors_zero_without_noise_and_grow(noise_sweep):
 
 def _arx_theta(e, y, kp):
     """Least-squares ARX on the loop (e -> y), then the same closed-loop recovery."""
-    num, den = qm.arx_least_squares(e, y - y.mean())
+    num, den = arx_least_squares(e, y - y.mean())
     gnum, gden = qm.open_loop_tf_from_closed_loop(num, den, kp)
     return np.r_[gnum[1:], gden[1:]]
 
@@ -253,7 +262,7 @@ def test_arx_agrees_without_noise_and_is_biased_with_noise():
     e, y, u, P = experiment(theta, periods=2)
     assert rel_err(_arx_theta(e, y, KP), theta).max() < 1e-8
     # direct ARX on (u, y) spans the same regressors as on (e, y): same answer
-    num, den = qm.arx_least_squares(u - u.mean(), y - y.mean())
+    num, den = arx_least_squares(u - u.mean(), y - y.mean())
     assert np.r_[num[1:], den[1:]] == pytest.approx(theta, rel=1e-8)
     qm_err, arx_err = [], []
     for seed in range(3):
@@ -280,9 +289,9 @@ def test_n4sid_from_nfoursid_on_the_same_data():
                                num_block_rows=16)
         n4.subspace_identification()
         ss, _ = n4.system_identification(rank=2)
-        T = qm.StateSpaceModel(np.asarray(ss.a), np.asarray(ss.b), np.asarray(ss.c),
-                               np.zeros((1, 1)))
-        g = qm.theta_from_model(qm.open_loop_from_closed_loop(T, KP))
+        T = StateSpaceModel(np.asarray(ss.a), np.asarray(ss.b), np.asarray(ss.c),
+                            np.zeros((1, 1)))
+        g = SecondOrderModel.from_state_space(qm.open_loop_from_closed_loop(T, KP)).theta
         res = qm.identify(e, yn, hold_samples=K, sequence_period=P, feedback_gain=KP)
         out[sigma] = (rel_err(g, theta), rel_err(res.theta, theta))
     assert out[0.0][0].max() < 1e-6 and out[0.0][1].max() < 1e-6
@@ -444,7 +453,7 @@ def test_unknown_options():
 
 
 def test_data_matrix_is_observability_gramian_form_for_exact_data():
-    T = qm.closed_loop_from_open_loop(qm.model_from_theta(TABLE1[4]), KP)
+    T = qm.closed_loop_from_open_loop(eq5(TABLE1[4]), KP)
     lifted = qm.lift_model(T, K)
     h = lifted.markov(200)
     est = qm.MarkovEstimate(h, np.zeros((1, K)), False, 0.0, 0.0)
@@ -455,8 +464,8 @@ def test_data_matrix_is_observability_gramian_form_for_exact_data():
     # D_q = O_q X O_q^T with X the state covariance at the start of a hold
     import scipy.linalg as sla
     X = sla.solve_discrete_lyapunov(lifted.A, W * lifted.B @ lifted.B.T)
-    O = np.vstack([lifted.C @ np.linalg.matrix_power(lifted.A, i) for i in range(q)])
-    assert Dq == pytest.approx(O @ X @ O.T, abs=1e-12)
+    obs = np.vstack([lifted.C @ np.linalg.matrix_power(lifted.A, i) for i in range(q)])
+    assert Dq == pytest.approx(obs @ X @ obs.T, abs=1e-12)
     cover, factor = qm.qmarkov_cover(Dq, h, q=q, order=2)
     assert cover.markov(q) == pytest.approx(h[:q], abs=1e-10)
     assert qm.covariance_error(cover, R, W, q) < 1e-9
@@ -465,13 +474,14 @@ def test_data_matrix_is_observability_gramian_form_for_exact_data():
 
 
 def test_theta_helpers_roundtrip():
-    G = qm.model_from_theta(TABLE1[2])
-    assert qm.theta_from_model(G) == pytest.approx(TABLE1[2], rel=1e-14)
+    G = eq5(TABLE1[2])
+    assert SecondOrderModel.from_state_space(G).theta == pytest.approx(TABLE1[2],
+                                                                      rel=1e-14)
     num, den = G.transfer_function()
     assert num[1:] == pytest.approx(TABLE1[2][:2]) and den[1:] == pytest.approx(
         TABLE1[2][2:])
-    with pytest.raises(IdentificationError, match="second-order"):
-        qm.theta_from_model(qm.StateSpaceModel(np.eye(3), np.ones((3, 1)),
-                                               np.ones((1, 3)), np.zeros((1, 1))))
+    with pytest.raises(ValueError, match="second-order"):
+        SecondOrderModel.from_state_space(StateSpaceModel(np.eye(3), np.ones((3, 1)),
+                                                          np.ones((1, 3)), np.zeros((1, 1))))
     assert math.isnan(qm.covariance_error(qm.lift_model(G, K), np.ones((2, K, K)), 1.0,
                                           2))  # unstable at 2 bar

@@ -6,12 +6,23 @@ import numpy as np
 import pytest
 
 from airbrake_ros.core.control.kalman import KalmanFilter, KalmanParameters
-from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
-                                   MpcController, MpcParameters)
+from airbrake_ros.core.control.mpc import (
+    STATUS_ERROR,
+    STATUS_FALLBACK,
+    STATUS_OK,
+    MpcController,
+    MpcParameters,
+)
+from airbrake_ros.core.control.scheduling import (
+    STATUS_INACTIVE,
+    ControllerDesign,
+    GainScheduledMpc,
+    SchedulingParameters,
+    interpolation_weights,
+    nearest_weights,
+)
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import ParameterError, build
-from airbrake_ros.core.control.scheduling import (STATUS_INACTIVE, ControllerDesign,
-                                          GainScheduledMpc, SchedulingParameters,
-                                          interpolation_weights, nearest_weights)
 
 
 def gain_scheduled(*args, **kwargs):
@@ -39,8 +50,9 @@ def designs(mpc_kw=None, kalman_kw=None, per_point=None):
     for p in POINTS:
         g = GAINS[p]
         kw = dict(mpc_kw or {}) | dict((per_point or {}).get(p, {}))
-        out.append((p, A4, B4, C4 * g, build(MpcParameters, kw),
-                    build(KalmanParameters, kalman_kw or {}), p / (DC4 * g)))
+        out.append(ControllerDesign(p, StateSpaceModel(A4, B4, C4 * g),
+                                    build(MpcParameters, kw),
+                                    build(KalmanParameters, kalman_kw or {}), p / (DC4 * g)))
     return out
 
 
@@ -118,9 +130,9 @@ def test_at_a_design_point_the_blend_is_that_controller_alone():
     gs = gain_scheduled(designs())
     ys, us, _, results = run(gs, lambda k: 3.0, 300, y0=2.5)
     # the same loop with the 3 bar pair alone
-    p, A, B, C, mp, kp, u_op = designs()[1]
-    mpc = MpcController(A, B, C, mp, u_op=u_op, y_op_bar=p)
-    kf = KalmanFilter(A, B, C, kp, u_op=u_op, y_op_bar=p)
+    d = designs()[1]
+    mpc = MpcController(d.model, d.mpc, u_op=d.u_op, y_op_bar=d.point_bar)
+    kf = KalmanFilter(d.model, d.kalman, u_op=d.u_op, y_op_bar=d.point_bar)
     x = np.linalg.solve(np.eye(2) - A4, B4) * (2.5 / DC4)
     mpc.reset(2.5 / DC4)
     kf.reset(y_measured=2.5, u_applied=2.5 / DC4)
@@ -238,9 +250,13 @@ def test_custom_weights_callable():
 
 
 def test_designs_as_dataclasses_and_unsorted():
-    ds = [ControllerDesign(*d) for d in reversed(designs())]
+    ds = list(reversed(designs()))
+    assert all(isinstance(d, ControllerDesign) for d in ds)
     gs = gain_scheduled(ds)
     assert gs.points == POINTS
+    d = ds[0]  # a raw tuple is not a design
+    with pytest.raises(TypeError, match="ControllerDesign"):
+        gain_scheduled([(d.point_bar, d.model.A, d.model.B, d.model.C, d.mpc, d.kalman)])
 
 
 # ----------------------------------------------------------------------------- faults

@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airbrake_ros.core.models import lpv
+from airbrake_ros.analysis import identification as ident
 from airbrake_ros.core.ident import qmarkov
+from airbrake_ros.core.models.second_order import SecondOrderModel
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.system.config import config_dir
-from airbrake_ros.analysis import identification as ident
+from airbrake_ros.system.lpv_file import load_lpv
 
 SHORT = ["--prbs-order", "5", "--settling-s", "0.5", "--preroll-s", "1.0"]
 
@@ -36,7 +37,7 @@ def identified(tmp_path_factory):
 
 def test_identify_writes_model_report_and_bags(identified):
     out, result = identified
-    model = lpv.load_lpv(out / "lpv_identified.yaml")
+    model = load_lpv(out / "lpv_identified.yaml")
     assert [m.operating_point_gauge_bar for m in model.models] == [2.0, 4.0]
     assert all(np.all(np.isfinite(m.theta)) for m in model.models)
     report = (out / "report.md").read_text()
@@ -51,8 +52,8 @@ def test_from_bag_reproduces_the_same_models(identified, tmp_path):
     again = airbrake("identify", "--from-bag", str(out / "bags" / "point_2bar"),
                      str(out / "bags" / "point_4bar"), "--out", str(tmp_path))
     assert again.returncode == 0, again.stderr
-    first = lpv.load_lpv(out / "lpv_identified.yaml")
-    second = lpv.load_lpv(tmp_path / "lpv_identified.yaml")
+    first = load_lpv(out / "lpv_identified.yaml")
+    second = load_lpv(tmp_path / "lpv_identified.yaml")
     for a, b in zip(first.models, second.models):
         assert a.theta == b.theta
 
@@ -62,9 +63,10 @@ def test_failed_identification_leaves_the_parameter_file_untouched(tmp_path):
     target.write_text((config_dir() / "lpv_paper.yaml").read_text())
     before = target.read_bytes()
     not_an_identification_bag = tmp_path / "bag"
-    from airbrake_ros.bag.writer import BagWriter
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
+
+    from airbrake_ros.bag.writer import BagWriter
     with BagWriter(not_an_identification_bag) as writer:
         writer.add_topic("/x", "std_msgs/msg/String")
         writer.write("/x", serialize_message(String(data="hello")), 1_000_000)
@@ -98,8 +100,8 @@ def test_fit_ceiling_is_reached_when_the_plant_is_second_order():
     """On data from a second-order model in the same P loop, the output-error search
     nearly recovers it from a perturbed start (ceiling ~99 %); it never reports less than the
     model's own fit."""
-    truth = lpv.SecondOrderModel(0.02, 0.11, -1.85, 0.85, sample_time_s=0.01,
-                                 operating_point_gauge_pa=3e5)
+    truth = SecondOrderModel(0.02, 0.11, -1.85, 0.85, sample_time_s=0.01,
+                             operating_point_gauge_pa=3e5)
     rng = np.random.default_rng(3)
     e = np.repeat(rng.choice([-0.3, 0.3], size=200), 12)
     steps = np.concatenate([np.full(100, v) for v in (0.0, 0.3, 0.0, -0.3, 0.0)])
@@ -108,8 +110,8 @@ def test_fit_ceiling_is_reached_when_the_plant_is_second_order():
         prbs_measured_bar=ident._linear_closed_loop(truth, 0.3, e, np.zeros(e.size))[300:],
         step_excitation=steps,
         step_measured_bar=ident._linear_closed_loop(truth, 0.3, steps, np.zeros(steps.size)))
-    start = lpv.SecondOrderModel(0.03, 0.09, -1.80, 0.80, sample_time_s=0.01,
-                                 operating_point_gauge_pa=3e5)
+    start = SecondOrderModel(0.03, 0.09, -1.80, 0.80, sample_time_s=0.01,
+                             operating_point_gauge_pa=3e5)
     fit_start, _ = ident.fit_percent(start, data)
     assert fit_start < 90.0
     assert ident.fit_ceiling_percent(start, data) > 98.0  # local search, dead band kinks

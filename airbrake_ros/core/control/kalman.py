@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from airbrake_ros.core.control.mpc import check_model, check_operating_point, incremental_model
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import ParameterError, param, specs
 
 __all__ = [
@@ -214,8 +215,8 @@ class KalmanFilter:
 
     Parameters
     ----------
-    A, B, C : array_like
-        Plant model in deviation variables (n states), the same as the MPC's.
+    model : StateSpaceModel
+        Plant model in deviation variables (n states, D = 0), the same as the MPC's.
     params : KalmanParameters
     u_op, y_op_bar : float
         Operating point (absolute command and pressure where the model's u = y = 0).
@@ -225,21 +226,18 @@ class KalmanFilter:
     does both (Eq. 16 in one go) and ``make_step`` returns x(k+1|k).
     """
 
-    def __init__(self, A: Any, B: Any, C: Any, params: KalmanParameters | None = None, *,
+    def __init__(self, model: StateSpaceModel, params: KalmanParameters | None = None, *,
                  u_op: float = 0.0, y_op_bar: float = 0.0):
         params = params if params is not None else KalmanParameters()
         params.validate()
         self.params = params
         self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
-        A, B, C = check_model(A, B, C)
-        self.n = A.shape[0]
+        #: the plant model (the MPC's), and the model the filter runs on (``form``)
+        self.model = check_model(model)
+        self.n = model.order
         self.augmented = params.form == "augmented"
-        if self.augmented:
-            af, bf, cf = incremental_model(A, B, C)
-        else:
-            af, bf, cf = A, B, C
-        #: the filter's model (A_f, B_f, C_f)
-        self.A_f, self.B_f, self.C_f = af, bf, cf
+        self.filter_model = incremental_model(model) if self.augmented else model
+        af, bf, cf = self.filter_model.A, self.filter_model.B, self.filter_model.C
         nf = af.shape[0]
         self.n_f = nf
         self.W = self._process_covariance(nf)
@@ -273,7 +271,7 @@ class KalmanFilter:
 
     def _build_gains(self) -> None:
         p = self.params
-        af, cf, nf = self.A_f, self.C_f, self.n_f
+        af, cf, nf = self.filter_model.A, self.filter_model.C, self.n_f
         self._m_seq: list[tuple[float, ...]] = []
         self._l_seq: list[tuple[float, ...]] = []
         self._p_seq: list[np.ndarray] = []
@@ -323,7 +321,7 @@ class KalmanFilter:
     def _riccati_sequence(self, p_inf: np.ndarray) -> None:
         """Gains M(k), L(k) of Eq. 17 along Eq. 18 until P(k) settles."""
         p = self.params
-        af, cf, w, v = self.A_f, self.C_f, self.W, self.V
+        af, cf, w, v = self.filter_model.A, self.filter_model.C, self.W, self.V
         cov = p.initial_covariance * np.eye(self.n_f)
         for _ in range(p.riccati_max_steps):
             s = v + (cf @ cov @ cf.T).item()

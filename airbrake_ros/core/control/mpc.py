@@ -1,7 +1,8 @@
 """Model predictive control in incremental form (paper section 4.1, Eq. 6-15), ROS-free.
 
-The plant model is a SISO discrete state-space model in deviation variables around an
-operating point :math:`(u_{op}, y_{op})`,
+The plant model is a SISO discrete state-space model
+(:class:`~airbrake_ros.core.models.statespace.StateSpaceModel`, D = 0) in deviation
+variables around an operating point :math:`(u_{op}, y_{op})`,
 
 .. math::
 
@@ -78,6 +79,7 @@ from typing import Any
 
 import numpy as np
 
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import ParameterError, param, specs
 
 __all__ = [
@@ -182,27 +184,22 @@ def move_weight_matrix(params: MpcParameters) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- the model
 
-def check_model(A: Any, B: Any, C: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C) of a SISO model as float arrays of shapes (n, n), (n, 1), (1, n).
+def check_model(model: StateSpaceModel) -> StateSpaceModel:
+    """``model`` if it can be the plant model of the MPC and the Kalman filter.
 
-    B and C may be given as flat sequences. Raises ValueError naming the matrix.
+    That is a :class:`~airbrake_ros.core.models.statespace.StateSpaceModel` with one
+    output and no direct feed-through, :math:`y = C x` as in Eq. 5 (the prediction of
+    Eq. 12-14 has no D term). Raises TypeError or ValueError naming the matrix.
     """
-    A = np.array(A, dtype=float, ndmin=2)
-    n = A.shape[0]
-    if A.ndim != 2 or A.shape != (n, n) or n < 1:
-        raise ValueError(f"model matrix A must be square, got shape {A.shape}")
-    B = np.array(B, dtype=float)
-    if B.size != n or B.ndim > 2 or (B.ndim == 2 and B.shape[1] != 1):
-        raise ValueError(f"model matrix B must be ({n}, 1) for a single input, "
-                         f"got shape {B.shape}")
-    C = np.array(C, dtype=float)
-    if C.size != n or C.ndim > 2 or (C.ndim == 2 and C.shape[0] != 1):
-        raise ValueError(f"model matrix C must be (1, {n}) for a single output, "
-                         f"got shape {C.shape}")
-    for name, mat in (("A", A), ("B", B), ("C", C)):
-        if not np.all(np.isfinite(mat)):
-            raise ValueError(f"model matrix {name} has non-finite entries")
-    return A, B.reshape(n, 1), C.reshape(1, n)
+    if not isinstance(model, StateSpaceModel):
+        raise TypeError(f"the plant model must be a StateSpaceModel, got "
+                        f"{type(model).__name__}")
+    if model.outputs != 1:
+        raise ValueError(f"model matrix C must be (1, {model.order}) for a single output, "
+                         f"got shape {model.C.shape}")
+    if not model.is_strictly_proper:
+        raise ValueError(f"model matrix D must be 0 (y = C x, Eq. 5), got {model.D[0, 0]!r}")
+    return model
 
 
 def check_operating_point(u_op: float, y_op_bar: float) -> tuple[float, float]:
@@ -212,14 +209,20 @@ def check_operating_point(u_op: float, y_op_bar: float) -> tuple[float, float]:
     return float(u_op), float(y_op_bar)
 
 
-def incremental_model(A: Any, B: Any, C: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The augmented incremental model of Eq. 6 with state ``[delta x; y]`` (see module doc).
+def incremental_model(model: StateSpaceModel) -> StateSpaceModel:
+    """The augmented incremental model of Eq. 6 with state ``[delta x; y]`` (module doc).
 
-    Returns ``(A_a, B_a, C_a)`` of shapes (n+1, n+1), (n+1, 1), (1, n+1); its input is
-    the move delta u and its output the (deviation) output y.
+    .. math::
+
+        A_a = \\begin{bmatrix} A & 0 \\\\ C A & 1 \\end{bmatrix},\\quad
+        B_a = \\begin{bmatrix} B \\\\ C B \\end{bmatrix},\\quad
+        C_a = \\begin{bmatrix} 0 & 1 \\end{bmatrix}
+
+    (n+1 states); its input is the move delta u and its output the (deviation) output y.
     """
-    A, B, C = check_model(A, B, C)
-    n = A.shape[0]
+    check_model(model)
+    A, B, C = model.A, model.B, model.C
+    n = model.order
     aa = np.zeros((n + 1, n + 1))
     aa[:n, :n] = A
     aa[n, :n] = (C @ A).ravel()
@@ -227,22 +230,23 @@ def incremental_model(A: Any, B: Any, C: Any) -> tuple[np.ndarray, np.ndarray, n
     ba = np.vstack([B, C @ B])
     ca = np.zeros((1, n + 1))
     ca[0, n] = 1.0
-    return aa, ba, ca
+    return StateSpaceModel(aa, ba, ca, sample_time_s=model.sample_time_s)
 
 
-def prediction_matrices(A: Any, B: Any, C: Any, prediction_horizon: int,
+def prediction_matrices(model: StateSpaceModel, prediction_horizon: int,
                         control_horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """F (P x n) and H (P x M) of Eq. 13-14 for the model (A, B, C) as given.
+    """F (P x n) and H (P x M) of Eq. 13-14 for ``model`` as given.
 
     Pass the augmented model of :func:`incremental_model` to get the matrices of Eq. 12
     (``Y = F x_a + H delta U``). Row i (0-based) of F is C A^(i+1); H[i, j] = C A^(i-j) B
     for j <= i and 0 above the diagonal.
     """
-    A, B, C = check_model(A, B, C)
+    check_model(model)
+    A, B, C = model.A, model.B, model.C
     p, m = int(prediction_horizon), int(control_horizon)
     if not 1 <= m <= p:
         raise ValueError(f"need 1 <= M <= P, got M={m}, P={p}")
-    n = A.shape[0]
+    n = model.order
     f = np.empty((p, n))
     markov = np.empty(p)  # C A^i B, i = 0..P-1
     row = C.copy()        # C A^i
@@ -297,8 +301,8 @@ class MpcController:
 
     Parameters
     ----------
-    A, B, C : array_like
-        Plant model in deviation variables (n states, single input and output).
+    model : StateSpaceModel
+        Plant model in deviation variables (n states, single input and output, D = 0).
     params : MpcParameters
         Horizons, weights, limits, solver.
     u_op : float
@@ -316,19 +320,20 @@ class MpcController:
     sequence r(k+1), ..., r(k+P) (a shorter one is extended with its last value).
     """
 
-    def __init__(self, A: Any, B: Any, C: Any, params: MpcParameters | None = None, *,
+    def __init__(self, model: StateSpaceModel, params: MpcParameters | None = None, *,
                  u_op: float = 0.0, y_op_bar: float = 0.0,
                  u_initial: float | None = None):
         params = params if params is not None else MpcParameters()
         params.validate()
         self.params = params
         self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
-        self.A, self.B, self.C = check_model(A, B, C)
-        self.A_aug, self.B_aug, self.C_aug = incremental_model(self.A, self.B, self.C)
-        self.n_aug = self.A_aug.shape[0]
+        #: the plant model, and the augmented incremental model of Eq. 6 the MPC predicts with
+        self.model = check_model(model)
+        self.augmented_model = incremental_model(self.model)
+        self.n_aug = self.augmented_model.order
         p, m = params.prediction_horizon, params.control_horizon
         self.P, self.M = p, m
-        self.F, self.H = prediction_matrices(self.A_aug, self.B_aug, self.C_aug, p, m)
+        self.F, self.H = prediction_matrices(self.augmented_model, p, m)
         self.R1 = move_weight_matrix(params)
         hessian = self.H.T @ self.H + self.R1
         #: K of Eq. 15: delta U = K (R - F x_a)

@@ -45,11 +45,18 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from airbrake_ros.core.models.lpv import bracket
 from airbrake_ros.core.control.kalman import KalmanEstimate, KalmanFilter, KalmanParameters
-from airbrake_ros.core.control.mpc import (STATUS_ERROR, STATUS_FALLBACK, STATUS_OK,
-                                   STATUS_SATURATED, MpcController, MpcParameters,
-                                   MpcResult)
+from airbrake_ros.core.control.mpc import (
+    STATUS_ERROR,
+    STATUS_FALLBACK,
+    STATUS_OK,
+    STATUS_SATURATED,
+    MpcController,
+    MpcParameters,
+    MpcResult,
+)
+from airbrake_ros.core.models.lpv import bracket
+from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import param, specs
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND, realised_command
 
@@ -119,12 +126,15 @@ class SchedulingParameters:
 
 @dataclass(frozen=True)
 class ControllerDesign:
-    """One design point: its pressure (bar, = y_op), model and parameter sets."""
+    """One design point: its pressure, model and parameter sets.
+
+    ``model`` is in deviation variables around the operating point
+    (``u_op``, ``point_bar``): u - u_op in, the chamber pressure minus ``point_bar`` (bar)
+    out, as the Eq. 5 realisation of the point's Eq. 3 model.
+    """
 
     point_bar: float
-    A: Any
-    B: Any
-    C: Any
+    model: StateSpaceModel
     mpc: MpcParameters
     kalman: KalmanParameters
     u_op: float = 0.0
@@ -150,13 +160,12 @@ class GainScheduledResult:
     compute_time_s: float
 
 
-def _design(item: Any) -> ControllerDesign:
-    if isinstance(item, ControllerDesign):
-        return item
-    if isinstance(item, (tuple, list)) and len(item) in (6, 7):
-        return ControllerDesign(*item)
-    raise ValueError("a controller design is a ControllerDesign or a tuple "
-                     "(point_bar, A, B, C, MpcParameters, KalmanParameters[, u_op])")
+def _sorted_designs(designs: Sequence[ControllerDesign]) -> list[ControllerDesign]:
+    for d in designs:
+        if not isinstance(d, ControllerDesign):
+            raise TypeError(f"a controller design is a ControllerDesign, got "
+                            f"{type(d).__name__}")
+    return sorted(designs, key=lambda d: float(d.point_bar))
 
 
 class EstimatorBank:
@@ -168,15 +177,16 @@ class EstimatorBank:
     command actually applied. With ``bumpless`` every filter runs at every sample.
     """
 
-    def __init__(self, designs: Sequence[Any], params: SchedulingParameters | None = None,
-                 *, weights: Callable[[float], Sequence[float]] | None = None):
+    def __init__(self, designs: Sequence[ControllerDesign],
+                 params: SchedulingParameters | None = None, *,
+                 weights: Callable[[float], Sequence[float]] | None = None):
         params = params if params is not None else SchedulingParameters()
         params.validate()
         self.params = params
-        ds = sorted((_design(d) for d in designs), key=lambda d: float(d.point_bar))
+        ds = _sorted_designs(designs)
         self.points = tuple(_check_points([d.point_bar for d in ds]))
         self.designs = tuple(ds)
-        self.filters = tuple(KalmanFilter(d.A, d.B, d.C, d.kalman, u_op=d.u_op,
+        self.filters = tuple(KalmanFilter(d.model, d.kalman, u_op=d.u_op,
                                           y_op_bar=d.point_bar) for d in ds)
         if weights is not None:
             self._weights = weights
@@ -285,13 +295,14 @@ class ControllerBank:
     their commands are blended; every MPC is then told the applied command.
     """
 
-    def __init__(self, designs: Sequence[Any], params: SchedulingParameters | None = None):
+    def __init__(self, designs: Sequence[ControllerDesign],
+                 params: SchedulingParameters | None = None):
         params = params if params is not None else SchedulingParameters()
         params.validate()
         self.params = params
-        ds = sorted((_design(d) for d in designs), key=lambda d: float(d.point_bar))
+        ds = _sorted_designs(designs)
         self.points = tuple(_check_points([d.point_bar for d in ds]))
-        self.mpcs = tuple(MpcController(d.A, d.B, d.C, d.mpc, u_op=d.u_op,
+        self.mpcs = tuple(MpcController(d.model, d.mpc, u_op=d.u_op,
                                         y_op_bar=d.point_bar) for d in ds)
         self.reset()
 
@@ -358,10 +369,9 @@ class GainScheduledMpc:
 
     Parameters
     ----------
-    designs : sequence
-        ``(point_bar, A, B, C, MpcParameters, KalmanParameters[, u_op])`` or
-        :class:`ControllerDesign` per design point; each model is in deviation variables
-        around (u_op, point_bar).
+    designs : sequence of ControllerDesign
+        One per design point, in any order; each model is in deviation variables around
+        (u_op, point_bar).
     params : SchedulingParameters
     weights : callable, optional
         ``weights(p) -> sequence`` replacing the built-in rule (same semantics as
@@ -373,8 +383,9 @@ class GainScheduledMpc:
         the estimators the computed command too.
     """
 
-    def __init__(self, designs: Sequence[Any], params: SchedulingParameters | None = None,
-                 *, weights: Callable[[float], Sequence[float]] | None = None,
+    def __init__(self, designs: Sequence[ControllerDesign],
+                 params: SchedulingParameters | None = None, *,
+                 weights: Callable[[float], Sequence[float]] | None = None,
                  pwm_deadband: float | None = DEFAULT_DEADBAND):
         self.pwm_deadband = pwm_deadband
         self.estimators = EstimatorBank(designs, params, weights=weights)
@@ -425,22 +436,3 @@ class GainScheduledMpc:
                   scheduling_value: float | None = None) -> float:
         """do-mpc style: the blended command for this sample."""
         return self.step(y_measured, reference, scheduling_value).u
-
-
-def designs_from_lpv(model: Any, points_bar: Sequence[float],
-                     mpc_params: Sequence[MpcParameters],
-                     kalman_params: Sequence[KalmanParameters]) -> list[ControllerDesign]:
-    """One design per point from an LPV model (``airbrake_ros.core.models.lpv.LpvModel``).
-
-    Each point's model is ``model.at(point)`` in the realisation of Eq. 5
-    (:meth:`~airbrake_ros.core.models.lpv.SecondOrderModel.to_state_space`): the identified model
-    itself at an identified point, the interpolated one between points.
-    """
-    if not (len(points_bar) == len(mpc_params) == len(kalman_params)):
-        raise ValueError(f"{len(points_bar)} design points need as many MPC and Kalman "
-                         f"parameter sets, got {len(mpc_params)} and {len(kalman_params)}")
-    designs = []
-    for point, mpc_p, kf_p in zip(points_bar, mpc_params, kalman_params):
-        a, b, c, _d = model.at(float(point) * 1.0e5).to_state_space()
-        designs.append(ControllerDesign(float(point), a, b, c, mpc_p, kf_p))
-    return designs

@@ -22,7 +22,8 @@ the recorded excitation and output, without ROS. The method is written down in
    Skelton 1990) and the factor :math:`P` of :math:`D_q`;
    :func:`fast_from_factor` / :func:`fast_from_lifted`: the fast-rate (A, B, C, D).
 6. :func:`open_loop_from_closed_loop`: the plant G from the identified loop T and the
-   known P gain; :func:`theta_from_model`: Eq. 3's theta1..theta4.
+   known P gain; Eq. 3's theta1..theta4 from it with
+   :meth:`~airbrake_ros.core.models.second_order.SecondOrderModel.from_state_space`.
 7. :func:`markov_error`, :func:`response_error`, :func:`covariance_error`: the
    quantities of the paper's Fig. 4.
 
@@ -30,7 +31,9 @@ the recorded excitation and output, without ROS. The method is written down in
 
 Conventions
 -----------
-Fast (output) rate, sample time :math:`T_s`, state space
+Fast (output) rate, sample time :math:`T_s`, state space (every model here is a
+:class:`~airbrake_ros.core.models.statespace.StateSpaceModel`, the lifted ones with K
+outputs)
 
 .. math::
 
@@ -62,8 +65,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import linalg as sla
 
+from airbrake_ros.core.models.second_order import SecondOrderModel
+from airbrake_ros.core.models.statespace import StateSpaceModel
+
 __all__ = [
-    "IdentificationError", "StateSpaceModel", "LiftedRecord", "MarkovEstimate",
+    "IdentificationError", "LiftedRecord", "MarkovEstimate",
     "PsdCheck", "IdentificationResult", "lift_record", "cross_correlation",
     "autocorrelation", "markov_parameters", "mls_markov_closed_form",
     "output_covariances", "covariance_toeplitz", "markov_toeplitz", "data_matrix",
@@ -71,9 +77,8 @@ __all__ = [
     "default_markov_length", "settling_length", "COVARIANCE_METHODS",
     "lift_model", "fast_from_lifted", "fast_from_factor", "held_pulse_regressor",
     "closed_loop_from_open_loop", "open_loop_from_closed_loop",
-    "open_loop_tf_from_closed_loop", "theta_from_model", "model_from_theta",
-    "markov_error", "covariance_error", "response_error", "periodic_response",
-    "check_saturation", "arx_least_squares", "identify",
+    "open_loop_tf_from_closed_loop", "markov_error", "covariance_error",
+    "response_error", "periodic_response", "check_saturation", "identify",
 ]
 
 #: harmonics whose excitation power is below this fraction of the largest are "absent"
@@ -91,53 +96,7 @@ class IdentificationError(ValueError):
 
 
 # --------------------------------------------------------------------------------------
-# models
-
-
-@dataclass(frozen=True)
-class StateSpaceModel:
-    """Discrete state space (A, B, C, D) at ``sample_time_s``; single input."""
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    sample_time_s: float = 0.01
-
-    @property
-    def order(self) -> int:
-        return self.A.shape[0]
-
-    @property
-    def outputs(self) -> int:
-        return self.C.shape[0]
-
-    def poles(self) -> np.ndarray:
-        return np.linalg.eigvals(self.A)
-
-    def markov(self, count: int) -> np.ndarray:
-        """Markov parameters :math:`h_0 = D, h_i = C A^{i-1} B`, shape (count, m)."""
-        out = np.empty((count, self.outputs))
-        out[0] = self.D[:, 0]
-        x = self.B[:, 0].copy()
-        for i in range(1, count):
-            out[i] = self.C @ x
-            x = self.A @ x
-        return out
-
-    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) in descending powers of z (single output)."""
-        from scipy.signal import ss2tf
-        num, den = ss2tf(self.A, self.B, self.C, self.D)
-        return np.asarray(num[0], dtype=float), np.asarray(den, dtype=float)
-
-    def frequency_response(self, z: np.ndarray) -> np.ndarray:
-        """:math:`C (zI - A)^{-1} B + D` at the points ``z``, shape (len(z), m)."""
-        n = self.order
-        z = np.asarray(z, dtype=complex)
-        M = z[:, None, None] * np.eye(n)[None] - self.A[None]
-        X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (z.size, n, 1)))
-        return (self.C[None] @ X)[:, :, 0] + self.D[None, :, 0]
+# intermediate results (the models are core.models.statespace.StateSpaceModel)
 
 
 @dataclass(frozen=True)
@@ -762,7 +721,7 @@ def fast_from_factor(factor: np.ndarray, h: np.ndarray, *, hold_samples: int, q:
 
 
 # --------------------------------------------------------------------------------------
-# step 6: closed loop <-> open loop, theta
+# step 6: closed loop <-> open loop
 
 
 def closed_loop_from_open_loop(model: StateSpaceModel,
@@ -813,32 +772,6 @@ def open_loop_tf_from_closed_loop(num: np.ndarray, den: np.ndarray,
     num = np.concatenate([np.zeros(n - num.size), num])
     den = np.concatenate([np.zeros(n - den.size), den])
     return num, den - feedback_gain * num
-
-
-def theta_from_model(model: StateSpaceModel) -> tuple[float, float, float, float]:
-    """Eq. 3's :math:`(\\theta_1, \\theta_2, \\theta_3, \\theta_4)` of a strictly proper
-    second-order model.
-
-    :math:`G(z) = C (zI - A)^{-1} B = (\\theta_1 z + \\theta_2)/(z^2 + \\theta_3 z +
-    \\theta_4)` with, from :math:`\\mathrm{adj}(zI - A) = zI + A - \\mathrm{tr}(A) I`:
-    :math:`\\theta_1 = CB`, :math:`\\theta_2 = CAB - \\mathrm{tr}(A) CB`,
-    :math:`\\theta_3 = -\\mathrm{tr}(A)`, :math:`\\theta_4 = \\det A`.
-    """
-    if model.order != 2:
-        raise IdentificationError(f"theta (Eq. 3) needs a second-order model, got order "
-                                  f"{model.order}")
-    A, B, C = model.A, model.B, model.C
-    tr = float(np.trace(A))
-    cb = float((C @ B)[0, 0])
-    return (cb, float((C @ A @ B)[0, 0]) - tr * cb, -tr, float(np.linalg.det(A)))
-
-
-def model_from_theta(theta, sample_time_s: float = 0.01) -> StateSpaceModel:
-    """Eq. 3 in the controllable form of Eq. 5: A = [[-t3, -t4], [1, 0]], B = [1, 0]^T,
-    C = [t1, t2], D = 0."""
-    t1, t2, t3, t4 = (float(v) for v in theta)
-    return StateSpaceModel(np.array([[-t3, -t4], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-                           np.array([[t1, t2]]), np.zeros((1, 1)), sample_time_s)
 
 
 # --------------------------------------------------------------------------------------
@@ -908,7 +841,7 @@ def response_error(lifted: StateSpaceModel, record: LiftedRecord) -> float:
 
 
 # --------------------------------------------------------------------------------------
-# data checks and the independent method
+# data checks
 
 
 def check_saturation(u_total: np.ndarray | None, y: np.ndarray | None,
@@ -963,35 +896,6 @@ def check_saturation(u_total: np.ndarray | None, y: np.ndarray | None,
                     f"samples ({int(mask.sum())} of {x.size}): the data are not linear in "
                     f"the PRBS there; {advice}")
     return out
-
-
-def arx_least_squares(u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int = 2,
-                      delay: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares ARX: :math:`y(k) + \\sum_{i=1}^{n_a} a_i y(k-i) =
-    \\sum_{i=0}^{n_b-1} b_i u(k - d - i)`.
-
-    Returns (num, den) of :math:`z^{-d} B(z^{-1}) / A(z^{-1})` in descending powers of z,
-    padded to equal length. For na = nb = 2, d = 1: num = [0, theta1, theta2],
-    den = [1, theta3, theta4] (Eq. 3). An independent check of the q-Markov result;
-    biased by output noise (the equation error is then coloured).
-    """
-    u = np.asarray(u, dtype=float).ravel()
-    y = np.asarray(y, dtype=float).ravel()
-    start = max(na, delay + nb - 1)
-    rows = y.size - start
-    Phi = np.empty((rows, na + nb))
-    for i in range(1, na + 1):
-        Phi[:, i - 1] = -y[start - i:y.size - i]
-    for i in range(nb):
-        Phi[:, na + i] = u[start - delay - i:u.size - delay - i]
-    sol = np.linalg.lstsq(Phi, y[start:], rcond=None)[0]
-    order = max(na, delay + nb - 1)
-    den = np.zeros(order + 1)
-    den[0] = 1.0
-    den[1:na + 1] = sol[:na]
-    num = np.zeros(order + 1)
-    num[delay:delay + nb] = sol[na:]
-    return num, den
 
 
 # --------------------------------------------------------------------------------------
@@ -1067,9 +971,9 @@ class IdentificationResult:
             "covariance_error": self.covariance_error,
             "lifting_residual": self.lifting_residual,
             "theta": None if self.theta is None else list(self.theta),
-            "poles": [[float(p.real), float(p.imag)] for p in self.model.poles()],
+            "poles": [[float(p.real), float(p.imag)] for p in self.model.poles],
             "closed_loop_poles": [[float(p.real), float(p.imag)]
-                                  for p in self.closed_loop.poles()],
+                                  for p in self.closed_loop.poles],
             "n_periods": self.n_periods, "noise_std": self.noise_std,
             "warnings": list(self.warnings),
         }
@@ -1219,10 +1123,11 @@ def identify(excitation: np.ndarray, output: np.ndarray, *, hold_samples: int,
     ev_cover = np.sort_complex(np.linalg.eigvals(lifted_cover.A))
     lifting_residual = float(np.max(np.abs(ev_fast - ev_cover)))
     plant = open_loop_from_closed_loop(closed, feedback_gain)
-    theta = theta_from_model(plant) if order == 2 and not feedthrough else None
-    if np.max(np.abs(closed.poles())) >= 1.0:
+    theta = (SecondOrderModel.from_state_space(plant).theta
+             if order == 2 and not feedthrough else None)
+    if np.max(np.abs(closed.poles)) >= 1.0:
         warnings.append(
-            f"the identified closed loop is unstable (poles {np.round(closed.poles(), 5)}): "
+            f"the identified closed loop is unstable (poles {np.round(closed.poles, 5)}): "
             f"the P loop of the experiment was stable, so the data or the order are wrong; "
             f"check saturation and try another order or q")
     m_err = markov_error(lifted, h, q)

@@ -1,0 +1,93 @@
+"""The controller designs of the gain-scheduled MPC from an LPV model (paper section 4.3).
+
+``kalman_estimator`` and ``gs_mpc`` must run the same models at the same design points, so
+both declare :class:`GainScheduleSettings` (their parameter files give them the same
+values) and build their half of the controller from :func:`build_designs`; the offline
+controller of the comparison and the tests is built by the same function.
+
+At design point :math:`p_i` the model is the LPV model's Eq. 3 model there,
+``model.at(p_i)`` (the identified one at an identified point, the interpolated one
+between points), in the realisation of Eq. 5; the MPC of that point gets the horizons
+:math:`P_i`, :math:`M_i` of Table 2, everything else is common to the points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+from airbrake_ros.core.control.kalman import KalmanParameters
+from airbrake_ros.core.control.mpc import MpcParameters
+from airbrake_ros.core.control.scheduling import ControllerDesign
+from airbrake_ros.core.models.lpv import LpvModel
+from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.units import PA_PER_BAR
+
+__all__ = ["GainScheduleSettings", "horizons_per_point", "designs_from_lpv",
+           "build_designs"]
+
+
+@dataclass(frozen=True)
+class GainScheduleSettings:
+    """Where the LPV model is and which design points and horizons the controllers use."""
+
+    lpv_model_path: str = param(
+        "lpv_identified.yaml", "LPV model file: absolute, or a name in the package's "
+        "config directory (lpv_identified.yaml: this plant; lpv_paper.yaml: Table 1)")
+    design_points_bar: list = param([2.0, 3.0, 4.0], "design points of the controllers "
+                                    "(bar gauge), section 4.3")
+    prediction_horizons: list = param(
+        [50.0, 60.0, 68.0], "P per design point (Table 2); overrides prediction_horizon")
+    control_horizons: list = param(
+        [10.0, 12.0, 14.0], "M per design point (Table 2); overrides control_horizon")
+
+
+def horizons_per_point(settings: GainScheduleSettings,
+                       mpc_common: MpcParameters) -> list[MpcParameters]:
+    """``mpc_common`` with the horizons (P_i, M_i) of each design point.
+
+    Raises :class:`~airbrake_ros.core.parameters.ParameterError` naming the list when it
+    does not hold one positive whole number per point, or when M_i > P_i.
+    """
+    n = len(settings.design_points_bar)
+    for name in ("prediction_horizons", "control_horizons"):
+        values = getattr(settings, name)
+        if len(values) != n or any(v != int(v) or v < 1 for v in values):
+            raise ParameterError(name, f"needs {n} positive whole numbers, one per design "
+                                 "point")
+    mpc = []
+    for i in range(n):
+        p_i, m_i = int(settings.prediction_horizons[i]), int(settings.control_horizons[i])
+        if m_i > p_i:
+            raise ParameterError("control_horizons", f"M={m_i} exceeds P={p_i} at "
+                                 f"{settings.design_points_bar[i]:g} bar: need M <= P")
+        mpc.append(replace(mpc_common, prediction_horizon=p_i, control_horizon=m_i))
+    for m in mpc:
+        m.validate()
+    return mpc
+
+
+def designs_from_lpv(model: LpvModel, points_bar: Sequence[float],
+                     mpc_params: Sequence[MpcParameters],
+                     kalman_params: Sequence[KalmanParameters]) -> list[ControllerDesign]:
+    """One design per point: ``model.at(point)`` in the Eq. 5 realisation of
+    :meth:`~airbrake_ros.core.models.second_order.SecondOrderModel.to_state_space`, the
+    identified model itself at an identified point, the interpolated one between points.
+    """
+    if not (len(points_bar) == len(mpc_params) == len(kalman_params)):
+        raise ValueError(f"{len(points_bar)} design points need as many MPC and Kalman "
+                         f"parameter sets, got {len(mpc_params)} and {len(kalman_params)}")
+    designs = []
+    for point, mpc_p, kf_p in zip(points_bar, mpc_params, kalman_params):
+        realisation = model.at(float(point) * PA_PER_BAR).to_state_space()
+        designs.append(ControllerDesign(float(point), realisation, mpc_p, kf_p))
+    return designs
+
+
+def build_designs(settings: GainScheduleSettings, model: LpvModel,
+                  mpc_common: MpcParameters,
+                  kalman: KalmanParameters) -> list[ControllerDesign]:
+    """One design per point of ``settings`` on ``model``; ParameterError on bad settings."""
+    mpc = horizons_per_point(settings, mpc_common)
+    return designs_from_lpv(model, settings.design_points_bar, mpc,
+                            [kalman] * len(mpc))

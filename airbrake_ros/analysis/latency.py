@@ -11,70 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from airbrake_ros.core.closed_loop import simulate
 from airbrake_ros.core.parameters import load
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.system import config as config_files
-
-def simulate_with_latency(plant_params, controller, reference, duration_s: float,
-                          delay_steps, *, control_period_s: float = 0.01,
-                          integration_step_s: float = 0.001, pwm_deadband: float = 0.1,
-                          pressure_resolution_pa: float = 0.0, reference_lag_s: float = 0.0):
-    """The offline closed loop of :mod:`airbrake_ros.core.closed_loop`, with the command
-    of sample k reaching the valve driver ``delay_steps(k)`` integration steps late.
-
-    That is how the CAN bench differs from lockstep ``plant_sim``: the emulator applies a
-    command when its frame arrives (on its 1 ms integration grid), a sample-to-command
-    latency of tau ms after the sample it answers, i.e. floor(tau) steps late -- possibly
-    after later samples were taken, and never before the command sent before it (the
-    path is first in, first out). With ``delay_steps = lambda k: 0`` and no quantization
-    this is the lockstep loop.
-    ``pressure_resolution_pa``: the measurement's quantization (the frames' 50 Pa).
-    ``reference_lag_s``: the reference the controller uses is this much older than the
-    sample (realtime: the reference generator's own 10 ms timer runs at an arbitrary phase
-    to the valve's sample cycle, so the newest reference is 0-10 ms old).
-    """
-    from collections import deque
-
-    import numpy as np
-
-    from airbrake_ros.core.closed_loop import LoopRecord
-    from airbrake_ros.core.parameters import build
-    from airbrake_ros.core.plant import ValvePlant
-    from airbrake_ros.core.pwm import duties_from_u
-    from airbrake_ros.core.valve_driver import (ValveCommand, ValveDriver,
-                                                ValveDriverParameters)
-    atm = plant_params.atmospheric_pressure_pa
-    plant = ValvePlant(plant_params, dt_s=integration_step_s)
-    plant.reset(chamber_pressure_pa=atm)
-    driver = ValveDriver(build(ValveDriverParameters, {}))
-    steps = round(control_period_s / integration_step_s)
-    n = int(round(duration_s / control_period_s)) + 1
-    t_out, r_out, y_out, u_out = (np.empty(n) for _ in range(4))
-    pending: deque = deque()   # (integration step at which it applies, command)
-    last_apply = 0
-    step = 0
-    for k in range(n):
-        t = round(plant.time_s * 1e9) * 1e-9
-        measured = plant.chamber_pressure_pa
-        if pressure_resolution_pa > 0:
-            measured = round(measured / pressure_resolution_pa) * pressure_resolution_pa
-        y = measured - atm
-        r = reference(max(0.0, t - reference_lag_s))
-        u = controller(t, r, y)
-        supply, exhaust = duties_from_u(u, pwm_deadband)
-        t_out[k], r_out[k], y_out[k], u_out[k] = t, r, y, u
-        if k == n - 1:
-            break
-        last_apply = max(k * steps + max(int(delay_steps(k)), 0), last_apply)
-        pending.append((last_apply, ValveCommand(u=u, supply_duty=supply,
-                                                 exhaust_duty=exhaust, sequence=k + 1)))
-        for _ in range(steps):
-            while pending and pending[0][0] <= step:
-                driver.submit(pending.popleft()[1], plant.time_s)
-            s, e, _mode = driver.output(plant.time_s)
-            plant.step(s, e)
-            step += 1
-    return LoopRecord(t_s=t_out, reference_pa=r_out, pressure_pa=y_out, u=u_out)
-
 
 #: What separates a CAN run from a lockstep run besides the latency itself, per metric:
 #: the realtime samples fall anywhere on the wall clock (crossing times interpolated
@@ -203,8 +143,9 @@ def latency_tolerances(scenario: str, latencies_ms, *, seeds: int = 32,
     a CAN run's metric minus v0 must lie in [lo, hi], the range over the latency runs of
     v - v0 (it contains 0), stretched by :data:`SPREAD_FACTOR`, padded by
     :data:`RANGE_PAD` of its width and widened by :data:`RESOLUTION_MARGIN` (relative
-    for IAE) on both sides, over the runs in which the metric is defined; ``may_be_undefined`` when some run leaves it undefined (e.g. a
-    2 % settling time never reached): then NaN is an accepted outcome too. None when the
+    for IAE) on both sides, over the runs in which the metric is defined;
+    ``may_be_undefined`` when some run leaves it undefined (e.g. a 2 % settling time never
+    reached): then NaN is an accepted outcome too. None when the
     metric is undefined without latency or in most latency runs: not compared.
     The bounds are one-sided where latency moves a metric one way only (overshoot grows).
     ``measured_sequence``: the measured latency (ms) of the command answering each sample
@@ -214,8 +155,8 @@ def latency_tolerances(scenario: str, latencies_ms, *, seeds: int = 32,
 
     import numpy as np
 
-    from airbrake_ros.core.metrics import step_metrics
     from airbrake_ros.core.control.pid import PidController, PidParameters
+    from airbrake_ros.core.metrics import step_metrics
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 
@@ -227,18 +168,17 @@ def latency_tolerances(scenario: str, latencies_ms, *, seeds: int = 32,
         load(ScenarioParameters, files, "reference_generator"))
     lat = np.asarray(latencies_ms, dtype=float)
 
-    def simulate(delay, resolution, lag_s):
+    def loop(delay, resolution, lag_s):
         pid = PidController(pid_params)
-        return simulate_with_latency(plant, lambda t, r, y: pid.make_step(r / 1e5, y / 1e5),
-                                     profile, profile.duration_s, delay,
-                                     pressure_resolution_pa=resolution,
-                                     reference_lag_s=lag_s)
+        return simulate(plant, lambda t, r, y: pid.make_step(r / PA_PER_BAR, y / PA_PER_BAR),
+                        profile, profile.duration_s, command_delay_steps=delay,
+                        pressure_resolution_pa=resolution, reference_lag_s=lag_s)
 
-    lockstep = simulate(lambda k: 0, 0.0, 0.0)
+    lockstep = loop(None, 0.0, 0.0)
     steps = scenario_steps(lockstep.t_s, lockstep.reference_pa)
 
     def run(delay, resolution, lag_s=0.0):
-        rec = simulate(delay, resolution, lag_s)
+        rec = loop(delay, resolution, lag_s)
         return metric_table(step_metrics(rec.t_s, rec.reference_pa, rec.pressure_pa), steps)
 
     base = metric_table(step_metrics(lockstep.t_s, lockstep.reference_pa,

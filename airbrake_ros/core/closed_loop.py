@@ -7,11 +7,20 @@ make the same round trip through absolute pascals as on the topics, and times th
 round trip through integer nanoseconds, so a lockstep run over DDS reproduces this loop
 sample for sample (the integration tests check it).
 
+With ``command_delay_steps`` it is also the loop of the CAN bench (``doc/can.md``): there
+the emulator applies a command when its frame arrives, on its 1 ms integration grid, a
+sample-to-command latency of tau ms after the sample it answers, i.e. floor(tau)
+integration steps late -- possibly after later samples were taken, and never before the
+command sent before it (the path is first in, first out). The pressure frames quantize
+the measurement (``pressure_resolution_pa``) and the reference generator's own timer runs
+at an arbitrary phase to the valve's sample cycle (``reference_lag_s``).
+
 ``controller`` is any callable ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u``.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -39,8 +48,18 @@ def simulate(plant_params: PlantParameters, controller: Controller,
              reference: Callable[[float], float], duration_s: float, *,
              control_period_s: float = 0.01, integration_step_s: float = 0.001,
              pwm_deadband: float = 0.1, initial_gauge_pa: float = 0.0,
-             measurement_noise_std_pa: float = 0.0, seed: int = 1) -> LoopRecord:
-    """Run the loop for ``duration_s``; ``reference(t_s)`` gives the gauge reference."""
+             measurement_noise_std_pa: float = 0.0, seed: int = 1,
+             command_delay_steps: Callable[[int], int] | None = None,
+             pressure_resolution_pa: float = 0.0, reference_lag_s: float = 0.0) -> LoopRecord:
+    """Run the loop for ``duration_s``; ``reference(t_s)`` gives the gauge reference.
+
+    ``measurement_noise_std_pa``: white noise on the measured pressure (``seed``);
+    ``pressure_resolution_pa``: its quantization, after the noise (the CAN frames' 50 Pa);
+    ``command_delay_steps(k)``: how many integration steps late the command of sample k
+    reaches the valve driver (None: at once, as in lockstep), first in, first out;
+    ``reference_lag_s``: the reference the controller uses is this much older than the
+    sample (not before t = 0).
+    """
     atm = plant_params.atmospheric_pressure_pa
     plant = ValvePlant(plant_params, dt_s=integration_step_s)
     plant.reset(chamber_pressure_pa=atm + initial_gauge_pa)
@@ -49,22 +68,30 @@ def simulate(plant_params: PlantParameters, controller: Controller,
     n = int(round(duration_s / control_period_s)) + 1
     rng = np.random.default_rng(seed)
     t_out, r_out, y_out, u_out = (np.empty(n) for _ in range(4))
+    pending: deque = deque()   # (integration step from which it applies, command)
+    last_apply = 0
     for k in range(n):
         t_ns = round(plant.time_s * 1e9)
         t = t_ns * 1e-9
         measured_abs = plant.chamber_pressure_pa
         if measurement_noise_std_pa:
             measured_abs += rng.normal(0.0, measurement_noise_std_pa)
+        if pressure_resolution_pa > 0:
+            measured_abs = round(measured_abs / pressure_resolution_pa) * pressure_resolution_pa
         y = measured_abs - atm
-        r = (reference(t) + atm) - atm
+        r = (reference(max(0.0, t - reference_lag_s)) + atm) - atm
         u = controller(t, r, y)
-        supply, exhaust = duties_from_u(u, pwm_deadband)
-        driver.submit(ValveCommand(u=u, supply_duty=supply, exhaust_duty=exhaust,
-                                   sequence=k + 1), plant.time_s)
         t_out[k], r_out[k], y_out[k], u_out[k] = t, r, y, u
         if k == n - 1:
             break
-        for _ in range(steps):
+        delay = 0 if command_delay_steps is None else max(int(command_delay_steps(k)), 0)
+        last_apply = max(k * steps + delay, last_apply)
+        supply, exhaust = duties_from_u(u, pwm_deadband)
+        pending.append((last_apply, ValveCommand(u=u, supply_duty=supply,
+                                                 exhaust_duty=exhaust, sequence=k + 1)))
+        for step in range(k * steps, (k + 1) * steps):
+            while pending and pending[0][0] <= step:
+                driver.submit(pending.popleft()[1], plant.time_s)
             s, e, _mode = driver.output(plant.time_s)
             plant.step(s, e)
     return LoopRecord(t_s=t_out, reference_pa=r_out, pressure_pa=y_out, u=u_out)

@@ -357,11 +357,10 @@ def test_engine_and_emulator_over_the_virtual_bus(plant_params):
 # ------------------------------------------------------- the latency model of the swap
 
 def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
-    """analysis.latency.simulate_with_latency with no delay = core.closed_loop.simulate, sample
-    for sample (which the integration tests show equal to plant_sim in lockstep)."""
+    """core.closed_loop.simulate with no command delay = without the option, sample for
+    sample (which the integration tests show equal to plant_sim in lockstep)."""
     import numpy as np
 
-    from airbrake_ros.analysis.latency import simulate_with_latency
     from airbrake_ros.core.closed_loop import simulate
     from airbrake_ros.core.control.pid import PidController, PidParameters
 
@@ -369,35 +368,68 @@ def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
     pids = [PidController(build(PidParameters, {})) for _ in range(3)]
     a = simulate(plant_params, lambda t, r, y: pids[0].make_step(r / 1e5, y / 1e5),
                  profile, 0.8)
-    b = simulate_with_latency(plant_params, lambda t, r, y: pids[1].make_step(r / 1e5, y / 1e5),
-                              profile, 0.8, lambda k: 0)
+    b = simulate(plant_params, lambda t, r, y: pids[1].make_step(r / 1e5, y / 1e5),
+                 profile, 0.8, command_delay_steps=lambda k: 0)
     np.testing.assert_array_equal(a.pressure_pa, b.pressure_pa)
     np.testing.assert_array_equal(a.u, b.u)
     # 3 ms late: the same first sample after the step, then the response lags
-    c = simulate_with_latency(plant_params, lambda t, r, y: pids[2].make_step(r / 1e5, y / 1e5),
-                              profile, 0.8, lambda k: 3)
+    c = simulate(plant_params, lambda t, r, y: pids[2].make_step(r / 1e5, y / 1e5),
+                 profile, 0.8, command_delay_steps=lambda k: 3)
     k = int(round(0.1 / 0.01))
     assert c.pressure_pa[k] == a.pressure_pa[k]
     assert c.pressure_pa[k + 1] < a.pressure_pa[k + 1]
 
 
+#: What the CAN latency model gave (``simulate_with_latency`` of analysis/latency.py,
+#: before core.closed_loop.simulate took its options) for the loop of
+#: :func:`test_latency_model_is_the_one_it_replaced`: pressures (gauge Pa, on the 50 Pa
+#: grid) and commands, sample by sample.
+LATENCY_MODEL_PRESSURE_PA = [
+    -25.0, -25.0, -25.0, -25.0, -25.0, -25.0, -25.0, -25.0, 10925.0, 17425.0, 22425.0,
+    27225.0, 31775.0, 36125.0, 40225.0, 44175.0, 47975.0, 64525.0, 87425.0, 110325.0,
+    133125.0, 155925.0, 178725.0, 201475.0, 224175.0, 246875.0, 269575.0, 292175.0,
+    312825.0, 321475.0, 313225.0, 280625.0, 246825.0, 216425.0, 189025.0, 164325.0,
+    143975.0, 138725.0, 141075.0, 153625.0, 175925.0]
+LATENCY_MODEL_U = [
+    0.000625, 0.000625, 0.000625, 0.000625, 0.000625, 0.000625] + [1.0] * 16 + [
+    0.531875, -0.03687499999999955, -0.6043750000000003] + [-1.0] * 8 + [
+    -0.410625, 0.27437500000000004, 0.8918749999999998, 1.0, 1.0, 1.0, 1.0, 0.601875]
+
+
+def test_latency_model_is_the_one_it_replaced(plant_params):
+    """Command delays that change every period (0-25 ms), 50 Pa quantization and a 4 ms
+    old reference give exactly what the separate latency model gave."""
+    import numpy as np
+
+    from airbrake_ros.core.closed_loop import simulate
+    from airbrake_ros.core.control.pid import PidController, PidParameters
+
+    pid = PidController(build(PidParameters, {}))
+    rec = simulate(plant_params, lambda t, r, y: pid.make_step(r / 1e5, y / 1e5),
+                   lambda t: 2.0e5 if t >= 0.05 else 0.0, 0.4,
+                   command_delay_steps=lambda k: (3, 0, 12, 25)[k % 4],
+                   pressure_resolution_pa=50.0, reference_lag_s=0.004)
+    np.testing.assert_array_equal(rec.pressure_pa, LATENCY_MODEL_PRESSURE_PA)
+    np.testing.assert_array_equal(rec.u, LATENCY_MODEL_U)
+
+
 def test_latency_model_keeps_commands_in_order(plant_params):
     """A command later than a period still applies after its predecessor (FIFO), and a
     delay beyond the driver's time-out gives its safe state, as on the bench."""
-    from airbrake_ros.analysis.latency import simulate_with_latency
+    from airbrake_ros.core.closed_loop import simulate
     opened = []
 
     def controller(t, r, y):
         opened.append(t)
         return 1.0 if t < 0.05 else -1.0
 
-    rec = simulate_with_latency(plant_params, controller, lambda t: 0.0, 0.3,
-                                lambda k: 25 if k == 0 else 0)   # the first: 25 ms late
+    rec = simulate(plant_params, controller, lambda t: 0.0, 0.3,
+                   command_delay_steps=lambda k: 25 if k == 0 else 0)   # the first: 25 ms late
     # commands 1 and 2 (exhaust) queue behind command 0 (supply): nothing moves before
     # 25 ms, then command 0 applies and is overtaken at once by the queued ones
     assert rec.pressure_pa[1] == rec.pressure_pa[0] and rec.pressure_pa[2] == rec.pressure_pa[0]
-    rec = simulate_with_latency(plant_params, lambda t, r, y: 1.0, lambda t: 0.0, 0.5,
-                                lambda k: 150 if k == 0 else 0)
+    rec = simulate(plant_params, lambda t, r, y: 1.0, lambda t: 0.0, 0.5,
+                   command_delay_steps=lambda k: 150 if k == 0 else 0)
     assert rec.pressure_pa[10] == rec.pressure_pa[0]   # held: no command applied yet
     assert rec.pressure_pa[-1] > 2.0e5                 # ... until the queue drains
 

@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 from airbrake_ros.analysis import comparison
 from airbrake_ros.analysis import record as experiment
 from airbrake_ros.core.metrics import HoldMetrics, StepMetrics
-from airbrake_ros.core.parameters import ParameterError, load, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, load, param
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.system import config as config_files
 
@@ -44,7 +44,7 @@ SCORE_COLUMNS = (
 
 
 @dataclass(frozen=True)
-class SuiteParameters:
+class SuiteParameters(ParameterSet):
     """A suite file's ``airbrake_suite`` section."""
 
     description: str = param("", "what the suite covers")

@@ -20,7 +20,7 @@ import select
 import socket
 from dataclasses import dataclass
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 
 SOCKETCAND_DEFAULT_PORT = 29536
 #: python-can's slcan client reads its serial line byte by byte with this time-out while
@@ -29,7 +29,7 @@ SLCAN_POLL_S = 0.002
 
 
 @dataclass(frozen=True)
-class CanBusSettings:
+class CanBusSettings(ParameterSet):
     """Which CAN bus to use (python-can ``interface`` and ``channel``)."""
 
     interface: str = param("socketcand", "python-can interface: socketcand (loopback hub "

@@ -38,7 +38,7 @@ from airbrake_ros.can.bus import CanBusSettings, describe, make_message, open_bu
 from airbrake_ros.can.protocol import valve_protocol
 from airbrake_ros.core import parameters as core_params
 from airbrake_ros.core.can import codec as cc
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.core.valve_driver import ValveCommand, ValveDriver, ValveDriverParameters
@@ -50,7 +50,7 @@ PLANT_SECTION = "plant_sim"
 
 
 @dataclass(frozen=True)
-class EmulatorSettings:
+class EmulatorSettings(ParameterSet):
     dbc_file: str = param("", "DBC of the protocol; empty: config/airbrake_valve.dbc")
     integration_step_s: float = param(0.001, "integration step of the plant (as "
                                       "plant_sim)", low=1e-5, high=0.01)

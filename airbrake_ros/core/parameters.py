@@ -1,13 +1,17 @@
 """Typed, range-checked parameter sets, independent of ROS.
 
-Every configurable part of the core (plant, PID, scenarios, ...) describes its parameters
-as a frozen dataclass whose fields carry a :func:`param` specification: unit (also part of
-the name, e.g. ``chamber_dead_volume_m3``), accepted range and a one-line description. The
-same specification serves three readers:
+Every configurable part of the package (plant, PID, scenarios, node settings, ...)
+describes its parameters as a frozen dataclass derived from :class:`ParameterSet` whose
+fields carry a :func:`param` specification: unit (also part of the name, e.g.
+``chamber_dead_volume_m3``), accepted range and a one-line description. The same
+specification serves every reader:
 
+* constructing an instance, directly, through ``dataclasses.replace`` or through
+  :func:`build`, checks every field against its range (:meth:`ParameterSet.__post_init__`)
+  and then the relations between fields (the class's ``validate()``), so no path skips a
+  check; a violation raises :class:`ParameterError` naming the parameter and its range;
 * :func:`build` turns a plain mapping (a YAML ``ros__parameters`` section, a test's dict)
-  into a validated instance and raises :class:`ParameterError` naming the parameter and
-  its accepted range;
+  into an instance and rejects unknown names;
 * :func:`specs` lists the specifications so that the ROS layer declares every parameter
   with a typed ``ParameterDescriptor`` (see ``airbrake_ros.ros.params``);
 * documentation and error messages quote the same ranges, so they cannot drift apart.
@@ -16,7 +20,9 @@ same specification serves three readers:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping, TypeVar
 
@@ -65,48 +71,91 @@ class ParamSpec:
 
     def check(self, value: Any) -> Any:
         """Return ``value`` converted to this parameter's type, or raise ParameterError."""
-        if self.kind is float:
-            # YAML writes 6 for 6.0; accept integers for real-valued parameters.
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(self.name, f"expected a number, got {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ParameterError(self.name, f"must be finite, got {value!r}")
-        elif self.kind is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ParameterError(self.name, f"expected an integer, got {value!r}")
-        elif self.kind is bool:
-            if not isinstance(value, bool):
-                raise ParameterError(self.name, f"expected true or false, got {value!r}")
-        elif self.kind is str:
-            if not isinstance(value, str):
-                raise ParameterError(self.name, f"expected a string, got {value!r}")
-            if self.choices is not None and value not in self.choices:
-                raise ParameterError(
-                    self.name, f"{value!r} is not accepted; use {self.range_text()}")
+        convert = _CONVERSIONS.get(self.kind)
+        if convert is None:
             return value
-        elif self.kind is list:
-            if self.item is str:
-                if not isinstance(value, (list, tuple)) or not all(
-                        isinstance(v, str) for v in value):
-                    raise ParameterError(
-                        self.name, f"expected a list of strings, got {value!r}")
-                return [str(v) for v in value]
-            if not isinstance(value, (list, tuple)) or not all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool)
-                    and math.isfinite(v) for v in value):
-                raise ParameterError(
-                    self.name, f"expected a list of finite numbers, got {value!r}")
-            return [float(v) for v in value]
+        value = convert(self, value)
         if self.kind in (int, float):
-            below = self.low is not None and (
-                value < self.low or (self.low_open and value == self.low))
-            above = self.high is not None and (
-                value > self.high or (self.high_open and value == self.high))
-            if below or above:
-                raise ParameterError(
-                    self.name, f"{value!r} is outside the accepted range {self.range_text()}")
+            self._check_range(value)
         return value
+
+    def _check_range(self, value: float) -> None:
+        below = self.low is not None and (
+            value < self.low or (self.low_open and value == self.low))
+        above = self.high is not None and (
+            value > self.high or (self.high_open and value == self.high))
+        if below or above:
+            raise ParameterError(
+                self.name, f"{value!r} is outside the accepted range {self.range_text()}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _to_float(spec: ParamSpec, value: Any) -> float:
+    # YAML writes 6 for 6.0; accept integers (and numpy scalars) for real parameters.
+    if not _is_number(value):
+        raise ParameterError(spec.name, f"expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(spec.name, f"must be finite, got {value!r}")
+    return value
+
+
+def _to_int(spec: ParamSpec, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(spec.name, f"expected an integer, got {value!r}")
+    return int(value)
+
+
+def _to_bool(spec: ParamSpec, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(spec.name, f"expected true or false, got {value!r}")
+    return value
+
+
+def _to_str(spec: ParamSpec, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ParameterError(spec.name, f"expected a string, got {value!r}")
+    if spec.choices is not None and value not in spec.choices:
+        raise ParameterError(spec.name, f"{value!r} is not accepted; use {spec.range_text()}")
+    return value
+
+
+def _to_list(spec: ParamSpec, value: Any) -> list:
+    if spec.item is str:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ParameterError(spec.name, f"expected a list of strings, got {value!r}")
+        return [str(v) for v in value]
+    if not isinstance(value, (list, tuple)) or not all(
+            _is_number(v) and math.isfinite(v) for v in value):
+        raise ParameterError(spec.name, f"expected a list of finite numbers, got {value!r}")
+    return [float(v) for v in value]
+
+
+_CONVERSIONS = {float: _to_float, int: _to_int, bool: _to_bool, str: _to_str, list: _to_list}
+
+
+class ParameterSet:
+    """Base of every parameter dataclass: checked whenever an instance is made.
+
+    ``__post_init__`` checks (and converts, as :meth:`ParamSpec.check` does: an integer
+    given for a real-valued field becomes a float) every field against its
+    :class:`ParamSpec`, then calls :meth:`validate`, which a subclass overrides for the
+    relations between its fields. Subclasses are ``@dataclass(frozen=True)``.
+    """
+
+    def __post_init__(self) -> None:
+        for spec in specs(type(self)):
+            value = getattr(self, spec.name)
+            checked = spec.check(value)
+            if checked is not value:
+                object.__setattr__(self, spec.name, checked)  # frozen: the converted value
+        self.validate()
+
+    def validate(self) -> None:
+        """Relations between fields; every field's own range is checked already."""
 
 
 def param(default: Any, description: str = "", *, low: float | None = None,
@@ -128,6 +177,12 @@ def param(default: Any, description: str = "", *, low: float | None = None,
 
 def specs(cls: type) -> list[ParamSpec]:
     """The specifications of every parameter field of dataclass ``cls``, in field order."""
+    return list(_specs(cls))
+
+
+@functools.cache
+def _specs(cls: type) -> tuple[ParamSpec, ...]:
+    # every construction of a parameter set reads them: made once per class
     out = []
     for f in dataclasses.fields(cls):
         meta = f.metadata.get(_SPEC_KEY)
@@ -136,7 +191,7 @@ def specs(cls: type) -> list[ParamSpec]:
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         kind = type(default) if not isinstance(default, list) else list
         out.append(ParamSpec(name=f.name, default=default, kind=kind, **meta))
-    return out
+    return tuple(out)
 
 
 def unknown_message(name: str, known: list[str], owner: str) -> str:
@@ -149,26 +204,22 @@ def unknown_message(name: str, known: list[str], owner: str) -> str:
 
 def build(cls: type[T], values: Mapping[str, Any] | None = None, *,
           ignore_unknown: bool = False) -> T:
-    """Validate ``values`` against the specifications of ``cls`` and build an instance.
+    """The instance of parameter set ``cls`` with ``values`` (checked as any construction).
 
     Missing names take their defaults. Unknown names raise :class:`ParameterError` unless
-    ``ignore_unknown`` (used when one YAML section feeds several parameter sets). After the
-    per-field checks, ``cls.validate()`` (if defined) checks relations between fields.
+    ``ignore_unknown`` (used when one YAML section feeds several parameter sets).
     """
+    if not issubclass(cls, ParameterSet):
+        raise TypeError(f"{cls.__name__} is not a ParameterSet: its fields would go "
+                        "unchecked")
     values = dict(values or {})
-    table = {s.name: s for s in specs(cls)}
+    names = [s.name for s in specs(cls)]
     if not ignore_unknown:
-        unknown = sorted(set(values) - set(table))
+        unknown = sorted(set(values) - set(names))
         if unknown:
-            raise ParameterError(unknown[0], unknown_message(unknown[0], sorted(table),
+            raise ParameterError(unknown[0], unknown_message(unknown[0], sorted(names),
                                                              cls.__name__))
-    kwargs = {name: spec.check(values[name]) for name, spec in table.items()
-              if name in values}
-    instance = cls(**kwargs)
-    validate = getattr(instance, "validate", None)
-    if callable(validate):
-        validate()
-    return instance
+    return cls(**{name: values[name] for name in names if name in values})
 
 
 def as_dict(instance: Any) -> dict[str, Any]:

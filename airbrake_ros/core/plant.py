@@ -30,6 +30,7 @@ from typing import Sequence
 
 from .parameters import ParameterError, param
 from .pwm import duties_from_u
+from .units import AtmosphereParameters
 
 __all__ = [
     "PlantParameters", "PlantState", "ValvePlant", "critical_pressure_ratio",
@@ -52,16 +53,16 @@ MAX_HALVINGS = 12
 # ----------------------------------------------------------------------------- parameters
 
 @dataclass(frozen=True)
-class PlantParameters:
+class PlantParameters(AtmosphereParameters):
     """Physical parameters of valve and brake chamber (sources in ``config/plant.yaml``).
 
     Dimensionless quantities (coefficients, ratios) carry no unit suffix; everything else
-    is SI with the unit in the name. Pressures the user sets are gauge and say so.
+    is SI with the unit in the name. Pressures the user sets are gauge and say so. The
+    ambient pressure ``atmospheric_pressure_pa`` (the exhaust) comes first, from
+    :class:`~airbrake_ros.core.units.AtmosphereParameters`.
     """
 
     # --- gas and environment
-    atmospheric_pressure_pa: float = param(
-        101325.0, "ambient (exhaust) absolute pressure", low=5.0e4, high=1.2e5)
     supply_pressure_gauge_pa: float = param(
         5.8e5, "supply reservoir pressure above atmosphere (constant, infinite reservoir)",
         low=0.0, high=2.0e6, low_open=True)
@@ -168,7 +169,7 @@ class PlantParameters:
         2, "internal sub-steps per simulation step dt", low=1, high=1000)
 
     def validate(self) -> None:
-        """Relations between fields (ranges of single fields are checked by ``build``)."""
+        """Relations between fields (each field's range is checked at construction)."""
         if self.chamber_full_stroke_volume_m3 <= self.chamber_dead_volume_m3:
             raise ParameterError(
                 "chamber_full_stroke_volume_m3",
@@ -420,7 +421,6 @@ class ValvePlant:
         dt_s = float(dt_s)
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
-        params.validate()
         self._params = params
         self._dt = dt_s
         self._geom = _ChamberGeometry(params)

@@ -34,7 +34,7 @@ import csv
 import math
 from dataclasses import dataclass
 
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 BAR = 1.0e5
 MODULATED_KINDS = ("sine", "triangle", "square")
@@ -42,7 +42,7 @@ SEGMENT_KINDS = ("hold", "ramp") + MODULATED_KINDS
 
 
 @dataclass(frozen=True)
-class ScenarioParameters:
+class ScenarioParameters(ParameterSet):
     """A reference profile as ROS parameters of the reference generator."""
 
     segment_kinds: list = param(

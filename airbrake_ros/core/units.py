@@ -7,11 +7,30 @@ their unit in their name (``_pa`` absolute or ``_gauge_pa``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from airbrake_ros.core.parameters import ParameterSet, param
+
 #: Pascal per bar.
 PA_PER_BAR = 1.0e5
 
-#: Standard atmosphere (ISO 2533), the default of every ``atmospheric_pressure_pa``.
+#: Standard atmosphere (ISO 2533), the default of ``atmospheric_pressure_pa``.
 STANDARD_ATMOSPHERE_PA = 101_325.0
+
+
+@dataclass(frozen=True)
+class AtmosphereParameters(ParameterSet):
+    """The ambient pressure, the one declaration of ``atmospheric_pressure_pa``.
+
+    Every parameter set that needs it derives from this class (the plant, the control
+    loop, the reference generator, the CAN bridge), so each node declares it with the same
+    range and description under the same name.
+    """
+
+    atmospheric_pressure_pa: float = param(
+        STANDARD_ATMOSPHERE_PA, "ambient absolute pressure: where the valve exhausts to and "
+        "the zero of every gauge pressure (topics carry absolute pressures)", low=5.0e4,
+        high=1.2e5)
 
 
 def bar_to_pa(p_bar: float) -> float:

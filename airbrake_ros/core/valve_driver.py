@@ -17,7 +17,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 
 MODE_NORMAL = 0
 MODE_HOLD = 1
@@ -26,7 +26,7 @@ MODE_NAMES = {MODE_NORMAL: "normal", MODE_HOLD: "hold", MODE_VENT: "vent"}
 
 
 @dataclass(frozen=True)
-class ValveDriverParameters:
+class ValveDriverParameters(ParameterSet):
     safe_state: str = param("hold", "state applied on command timeout",
                             choices=("hold", "vent"))
     command_timeout_s: float = param(

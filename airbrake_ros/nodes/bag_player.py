@@ -36,7 +36,7 @@ from rosgraph_msgs.msg import Clock
 
 from airbrake_ros.bag.msgdef import import_message_type
 from airbrake_ros.bag.reader import BagReadError, open_bag
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
@@ -47,7 +47,7 @@ NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
-class PlayerSettings:
+class PlayerSettings(ParameterSet):
     bag_path: str = param("", "the bag directory to play (required)")
     rate: float = param(1.0, "playback speed: 2 = twice as fast", low=0.0, low_open=True,
                         high=1000.0)

@@ -43,6 +43,7 @@ from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.can import link as can_link
 from airbrake_ros.core.can.link import LinkParameters
 from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.units import AtmosphereParameters
 from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import dds_transport, diagnostics, stamps
@@ -56,16 +57,15 @@ VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
 
 
 @dataclass(frozen=True)
-class BridgeSettings:
+class BridgeSettings(AtmosphereParameters):
+    """``atmospheric_pressure_pa`` turns the gauge pressures of PGN 65274 to absolute."""
+
     dbc_file: str = param("", "DBC of the protocol; empty: config/airbrake_valve.dbc")
     max_counter_delta: int = param(3, "largest accepted step of a status frame's alive "
                                    "counter (2 lost frames)", low=1, high=14)
     pressure_variance_pa2: float = param(
         208.33, "variance put into the FluidPressure messages: the 50 Pa quantization of "
         "the frames ((50 Pa)^2 / 12)", low=0.0, high=1.0e10)
-    atmospheric_pressure_pa: float = param(
-        101325.0, "converts the gauge pressures of PGN 65274 to absolute", low=5.0e4,
-        high=1.2e5)
     publish_vehicle_brakes: bool = param(
         True, f"publish PGN 65274 brake application pressure on {VEHICLE_BRAKE_PRESSURE} "
         "when a vehicle ECU broadcasts it")

@@ -24,7 +24,7 @@ from std_msgs.msg import Header
 
 from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
 from airbrake_ros.core.control.scheduling import ControllerBank
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics
 from airbrake_ros.ros import params as ros_params
@@ -40,7 +40,7 @@ _STATUS = {STATUS_SATURATED: ControllerStatus.STATUS_SATURATED,
 
 
 @dataclass(frozen=True)
-class GsMpcSettings:
+class GsMpcSettings(ParameterSet):
     control_period_s: float = param(0.01, "sample time of the models and the loop",
                                     low=0.001, high=1.0)
     stale_estimate_periods: int = param(5, "control periods without an estimate before "

@@ -31,7 +31,7 @@ from rclpy.node import Node
 
 from airbrake_ros.bag.msgdef import import_message_type
 from airbrake_ros.bag.writer import BagStorageError, BagWriter
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.bag_qos import offered_qos_profiles, subscription_qos_for_offers
@@ -39,7 +39,7 @@ from airbrake_ros.ros.executor import run
 
 
 @dataclass(frozen=True)
-class RecorderSettings:
+class RecorderSettings(ParameterSet):
     output_directory: str = param("", "bag directory to create; empty = "
                                   "bags/rosbag2_<date>_<time> in the working directory")
     topics: list = param([], "topics to record (absolute names)", item=str)

@@ -31,7 +31,7 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.valve_driver import (
     MODE_NAMES,
@@ -48,7 +48,7 @@ from airbrake_ros.ros.valve_side import create_valve_side_publishers
 
 
 @dataclass(frozen=True)
-class SimulatorSettings:
+class SimulatorSettings(ParameterSet):
     clock_mode: str = param("realtime", "realtime (wall-clock timers) or lockstep "
                             "(advance one control period per command, publish /clock)",
                             choices=("realtime", "lockstep"))

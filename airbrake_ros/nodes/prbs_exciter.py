@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from airbrake_msgs.msg import ControllerStatus
 
 from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 from airbrake_ros.ros.executor import run
@@ -28,7 +28,7 @@ BAR = 1.0e5
 
 
 @dataclass(frozen=True)
-class ExcitationSettings:
+class ExcitationSettings(ParameterSet):
     operating_point_gauge_bar: float = param(4.0, "chamber pressure held during the "
                                              "experiment (bar gauge)", low=0.0, high=20.0)
     kp_per_bar: float = param(0.3, "gain of the P controller that holds the operating "

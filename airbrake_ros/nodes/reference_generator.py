@@ -21,6 +21,7 @@ from std_srvs.srv import Trigger
 
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+from airbrake_ros.core.units import AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros import stamps
@@ -29,10 +30,10 @@ from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS
 
 
 @dataclass(frozen=True)
-class ReferenceSettings:
-    atmospheric_pressure_pa: float = param(
-        101325.0, "converts the profile's gauge pressure to the absolute pressure of the "
-        "topic", low=5.0e4, high=1.2e5)
+class ReferenceSettings(AtmosphereParameters):
+    """``atmospheric_pressure_pa`` turns the profile's gauge pressure into the absolute
+    pressure of the topic."""
+
     publish_period_s: float = param(0.01, "wall-clock mode: publication period",
                                     low=0.001, high=10.0)
     scenario_start_time_s: float = param(0.0, "sim-time mode: clock time of scenario "

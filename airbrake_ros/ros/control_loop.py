@@ -34,6 +34,7 @@ from std_msgs.msg import Header
 
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.pwm import duties_from_u
+from airbrake_ros.core.units import AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
@@ -41,10 +42,10 @@ from airbrake_ros.ros.qos import CONTROL_QOS
 
 
 @dataclass(frozen=True)
-class ControlLoopSettings:
-    atmospheric_pressure_pa: float = param(
-        101325.0, "converts the absolute pressures of the topics to gauge", low=5.0e4,
-        high=1.2e5)
+class ControlLoopSettings(AtmosphereParameters):
+    """The loop's settings; ``atmospheric_pressure_pa`` turns the topics' absolute
+    pressures into the gauge pressures of the control law."""
+
     pwm_deadband: float = param(0.1, "PWM rule of section 2.2: |u| below it closes both "
                                 "solenoids", low=0.0, high=0.9)
     synchronize_reference: str = param(

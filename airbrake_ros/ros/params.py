@@ -11,7 +11,9 @@ description into ROS parameters:
   are declared (an integer written for a real-valued parameter is accepted as a float);
 * :func:`reject_unknown_overrides` stops a node whose parameter file names a parameter
   that it does not have, instead of silently ignoring a typo;
-* run-time changes are validated by the same checks in an on-set callback.
+* run-time changes of a ``dynamic`` set follow ROS 2's split: the on-set callback only
+  validates (the same checks, relations between fields included) and may reject; the
+  post-set callback, called once the change is in place, applies it.
 """
 
 from __future__ import annotations
@@ -24,13 +26,14 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rcl_interfaces.srv import ListParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from airbrake_ros.core import parameters as core_params
-from airbrake_ros.core.parameters import ParameterError, ParamSpec
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, ParamSpec
 
-T = TypeVar("T")
+T = TypeVar("T", bound=ParameterSet)
 
 # Parameters that rclpy or the middleware declare or interpret themselves.
 _FRAMEWORK_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")
@@ -62,10 +65,14 @@ def _value(parameter: Parameter) -> Any:
     return value
 
 
-class ParameterSet:
-    """One core parameter dataclass declared on a node under an optional prefix."""
+class DeclaredParameters:
+    """One core parameter set declared on a node under an optional prefix.
 
-    def __init__(self, node: Node, cls: type, prefix: str = "", *,
+    ``value`` is the validated instance; with ``dynamic`` it follows accepted changes
+    (and ``on_change`` is told of each), and a rejected change leaves it as it was.
+    """
+
+    def __init__(self, node: Node, cls: type[ParameterSet], prefix: str = "", *,
                  dynamic: bool = False,
                  on_change: Callable[[Any], None] | None = None):
         self.node = node
@@ -74,16 +81,8 @@ class ParameterSet:
         self.specs = {prefix + s.name: s for s in core_params.specs(cls)}
         self._on_change = on_change
         values = {}
-        overrides = node._parameter_overrides  # rclpy keeps no public accessor for these
         for full_name, spec in self.specs.items():
-            if full_name in overrides:
-                raw = _value(overrides[full_name])
-                try:
-                    value = spec.check(raw)
-                except ParameterError as exc:
-                    raise ParameterError(full_name, str(exc).split(": ", 1)[1]) from None
-            else:
-                value = spec.default
+            value = self._initial_value(full_name, spec)
             descriptor = _descriptor(full_name, spec, read_only=not dynamic)
             if spec.kind is list and not value:
                 node.declare_parameter(full_name, _ARRAY_TYPES[spec.item], descriptor,
@@ -91,44 +90,78 @@ class ParameterSet:
             else:
                 node.declare_parameter(full_name, value, descriptor, ignore_override=True)
             values[spec.name] = value
-        self.value = self._build(values, name_prefix=prefix)
+        self.value = self._build(values)
         if dynamic:
-            node.add_on_set_parameters_callback(self._on_set)
+            node.add_on_set_parameters_callback(self._validate_change)
+            node.add_post_set_parameters_callback(self._apply_change)
 
-    def _build(self, values: dict, name_prefix: str) -> Any:
+    def _initial_value(self, full_name: str, spec: ParamSpec) -> Any:
+        """The ``--params-file``/``-p`` value, checked by the core, else the default.
+
+        rclpy 7.1 has no public accessor for the overrides; they are read here so that the
+        core's check (and conversion: an integer for a real) runs before the declaration.
+        """
+        overrides = self.node._parameter_overrides
+        if full_name not in overrides:
+            return spec.default
+        try:
+            return spec.check(_value(overrides[full_name]))
+        except ParameterError as exc:
+            raise ParameterError(full_name, str(exc).split(": ", 1)[1]) from None
+
+    def _build(self, values: dict) -> Any:
         try:
             return core_params.build(self.cls, values)
         except ParameterError as exc:
-            raise ParameterError(name_prefix + exc.name, str(exc).split(": ", 1)[1]) from None
+            raise ParameterError(self.prefix + exc.name,
+                                 str(exc).split(": ", 1)[1]) from None
 
-    def _on_set(self, changed: list[Parameter]) -> SetParametersResult:
+    def _with_changes(self, changed: list[Parameter]) -> Any:
+        """The parameter set with ``changed`` applied to the current value (validated)."""
+        values = core_params.as_dict(self.value)
+        for p in changed:
+            spec = self.specs[p.name]
+            try:
+                values[spec.name] = spec.check(_value(p))
+            except ParameterError as exc:
+                raise ParameterError(p.name, str(exc).split(": ", 1)[1]) from None
+        return self._build(values)
+
+    def _validate_change(self, changed: list[Parameter]) -> SetParametersResult:
+        """On-set callback: accept or reject, change nothing (ROS 2's rule)."""
+        mine = [p for p in changed if p.name in self.specs]
+        if mine:
+            try:
+                self._with_changes(mine)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_change(self, changed: list[Parameter]) -> None:
+        """Post-set callback: the accepted change is in place; take it over."""
         mine = [p for p in changed if p.name in self.specs]
         if not mine:
-            return SetParametersResult(successful=True)
-        values = core_params.as_dict(self.value)
-        try:
-            for p in mine:
-                values[self.specs[p.name].name] = self.specs[p.name].check(_value(p))
-            new_value = self._build(values, self.prefix)
-        except ParameterError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.value = new_value
+            return
+        self.value = self._with_changes(mine)
         if self._on_change is not None:
-            self._on_change(new_value)
-        return SetParametersResult(successful=True)
+            self._on_change(self.value)
 
 
 def declare(node: Node, cls: type[T], prefix: str = "", **kwargs) -> T:
     """Declare ``cls``'s parameters on ``node`` and return the validated instance."""
-    return ParameterSet(node, cls, prefix, **kwargs).value
+    return DeclaredParameters(node, cls, prefix, **kwargs).value
 
 
 def reject_unknown_overrides(node: Node) -> None:
-    """Raise ParameterError for a ``--params-file``/``-p`` name the node never declared."""
-    declared = set(node._parameters)
+    """Raise ParameterError for a ``--params-file``/``-p`` name the node never declared.
+
+    The overrides are read from rclpy's ``_parameter_overrides`` (no public accessor in
+    rclpy 7.1): undeclared ones are nowhere else to be seen.
+    """
     for name in sorted(node._parameter_overrides):
-        if name in declared or name.startswith(_FRAMEWORK_PREFIXES):
+        if node.has_parameter(name) or name.startswith(_FRAMEWORK_PREFIXES):
             continue
+        declared = node.list_parameters([], ListParameters.Request.DEPTH_RECURSIVE).names
         known = sorted(n for n in declared if not n.startswith(_FRAMEWORK_PREFIXES))
         raise ParameterError(name, core_params.unknown_message(name, known,
                                                                f"node '{node.get_name()}'"))

@@ -34,14 +34,14 @@ from pathlib import Path
 
 from airbrake_ros.system import config as config_files
 from airbrake_ros.runner.session import BenchError, NodeSpec
-from airbrake_ros.core.parameters import ParameterError, load, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, load, param
 
 SECTION = "airbrake_bench"
 BENCH_FILES = {"sim": "bench_sim.yaml", "can": "bench_can.yaml"}
 
 
 @dataclass(frozen=True)
-class BenchSelection:
+class BenchSelection(ParameterSet):
     valve: str = param("sim", "valve side: sim (plant_sim) or can (can_bridge, with "
                        "valve_emulator and the loopback hub when enabled)",
                        choices=("sim", "can"))

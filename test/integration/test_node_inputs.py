@@ -1,4 +1,5 @@
-"""Nodes over DDS facing bad input: parameters at start-up, bad commands, no commands."""
+"""Nodes over DDS facing bad input: parameters at start-up and at run time, bad commands,
+no commands."""
 
 import math
 import subprocess
@@ -7,6 +8,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from airbrake_ros.interface import topics
 
 BIN = Path(sys.executable).parent
 
@@ -52,12 +55,12 @@ class PlantHarness:
         self.rclpy = rclpy
         self.node = rclpy.create_node("test_controller")
         self.ValveCommand = ValveCommand
-        self.pub = self.node.create_publisher(ValveCommand, "/brake/valve_command", 10)
+        self.pub = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND, 10)
         self.states, self.diags = [], []
-        self.node.create_subscription(ValveState, "/brake/valve_state",
+        self.node.create_subscription(ValveState, topics.VALVE_STATE,
                                       self.states.append, 100)
         self.node.create_subscription(
-            DiagnosticArray, "/diagnostics",
+            DiagnosticArray, topics.DIAGNOSTICS,
             lambda m: self.diags.extend(s for s in m.status if s.name.startswith("plant_sim")),
             100)
         self.seq = 0
@@ -129,3 +132,138 @@ def test_command_timeout_applies_the_safe_state_and_reports_it(plant):
     assert plant.states[-1].pilot_pressure_pa < pressure_before  # venting
     plant.send(0.0, 0.0, 0.0)  # a valid command ends the safe state
     plant.spin_until(lambda: plant.states[-1].mode == 0, 5)
+
+
+class PidHarness:
+    """pid_controller on wall time in its own process; this test is plant, reference and
+    parameter client. The error is 1 bar, so the command is Kp (Ki = Kd = 0)."""
+
+    def __init__(self, *params):
+        import rclpy
+        from rcl_interfaces.srv import GetParameters, SetParameters
+        from sensor_msgs.msg import FluidPressure
+
+        from airbrake_msgs.msg import ValveCommand
+        from airbrake_ros.ros.qos import CONTROL_QOS
+
+        self.proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", *params],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        rclpy.init(args=[])
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("test_pid_plant")
+        self.FluidPressure = FluidPressure
+        self.pressure = self.node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE,
+                                                   CONTROL_QOS)
+        self.reference = self.node.create_publisher(FluidPressure, topics.REFERENCE_PRESSURE,
+                                                    CONTROL_QOS)
+        self.commands = []
+        self.node.create_subscription(ValveCommand, topics.VALVE_COMMAND,
+                                      self.commands.append, CONTROL_QOS)
+        self.set_client = self.node.create_client(SetParameters,
+                                                  "/pid_controller/set_parameters")
+        self.get_client = self.node.create_client(GetParameters,
+                                                  "/pid_controller/get_parameters")
+        self.SetParameters, self.GetParameters = SetParameters, GetParameters
+        self.spin_until(lambda: self.pressure.get_subscription_count() > 0
+                        and self.reference.get_subscription_count() > 0
+                        and self.set_client.service_is_ready()
+                        and self.get_client.service_is_ready(), 30)
+
+    def spin_until(self, cond, timeout):
+        deadline = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < deadline, "timed out"
+            assert self.proc.poll() is None, self.proc.stdout.read().decode()
+            self.rclpy.spin_once(self.node, timeout_sec=0.02)
+
+    def command_for_one_bar_of_error(self) -> float:
+        """Reference 1 bar above the sample; the command the controller answers with."""
+        stamp = self.node.get_clock().now().to_msg()
+        atm = 101325.0
+        for pub, value in ((self.reference, atm + 1.0e5), (self.pressure, atm)):
+            msg = self.FluidPressure(fluid_pressure=value)
+            msg.header.stamp = stamp
+            pub.publish(msg)
+        self.spin_until(lambda: any(c.header.stamp == stamp for c in self.commands), 10)
+        return next(c.u for c in self.commands if c.header.stamp == stamp)
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        self.spin_until(future.done, 10)
+        return future.result()
+
+    def set(self, name: str, value: float):
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        request = self.SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                            double_value=value))])
+        (result,) = self._call(self.set_client, request).results
+        return result
+
+    def get(self, name: str) -> float:
+        (value,) = self._call(self.get_client,
+                              self.GetParameters.Request(names=[name])).values
+        return value.double_value
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+        self.proc.send_signal(2)
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def test_a_rejected_gain_change_keeps_the_old_gain_and_an_accepted_one_is_applied(
+        ros_domain_id):
+    pid = PidHarness("-p", "kp_per_bar:=0.5", "-p", "synchronize_reference:=always")
+    try:
+        assert pid.command_for_one_bar_of_error() == pytest.approx(0.5)
+        rejected = pid.set("kp_per_bar", -1.0)    # outside [0, +inf): the core's check
+        assert not rejected.successful
+        assert "kp_per_bar" in rejected.reason and "outside" in rejected.reason
+        assert pid.get("kp_per_bar") == 0.5
+        assert pid.command_for_one_bar_of_error() == pytest.approx(0.5)
+        accepted = pid.set("kp_per_bar", 0.8)
+        assert accepted.successful, accepted.reason
+        assert pid.get("kp_per_bar") == 0.8
+        assert pid.command_for_one_bar_of_error() == pytest.approx(0.8)
+    finally:
+        pid.close()
+
+
+def test_a_change_is_applied_only_once_every_on_set_callback_accepted_it(ros_domain_id):
+    """ROS 2: on-set callbacks only validate; the post-set callback applies. A change that
+    the parameter set accepts but a later on-set callback rejects is not applied."""
+    import rclpy
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.parameter import Parameter
+
+    from airbrake_ros.core.control.pid import PidParameters
+    from airbrake_ros.ros import params as ros_params
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node("test_parameter_sets", context=context)
+    try:
+        veto = {"on": False}
+        # registered first, so called after the parameter set's own on-set callback
+        node.add_on_set_parameters_callback(
+            lambda ps: SetParametersResult(successful=not veto["on"], reason="vetoed"))
+        applied = []
+        gains = ros_params.DeclaredParameters(node, PidParameters, dynamic=True,
+                                              on_change=applied.append)
+        veto["on"] = True
+        result = node.set_parameters([Parameter("kp_per_bar", value=0.8)])[0]
+        assert not result.successful and result.reason == "vetoed"
+        assert gains.value.kp_per_bar == 2.5 and applied == []
+        veto["on"] = False
+        assert node.set_parameters([Parameter("kp_per_bar", value=0.8)])[0].successful
+        assert gains.value.kp_per_bar == 0.8 and [a.kp_per_bar for a in applied] == [0.8]
+        rejected = node.set_parameters([Parameter("u_max", value=-0.5)])[0]  # range [0, 1]
+        assert not rejected.successful and "u_max" in rejected.reason
+        assert gains.value.u_max == 1.0 and len(applied) == 1
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -29,7 +29,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 DISCONNECTED = "disconnected"
 WAITING = "waiting"
@@ -39,7 +39,7 @@ STATES = (DISCONNECTED, WAITING, OK, FAULT)
 
 
 @dataclass(frozen=True)
-class LinkParameters:
+class LinkParameters(ParameterSet):
     status_timeout_s: float = param(
         0.025, "a status message older than this is a fault (status every 10 ms: one lost "
         "frame and 5 ms of jitter tolerated; the safe state follows within 3 control "
@@ -63,7 +63,6 @@ class LinkParameters:
         low=1, high=10000)
 
     def validate(self) -> None:
-        from airbrake_ros.core.parameters import ParameterError
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ParameterError("reconnect_max_s",
                                  f"must be >= reconnect_initial_s={self.reconnect_initial_s}")

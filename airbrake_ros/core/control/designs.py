@@ -20,7 +20,7 @@ from airbrake_ros.core.control.kalman import KalmanParameters
 from airbrake_ros.core.control.mpc import MpcParameters
 from airbrake_ros.core.control.scheduling import ControllerDesign
 from airbrake_ros.core.models.lpv import LpvModel
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.units import PA_PER_BAR
 
 __all__ = ["GainScheduleSettings", "horizons_per_point", "designs_from_lpv",
@@ -28,7 +28,7 @@ __all__ = ["GainScheduleSettings", "horizons_per_point", "designs_from_lpv",
 
 
 @dataclass(frozen=True)
-class GainScheduleSettings:
+class GainScheduleSettings(ParameterSet):
     """Where the LPV model is and which design points and horizons the controllers use."""
 
     lpv_model_path: str = param(

@@ -62,7 +62,7 @@ import numpy as np
 
 from airbrake_ros.core.control.mpc import check_model, check_operating_point, incremental_model
 from airbrake_ros.core.models.statespace import StateSpaceModel
-from airbrake_ros.core.parameters import ParameterError, param, specs
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 __all__ = [
     "KalmanParameters", "KalmanEstimate", "KalmanFilter", "PAPER_TABLE2_GAINS",
@@ -77,7 +77,7 @@ _PRESETS = {"paper_2bar": PAPER_TABLE2_GAINS[2.0], "paper_3bar": PAPER_TABLE2_GA
 
 
 @dataclass(frozen=True)
-class KalmanParameters:
+class KalmanParameters(ParameterSet):
     """Noise covariances (Eq. 7), gain computation and model form of the estimator."""
 
     form: str = param("augmented", "model the filter runs on: the MPC's incremental "
@@ -113,8 +113,6 @@ class KalmanParameters:
                                    low=1, high=10000000)
 
     def validate(self) -> None:
-        for spec in specs(type(self)):
-            spec.check(getattr(self, spec.name))
         if self.gain_mode == "fixed":
             if bool(self.fixed_gain) == (self.fixed_gain_preset != "none"):
                 raise ParameterError(
@@ -229,7 +227,6 @@ class KalmanFilter:
     def __init__(self, model: StateSpaceModel, params: KalmanParameters | None = None, *,
                  u_op: float = 0.0, y_op_bar: float = 0.0):
         params = params if params is not None else KalmanParameters()
-        params.validate()
         self.params = params
         self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
         #: the plant model (the MPC's), and the model the filter runs on (``form``)

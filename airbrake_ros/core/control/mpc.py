@@ -80,7 +80,7 @@ from typing import Any
 import numpy as np
 
 from airbrake_ros.core.models.statespace import StateSpaceModel
-from airbrake_ros.core.parameters import ParameterError, param, specs
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 __all__ = [
     "MpcParameters", "MpcResult", "MpcController", "check_model", "incremental_model",
@@ -99,7 +99,7 @@ _SAT_TOL = 1e-9
 # ----------------------------------------------------------------------------- parameters
 
 @dataclass(frozen=True)
-class MpcParameters:
+class MpcParameters(ParameterSet):
     """Horizons, weights, limits and solver of one MPC (paper Eq. 8, Table 2)."""
 
     prediction_horizon: int = param(68, "prediction horizon P of Eq. 8-14 (samples)",
@@ -144,9 +144,6 @@ class MpcParameters:
         "closed", low=-1.0, high=1.0)
 
     def validate(self) -> None:
-        # Per-field ranges too, so that a directly constructed instance is checked as well.
-        for spec in specs(type(self)):
-            spec.check(getattr(self, spec.name))
         if self.control_horizon > self.prediction_horizon:
             raise ParameterError(
                 "control_horizon", f"M={self.control_horizon} must not exceed the "
@@ -324,7 +321,6 @@ class MpcController:
                  u_op: float = 0.0, y_op_bar: float = 0.0,
                  u_initial: float | None = None):
         params = params if params is not None else MpcParameters()
-        params.validate()
         self.params = params
         self.u_op, self.y_op_bar = check_operating_point(u_op, y_op_bar)
         #: the plant model, and the augmented incremental model of Eq. 6 the MPC predicts with

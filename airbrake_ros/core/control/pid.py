@@ -29,11 +29,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 
 @dataclass(frozen=True)
-class PidParameters:
+class PidParameters(ParameterSet):
     """Gains in the units of Eq. 1 with the error in bar."""
 
     kp_per_bar: float = param(2.5, "proportional gain K_p, command per bar of error",
@@ -51,7 +51,6 @@ class PidParameters:
         "very large = Eq. 1 literally", low=0.0, low_open=True)
 
     def validate(self) -> None:
-        from airbrake_ros.core.parameters import ParameterError
         if self.u_min >= self.u_max:
             raise ParameterError("u_min", f"must be below u_max={self.u_max}")
 

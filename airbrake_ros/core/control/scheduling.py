@@ -57,7 +57,7 @@ from airbrake_ros.core.control.mpc import (
 )
 from airbrake_ros.core.models.lpv import bracket
 from airbrake_ros.core.models.statespace import StateSpaceModel
-from airbrake_ros.core.parameters import param, specs
+from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND, realised_command
 
 __all__ = [
@@ -106,7 +106,7 @@ def nearest_weights(points: Sequence[float], p: float) -> tuple[float, ...]:
 
 
 @dataclass(frozen=True)
-class SchedulingParameters:
+class SchedulingParameters(ParameterSet):
     """How the gain-scheduled controller picks and blends its controllers."""
 
     scheduling_variable: str = param(
@@ -118,10 +118,6 @@ class SchedulingParameters:
     bumpless: bool = param(
         True, "every estimator runs and every controller is told the applied command; "
         "false freezes the inactive controllers (the naive variant, for comparison)")
-
-    def validate(self) -> None:
-        for spec in specs(type(self)):
-            spec.check(getattr(self, spec.name))
 
 
 @dataclass(frozen=True)
@@ -181,7 +177,6 @@ class EstimatorBank:
                  params: SchedulingParameters | None = None, *,
                  weights: Callable[[float], Sequence[float]] | None = None):
         params = params if params is not None else SchedulingParameters()
-        params.validate()
         self.params = params
         ds = _sorted_designs(designs)
         self.points = tuple(_check_points([d.point_bar for d in ds]))
@@ -298,7 +293,6 @@ class ControllerBank:
     def __init__(self, designs: Sequence[ControllerDesign],
                  params: SchedulingParameters | None = None):
         params = params if params is not None else SchedulingParameters()
-        params.validate()
         self.params = params
         ds = _sorted_designs(designs)
         self.points = tuple(_check_points([d.point_bar for d in ds]))

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from airbrake_ros.core.parameters import ParameterError, param
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 
 # Taps (1-based register positions) of primitive feedback polynomials, one per order; the
 # tests check that each gives the full period 2^n - 1.
@@ -98,7 +98,7 @@ def hold(values: np.ndarray, samples: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class PrbsParameters:
+class PrbsParameters(ParameterSet):
     """The excitation of section 3.2 (defaults: the paper's)."""
 
     prbs_order: int = param(10, "order n of the maximum-length sequence (period 2^n - 1)",

@@ -37,7 +37,7 @@ def offline_rtf() -> float:
     profile = ReferenceProfile.from_parameters(
         load(ScenarioParameters, files, "reference_generator"))
     start = time.perf_counter()
-    simulate(plant, lambda t, r, y: pid.make_step(r / 1e5, y / 1e5), profile,
+    simulate(plant, lambda t, r, y: pid.make_step(y / 1e5, r / 1e5), profile,
              profile.duration_s)
     return profile.duration_s / (time.perf_counter() - start)
 

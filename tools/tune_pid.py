@@ -50,7 +50,7 @@ def evaluate(plant, profile, gains):
     pid = PidController(build(PidParameters, dict(
         kp_per_bar=kp, ki_per_bar_s=ki, kd_s_per_bar=kd,
         derivative_filter_time_constant_s=tf, integral_band_bar=max(band, 1e-3))))
-    rec = simulate(plant, lambda t, r, y: pid.make_step(r / BAR, y / BAR), profile,
+    rec = simulate(plant, lambda t, r, y: pid.make_step(y / BAR, r / BAR), profile,
                    profile.duration_s)
     return rec, step_metrics(rec.t_s, rec.reference_pa, rec.pressure_pa)
 

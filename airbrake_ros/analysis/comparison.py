@@ -132,7 +132,7 @@ def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, flo
     """The PID of ``pid_controller`` from ``config/pid.yaml`` as a loop controller."""
     pid = PidController(load(PidParameters, list(files) or [config_files.path("pid.yaml")],
                              "pid_controller"))
-    return lambda t, r, y: pid.make_step(r / BAR, y / BAR)
+    return lambda t, r, y: pid.make_step(y / BAR, r / BAR)
 
 
 def offline_gs_mpc(files: Sequence[str | Path] = (), **options

@@ -170,7 +170,7 @@ def latency_tolerances(scenario: str, latencies_ms, *, seeds: int = 32,
 
     def loop(delay, resolution, lag_s):
         pid = PidController(pid_params)
-        return simulate(plant, lambda t, r, y: pid.make_step(r / PA_PER_BAR, y / PA_PER_BAR),
+        return simulate(plant, lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR),
                         profile, profile.duration_s, command_delay_steps=delay,
                         pressure_resolution_pa=resolution, reference_lag_s=lag_s)
 

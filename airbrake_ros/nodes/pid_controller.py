@@ -38,7 +38,7 @@ class PidControllerNode(ControlLoopNode):
         self.pid.reset()
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
-        out = self.pid.step(reference_gauge_pa / BAR, measured_gauge_pa / BAR)
+        out = self.pid.step(measured_gauge_pa / BAR, reference_gauge_pa / BAR)
         return ControlResult(
             u=out.u, u_unclamped=out.u_unclamped,
             status=(ControllerStatus.STATUS_SATURATED if out.saturated

@@ -366,14 +366,14 @@ def test_latency_model_without_latency_is_the_lockstep_loop(plant_params):
 
     profile = lambda t: 4.0e5 if 0.1 <= t < 0.6 else 0.0  # noqa: E731
     pids = [PidController(build(PidParameters, {})) for _ in range(3)]
-    a = simulate(plant_params, lambda t, r, y: pids[0].make_step(r / 1e5, y / 1e5),
+    a = simulate(plant_params, lambda t, r, y: pids[0].make_step(y / 1e5, r / 1e5),
                  profile, 0.8)
-    b = simulate(plant_params, lambda t, r, y: pids[1].make_step(r / 1e5, y / 1e5),
+    b = simulate(plant_params, lambda t, r, y: pids[1].make_step(y / 1e5, r / 1e5),
                  profile, 0.8, command_delay_steps=lambda k: 0)
     np.testing.assert_array_equal(a.pressure_pa, b.pressure_pa)
     np.testing.assert_array_equal(a.u, b.u)
     # 3 ms late: the same first sample after the step, then the response lags
-    c = simulate(plant_params, lambda t, r, y: pids[2].make_step(r / 1e5, y / 1e5),
+    c = simulate(plant_params, lambda t, r, y: pids[2].make_step(y / 1e5, r / 1e5),
                  profile, 0.8, command_delay_steps=lambda k: 3)
     k = int(round(0.1 / 0.01))
     assert c.pressure_pa[k] == a.pressure_pa[k]
@@ -405,7 +405,7 @@ def test_latency_model_is_the_one_it_replaced(plant_params):
     from airbrake_ros.core.control.pid import PidController, PidParameters
 
     pid = PidController(build(PidParameters, {}))
-    rec = simulate(plant_params, lambda t, r, y: pid.make_step(r / 1e5, y / 1e5),
+    rec = simulate(plant_params, lambda t, r, y: pid.make_step(y / 1e5, r / 1e5),
                    lambda t: 2.0e5 if t >= 0.05 else 0.0, 0.4,
                    command_delay_steps=lambda k: (3, 0, 12, 25)[k % 4],
                    pressure_resolution_pa=50.0, reference_lag_s=0.004)

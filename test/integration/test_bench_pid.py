@@ -99,7 +99,7 @@ def test_lockstep_over_dds_reproduces_the_offline_loop_exactly(step_run):
     pid = PidController(load(PidParameters, files, "pid_controller"))
     profile = ReferenceProfile.from_parameters(
         load(ScenarioParameters, files, "reference_generator"))
-    offline = simulate(plant, lambda t, r, y: pid.make_step(r / BAR, y / BAR), profile,
+    offline = simulate(plant, lambda t, r, y: pid.make_step(y / BAR, r / BAR), profile,
                        profile.duration_s)
     record = experiment.load_record(out / "bag", plant.atmospheric_pressure_pa)
     n = min(record.t_s.size, offline.t_s.size)

@@ -68,7 +68,10 @@ class PidOutput:
 
 
 class PidController:
-    """Discrete PID of Eq. 1; ``make_step(reference, measurement)`` gives one command."""
+    """Discrete PID of Eq. 1; ``make_step(measured, reference)`` gives one command.
+
+    The measured value comes first, as for every controller of ``core.control``.
+    """
 
     def __init__(self, params: PidParameters):
         self.params = params
@@ -79,11 +82,11 @@ class PidController:
         self._previous_error_bar: float | None = None
         self._derivative_state = 0.0
 
-    def step(self, reference_bar: float, measurement_bar: float) -> PidOutput:
+    def step(self, measurement_bar: float, reference_bar: float) -> PidOutput:
         if not (math.isfinite(reference_bar) and math.isfinite(measurement_bar)):
             raise ValueError(
-                f"PID inputs must be finite: reference={reference_bar!r}, "
-                f"measurement={measurement_bar!r}")
+                f"PID inputs must be finite: measurement={measurement_bar!r}, "
+                f"reference={reference_bar!r}")
         p = self.params
         ts = p.sample_time_s
         error = reference_bar - measurement_bar
@@ -111,6 +114,6 @@ class PidController:
                          integral=integral, derivative=derivative,
                          saturated=u != u_unclamped)
 
-    def make_step(self, reference_bar: float, measurement_bar: float) -> float:
+    def make_step(self, measurement_bar: float, reference_bar: float) -> float:
         """do-mpc style: the command for this sample."""
-        return self.step(reference_bar, measurement_bar).u
+        return self.step(measurement_bar, reference_bar).u

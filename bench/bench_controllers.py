@@ -51,6 +51,7 @@ from airbrake_ros.core.control.scheduling import ControllerDesign, GainScheduled
 from airbrake_ros.core.models.second_order import SecondOrderModel
 from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import build
+from airbrake_ros.core.units import PA_PER_BAR
 
 TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0}
 
@@ -144,7 +145,7 @@ def bench_shipped(n: int, warmup: int) -> dict:
 
     def controller(t, r, y):
         t0 = time.perf_counter_ns()
-        u = gs.make_step(y / 1e5, r / 1e5)
+        u = gs.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
         times.append(time.perf_counter_ns() - t0)
         return u
     while len(times) < n + warmup:

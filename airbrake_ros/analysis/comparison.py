@@ -18,15 +18,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from airbrake_ros.system import config as config_files
 from airbrake_ros.core.closed_loop import LoopRecord, simulate
+from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.metrics import StepMetrics, integral_absolute_error
 from airbrake_ros.core.parameters import load
-from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
-
-BAR = 1.0e5
+from airbrake_ros.core.units import PA_PER_BAR
+from airbrake_ros.system import config as config_files
 
 #: Goals of the comparison (issue: overshoot, steady-state error, rise against the bound).
 GOAL_OVERSHOOT_PERCENT = 2.0
@@ -66,7 +65,7 @@ def tracking_errors(records: dict[str, object]) -> str:
     """Whole-record IAE and RMS tracking error per controller (ramps and sines too)."""
     parts = []
     for name, rec in records.items():
-        e = (rec.reference_pa - rec.pressure_pa) / BAR
+        e = (rec.reference_pa - rec.pressure_pa) / PA_PER_BAR
         iae = integral_absolute_error(rec.t_s, e)
         parts.append(f"{name}: IAE {iae:.3f} bar s, RMS error {np.sqrt(np.mean(e ** 2)):.3f} "
                      "bar")
@@ -104,10 +103,10 @@ def plot_comparison(records: dict[str, object], path: Path, title: str) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True,
                              gridspec_kw={"height_ratios": [3, 1.4]})
     first = next(iter(records.values()))
-    axes[0].plot(first.t_s, first.reference_pa / BAR, "k--", lw=1.2, label="reference")
+    axes[0].plot(first.t_s, first.reference_pa / PA_PER_BAR, "k--", lw=1.2, label="reference")
     styles = ("C3", "C0", "C2", "C1")
     for (name, rec), color in zip(records.items(), styles):
-        axes[0].plot(rec.t_s, rec.pressure_pa / BAR, color, lw=1.4, label=name)
+        axes[0].plot(rec.t_s, rec.pressure_pa / PA_PER_BAR, color, lw=1.4, label=name)
         t_u = getattr(rec, "command_t_s", rec.t_s)
         axes[1].plot(t_u, rec.u, color, lw=0.9, label=name)
     axes[0].set_ylabel("brake chamber pressure [bar gauge]")
@@ -132,7 +131,7 @@ def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, flo
     """The PID of ``pid_controller`` from ``config/pid.yaml`` as a loop controller."""
     pid = PidController(load(PidParameters, list(files) or [config_files.path("pid.yaml")],
                              "pid_controller"))
-    return lambda t, r, y: pid.make_step(y / BAR, r / BAR)
+    return lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
 
 
 def offline_gs_mpc(files: Sequence[str | Path] = (), **options
@@ -142,7 +141,7 @@ def offline_gs_mpc(files: Sequence[str | Path] = (), **options
     from airbrake_ros.analysis.twin import offline_controller
     gs = offline_controller(files, **options)
     gs.reset(y_measured=0.0, u_applied=0.0)
-    return lambda t, r, y: gs.make_step(y / BAR, r / BAR)
+    return lambda t, r, y: gs.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
 
 
 OFFLINE_CONTROLLERS = {"pid": offline_pid, "gs_mpc": offline_gs_mpc}
@@ -161,7 +160,7 @@ def offline_run(controller: str | Callable[[float, float, float], float], scenar
         ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
     law = OFFLINE_CONTROLLERS[controller]() if isinstance(controller, str) else controller
     rec = simulate(plant, law, ref, ref.duration_s,
-                   measurement_noise_std_pa=noise_std_bar * BAR, seed=seed)
+                   measurement_noise_std_pa=noise_std_bar * PA_PER_BAR, seed=seed)
     return rec, experiment.analyse(rec, plant)
 
 
@@ -177,7 +176,7 @@ class Variant:
     def plant(self, base: PlantParameters) -> PlantParameters:
         p = base
         if self.supply_gauge_bar is not None:
-            p = replace(p, supply_pressure_gauge_pa=self.supply_gauge_bar * BAR)
+            p = replace(p, supply_pressure_gauge_pa=self.supply_gauge_bar * PA_PER_BAR)
         if self.chamber_volume_factor != 1.0:
             k = self.chamber_volume_factor
             # every volume of the chamber times k (dead and full-stroke volume); the
@@ -208,8 +207,8 @@ def hold_ripple_bar(rec: LoopRecord, last_s: float = 0.4) -> float:
     for a, b in zip(edges[:-1], edges[1:]):
         window = (t >= t[b - 1] - last_s) & (np.arange(t.size) >= a) & (
             np.arange(t.size) < b)
-        if window.sum() > 5 and r[a] > 0.2 * BAR:  # holds above the exhaust floor
-            worst = max(worst, float(np.ptp(y[window])) / BAR)
+        if window.sum() > 5 and r[a] > 0.2 * PA_PER_BAR:  # holds above the exhaust floor
+            worst = max(worst, float(np.ptp(y[window])) / PA_PER_BAR)
     return worst
 
 

@@ -38,8 +38,7 @@ from airbrake_ros.core.models import lpv
 from airbrake_ros.core.models.second_order import SecondOrderModel
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters
-
-BAR = 1.0e5
+from airbrake_ros.core.units import PA_PER_BAR
 
 
 @dataclass
@@ -128,7 +127,7 @@ def load_point_record(bag_dir: Path) -> PointRecord:
             continue
         k = msg.sequence - 1 - first
         if 0 <= k < n:
-            deviation = (msg.measured_pressure_pa - msg.reference_pa) / BAR
+            deviation = (msg.measured_pressure_pa - msg.reference_pa) / PA_PER_BAR
             rows[k] = (exp.operating_point_gauge_bar + deviation, msg.excitation,
                        min(max(msg.u_unclamped, -1.0), 1.0))
     missing = [k for k in range(n) if k not in rows]
@@ -153,7 +152,7 @@ def simulate_point_record(plant: PlantParameters, exp: PointExperiment) -> Point
     first = round(exp.settling_s / ts) + round(exp.preroll_s / ts)
     preroll = round(exp.preroll_s / ts)
     n = exp.excitation_periods * signal.period_samples
-    op_pa = exp.operating_point_gauge_bar * BAR
+    op_pa = exp.operating_point_gauge_bar * PA_PER_BAR
     excitation = np.zeros(first + n)
 
     def controller(t, r, y):
@@ -161,11 +160,11 @@ def simulate_point_record(plant: PlantParameters, exp: PointExperiment) -> Point
         k = step - first
         e = signal(k) if -preroll <= k < n else 0.0
         excitation[step] = e
-        return min(max(exp.kp_per_bar * (r - y) / BAR + e, -1.0), 1.0)
+        return min(max(exp.kp_per_bar * (r - y) / PA_PER_BAR + e, -1.0), 1.0)
     rec = simulate(plant, controller, lambda t: op_pa, (first + n - 1) * ts,
                    control_period_s=ts, initial_gauge_pa=op_pa)
     return PointRecord(experiment=exp, excitation=excitation[first:],
-                       pressure_gauge_bar=rec.pressure_pa[first:] / BAR, u=rec.u[first:])
+                       pressure_gauge_bar=rec.pressure_pa[first:] / PA_PER_BAR, u=rec.u[first:])
 
 
 @dataclass
@@ -198,7 +197,7 @@ def identify_point(record: PointRecord, *, order: int = 2, q: int | None = None
     elapsed = time.perf_counter() - start
     theta = tuple(float(v) for v in result.theta)
     model = SecondOrderModel(*theta, sample_time_s=prbs.output_period_s,
-                             operating_point_gauge_pa=exp.operating_point_gauge_bar * BAR)
+                             operating_point_gauge_pa=exp.operating_point_gauge_bar * PA_PER_BAR)
     num, den = arx_least_squares(record.u, record.output_deviation_bar)
     return PointResult(experiment=exp, model=model, identification=result,
                        arx_theta=tuple(float(v) for v in (*num[1:], *den[1:])),
@@ -251,28 +250,28 @@ def validation_data(plant: PlantParameters, exp: PointExperiment) -> ValidationD
         "prbs_period_s": exp.prbs_period_s, "output_period_s": exp.output_period_s,
         "prbs_variant": "inverse_repeat", "prbs_seed": 5}))
     ts = exp.output_period_s
-    op_pa = exp.operating_point_gauge_bar * BAR
+    op_pa = exp.operating_point_gauge_bar * PA_PER_BAR
     kp = exp.kp_per_bar
     preroll = round(exp.preroll_s / ts)
 
     def prbs_controller(t, r, y):
         k = round(t / ts) - preroll
-        return min(max(kp * (r - y) / BAR + fresh(k), -1.0), 1.0)
+        return min(max(kp * (r - y) / PA_PER_BAR + fresh(k), -1.0), 1.0)
     n = preroll + fresh.period_samples
     rec = simulate(plant, prbs_controller, lambda t: op_pa, (n - 1) * ts,
                    control_period_s=ts, initial_gauge_pa=op_pa)
-    prbs_measured = rec.pressure_pa[preroll:] / BAR
+    prbs_measured = rec.pressure_pa[preroll:] / PA_PER_BAR
     e = np.array([fresh(k) for k in range(-preroll, fresh.period_samples)])
     second = round(1.0 / ts)
     pattern = np.concatenate([np.full(second, v) for v in
                               (0.0, exp.prbs_magnitude, 0.0, -exp.prbs_magnitude, 0.0)])
     rec = simulate(plant, lambda t, r, y: min(max(
-        kp * (r - y) / BAR + pattern[min(round(t / ts), pattern.size - 1)], -1.0), 1.0),
+        kp * (r - y) / PA_PER_BAR + pattern[min(round(t / ts), pattern.size - 1)], -1.0), 1.0),
         lambda t: op_pa, (pattern.size - 1) * ts, control_period_s=ts,
         initial_gauge_pa=op_pa)
     return ValidationData(kp_per_bar=kp, prbs_excitation=e, prbs_measured_bar=prbs_measured,
                           preroll=preroll, step_excitation=pattern,
-                          step_measured_bar=(rec.pressure_pa - op_pa) / BAR)
+                          step_measured_bar=(rec.pressure_pa - op_pa) / PA_PER_BAR)
 
 
 def _prbs_residual(model, data: ValidationData) -> np.ndarray:
@@ -368,7 +367,7 @@ def report_markdown(results: list[PointResult], paper: "lpv.LpvModel",
               "|---|---|---|---|---|---|---|"]
     for m in paper.models:
         poles = ", ".join(f"{p:.4f}" for p in np.asarray(m.poles))
-        lines.append(f"| {m.operating_point_gauge_pa / BAR:g} | {m.theta1:g} | {m.theta2:g} "
+        lines.append(f"| {m.operating_point_gauge_pa / PA_PER_BAR:g} | {m.theta1:g} | {m.theta2:g} "
                      f"| {m.theta3:g} | {m.theta4:g} | {poles} | {m.dc_gain:.4g} |")
     lines += ["", "## Warnings", ""]
     any_warning = False
@@ -395,16 +394,16 @@ def plot_validation(results, plant, path: Path) -> None:
             "prbs_order": 7, "prbs_magnitude": exp.prbs_magnitude,
             "prbs_period_s": exp.prbs_period_s, "output_period_s": exp.output_period_s,
             "prbs_variant": "inverse_repeat", "prbs_seed": 5}))
-        ts, kp, op = exp.output_period_s, exp.kp_per_bar, exp.operating_point_gauge_bar * BAR
+        ts, kp, op = exp.output_period_s, exp.kp_per_bar, exp.operating_point_gauge_bar * PA_PER_BAR
         preroll = round(exp.preroll_s / ts)
         n = preroll + min(fresh.period_samples, 1000)
         rec = simulate(plant, lambda t, rr, y: min(max(
-            kp * (rr - y) / BAR + fresh(round(t / ts) - preroll), -1.0), 1.0),
+            kp * (rr - y) / PA_PER_BAR + fresh(round(t / ts) - preroll), -1.0), 1.0),
             lambda t: op, (n - 1) * ts, control_period_s=ts, initial_gauge_pa=op)
         e = np.array([fresh(k) for k in range(-preroll, n - preroll)])
         lin = _linear_closed_loop(r.model, kp, e, np.zeros(n))
         t = rec.t_s[preroll:] - rec.t_s[preroll]
-        measured = rec.pressure_pa[preroll:] / BAR
+        measured = rec.pressure_pa[preroll:] / PA_PER_BAR
         ax.plot(t, measured, "C0", lw=1.2, label="nonlinear plant")
         ax.plot(t, lin[preroll:] - lin[preroll:].mean() + measured.mean(), "C1--", lw=1.0,
                 label=f"identified model (fit {r.fit_prbs_percent:.1f} %)")

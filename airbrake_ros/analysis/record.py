@@ -26,9 +26,9 @@ from airbrake_ros.core.metrics import (
 from airbrake_ros.core.physical_bound import bound_rise_time_s
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
 
-BAR = 1.0e5
 #: The rise-time goal concerns charges of at least this size (issue 11, section 4).
 RISE_GOAL_MIN_STEP_BAR = 1.0
 
@@ -111,8 +111,8 @@ def analyse(record: ExperimentRecord, plant_params: PlantParameters) -> list[Ste
     """Step metrics of the record, each with the valve's physical bound for that step."""
     rows = step_metrics(record.t_s, record.reference_pa, record.pressure_pa)
     for m in rows:
-        bound = bound_rise_time_s(plant_params, m.start_pressure_bar * BAR,
-                                  m.target_bar * BAR)
+        bound = bound_rise_time_s(plant_params, m.start_pressure_bar * PA_PER_BAR,
+                                  m.target_bar * PA_PER_BAR)
         m.physical_bound_rise_time_s = bound
         if math.isfinite(bound) and bound > 0 and math.isfinite(m.rise_time_s):
             m.rise_time_ratio_to_bound = m.rise_time_s / bound
@@ -147,7 +147,7 @@ def summary(record: ExperimentRecord, rows: list[StepMetrics],
                    and m.target_bar - m.start_pressure_bar >= RISE_GOAL_MIN_STEP_BAR]
     e = record.reference_pa - record.pressure_pa
     return {
-        "iae_bar_s": integral_absolute_error(record.t_s, e) / BAR,
+        "iae_bar_s": integral_absolute_error(record.t_s, e) / PA_PER_BAR,
         "rms_error_bar": root_mean_square_error_bar(record.reference_pa,
                                                     record.pressure_pa),
         "worst_overshoot_bar": _worst([m.overshoot_bar for m in rows]
@@ -193,8 +193,8 @@ def plot(record: ExperimentRecord, path: Path, title: str) -> None:
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True,
                              gridspec_kw={"height_ratios": [3, 1.3, 1.3]})
     ax = axes[0]
-    ax.plot(record.t_s, record.reference_pa / BAR, "k--", lw=1.2, label="reference")
-    ax.plot(record.t_s, record.pressure_pa / BAR, "C0", lw=1.5,
+    ax.plot(record.t_s, record.reference_pa / PA_PER_BAR, "k--", lw=1.2, label="reference")
+    ax.plot(record.t_s, record.pressure_pa / PA_PER_BAR, "C0", lw=1.5,
             label=f"chamber pressure ({record.controller or 'controller'})")
     ax.set_ylabel("pressure [bar gauge]")
     ax.legend(loc="best")

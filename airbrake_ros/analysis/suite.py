@@ -25,9 +25,8 @@ from airbrake_ros.analysis import record as experiment
 from airbrake_ros.core.metrics import HoldMetrics, StepMetrics
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, load, param
 from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.system import config as config_files
-
-BAR = 1.0e5
 
 #: The scoreboard's columns: key of :func:`analysis.record.summary`, header, format.
 SCORE_COLUMNS = (
@@ -137,7 +136,7 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
     plant = plant or load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     board = Scoreboard(suite=Path(suite).stem, description=params.description,
                        controllers=list(controllers),
-                       supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / BAR)
+                       supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR)
     began = time.perf_counter()
     for scenario in params.scenarios:
         records = {}

@@ -44,8 +44,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND, duties_from_u
+from airbrake_ros.core.units import PA_PER_BAR
 
-BAR = 1.0e5
 #: Shortest constant stretch of the reference that counts as a hold (s).
 MIN_HOLD_S = 0.6
 
@@ -103,13 +103,13 @@ def integral_absolute_error(t, e) -> float:
     return float(np.sum(0.5 * (a[1:] + a[:-1]) * np.diff(np.asarray(t, dtype=float))))
 
 
-def find_steps(t: np.ndarray, r: np.ndarray, min_step_pa: float = 0.05 * BAR) -> list[int]:
+def find_steps(t: np.ndarray, r: np.ndarray, min_step_pa: float = 0.05 * PA_PER_BAR) -> list[int]:
     """Sample indices at which the reference jumps by more than ``min_step_pa``."""
     jumps = np.flatnonzero(np.abs(np.diff(r)) > min_step_pa) + 1
     return [int(i) for i in jumps]
 
 
-def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
+def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * PA_PER_BAR,
                  steady_window_s: float = 0.2, settling_band: float = 0.02
                  ) -> list[StepMetrics]:
     """Metrics of every step of a record; t in s, r and y gauge pressures in Pa."""
@@ -152,20 +152,21 @@ def step_metrics(t, r, y, *, min_step_pa: float = 0.05 * BAR,
         window = ts >= ts[-1] - steady_window_s
         sse = r1 - float(np.mean(ys[window]))
         seg = slice(max(i0 - 1, 0), i1)
-        iae = integral_absolute_error(t[seg], r[seg] - y[seg]) / BAR
+        iae = integral_absolute_error(t[seg], r[seg] - y[seg]) / PA_PER_BAR
         out.append(StepMetrics(
             index=n, direction=direction, start_time_s=float(ts[0]),
-            end_time_s=float(ts[-1]), start_pressure_bar=y0 / BAR, target_bar=r1 / BAR,
+            end_time_s=float(ts[-1]), start_pressure_bar=y0 / PA_PER_BAR,
+            target_bar=r1 / PA_PER_BAR,
             rise_time_s=rise, settling_time_s=settling,
             overshoot_percent=overshoot_pa / abs(amplitude) * 100.0,
-            overshoot_bar=overshoot_pa / BAR, steady_state_error_bar=sse / BAR,
+            overshoot_bar=overshoot_pa / PA_PER_BAR, steady_state_error_bar=sse / PA_PER_BAR,
             iae_bar_s=iae))
     return out
 
 
 def root_mean_square_error_bar(r, y) -> float:
     """RMS of ``r - y`` over the samples, in bar (``r`` and ``y`` gauge pressures in Pa)."""
-    e = (np.asarray(r, dtype=float) - np.asarray(y, dtype=float)) / BAR
+    e = (np.asarray(r, dtype=float) - np.asarray(y, dtype=float)) / PA_PER_BAR
     return float(np.sqrt(np.mean(e ** 2)))
 
 
@@ -311,11 +312,11 @@ def hold_metrics(t_s, r, y, *, command_t_s=None, supply_duty=None, exhaust_duty=
             inside = (tc >= settled_from) & (tc < end)
             rate = solenoid_switchings(ds[inside], de[inside]) / (end - settled_from)
         out.append(HoldMetrics(
-            index=len(out), target_bar=target / BAR, start_time_s=start, end_time_s=end,
+            index=len(out), target_bar=target / PA_PER_BAR, start_time_s=start, end_time_s=end,
             settled_from_s=settled_from,
-            mean_abs_error_bar=float(np.mean(np.abs(r[window] - y[window]))) / BAR,
-            ripple_bar=float(np.ptp(y[window])) / BAR, switchings_per_s=rate,
-            overshoot_bar=overshoot / BAR))
+            mean_abs_error_bar=float(np.mean(np.abs(r[window] - y[window]))) / PA_PER_BAR,
+            ripple_bar=float(np.ptp(y[window])) / PA_PER_BAR, switchings_per_s=rate,
+            overshoot_bar=overshoot / PA_PER_BAR))
     return out
 
 

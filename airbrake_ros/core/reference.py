@@ -35,8 +35,8 @@ import math
 from dataclasses import dataclass
 
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
+from airbrake_ros.core.units import PA_PER_BAR
 
-BAR = 1.0e5
 MODULATED_KINDS = ("sine", "triangle", "square")
 SEGMENT_KINDS = ("hold", "ramp") + MODULATED_KINDS
 
@@ -156,15 +156,15 @@ class ReferenceProfile:
             return cls.from_csv(p.csv_profile_path)
         segments = []
         start = 0.0
-        previous = p.initial_value_gauge_bar * BAR
+        previous = p.initial_value_gauge_bar * PA_PER_BAR
         for i, kind in enumerate(p.segment_kinds):
             modulated = kind in MODULATED_KINDS
             amplitude = p.segment_amplitudes_bar[i] if modulated else 0.0
             frequency = p.segment_frequencies_hz[i] if modulated else 0.0
             seg = _Segment(kind=kind, start_s=start, duration_s=p.segment_durations_s[i],
                            start_value_pa=previous,
-                           value_pa=p.segment_values_gauge_bar[i] * BAR,
-                           amplitude_pa=amplitude * BAR, frequency_hz=frequency)
+                           value_pa=p.segment_values_gauge_bar[i] * PA_PER_BAR,
+                           amplitude_pa=amplitude * PA_PER_BAR, frequency_hz=frequency)
             segments.append(seg)
             start += seg.duration_s
             previous = seg.end_value_pa
@@ -190,7 +190,7 @@ class ReferenceProfile:
                 if not (math.isfinite(v) and 0.0 <= v <= 20.0):
                     raise ValueError(f"{path}:{line_no}: pressure {v} bar outside [0, 20]")
                 times.append(t)
-                values.append(v * BAR)
+                values.append(v * PA_PER_BAR)
         if len(times) < 2:
             raise ValueError(f"{path}: a CSV profile needs at least two rows")
         return cls(table=(times, values))

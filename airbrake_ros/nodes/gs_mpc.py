@@ -25,6 +25,7 @@ from std_msgs.msg import Header
 from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
 from airbrake_ros.core.control.scheduling import ControllerBank
 from airbrake_ros.core.parameters import ParameterSet, param
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics
 from airbrake_ros.ros import params as ros_params
@@ -33,7 +34,6 @@ from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
 from airbrake_ros.ros.qos import CONTROL_QOS
 
-BAR = 1.0e5
 _STATUS = {STATUS_SATURATED: ControllerStatus.STATUS_SATURATED,
            STATUS_FALLBACK: ControllerStatus.STATUS_FALLBACK,
            STATUS_ERROR: ControllerStatus.STATUS_ERROR}
@@ -61,7 +61,7 @@ class GsMpcNode(ControlLoopNode):
         self.model, designs, self.sched, self.model_path = declare_designs(self)
         ros_params.reject_unknown_overrides(self)
         self.bank = ControllerBank(designs, self.sched)
-        self.points_pa = [d.point_bar * BAR + self.loop.atmospheric_pressure_pa
+        self.points_pa = [d.point_bar * PA_PER_BAR + self.loop.atmospheric_pressure_pa
                           for d in designs]
         self.state_sizes = [d.model.order + 1 for d in designs]
         self._supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
@@ -86,8 +86,9 @@ class GsMpcNode(ControlLoopNode):
         if clamped != value_gauge_pa:
             self._clamped += 1
             self.get_logger().warning(
-                f"reference {value_gauge_pa / BAR:.3f} bar outside [0, supply "
-                f"{self._supply_gauge_pa / BAR:.2f}] bar: clamped", throttle_duration_sec=1.0)
+                f"reference {value_gauge_pa / PA_PER_BAR:.3f} bar outside [0, supply "
+                f"{self._supply_gauge_pa / PA_PER_BAR:.2f}] bar: clamped",
+                throttle_duration_sec=1.0)
         return clamped
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
@@ -104,7 +105,7 @@ class GsMpcNode(ControlLoopNode):
             self.state_sizes)
         finite = ok and all(math.isfinite(v) for v in msg.state)
         u, statuses, results, status, messages = self.bank.step(
-            states, reference_gauge_pa / BAR, weights, measured_ok=finite)
+            states, reference_gauge_pa / PA_PER_BAR, weights, measured_ok=finite)
         # the MPCs continue from the command they computed (integral action through the
         # dead band); the estimator takes the realised one from the ValveCommand duties
         self.bank.set_applied_input(u, weights, self.sched.bumpless)

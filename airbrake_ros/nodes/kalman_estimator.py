@@ -22,6 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
 from airbrake_ros.core.control.scheduling import EstimatorBank
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
@@ -29,8 +30,6 @@ from airbrake_ros.ros.control_loop import ControlLoopSettings
 from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
 from airbrake_ros.ros.qos import CONTROL_QOS
-
-BAR = 1.0e5
 
 
 class KalmanEstimatorNode(Node):
@@ -105,8 +104,8 @@ class KalmanEstimatorNode(Node):
             self._missed_commands += 1
             self.bank.predict(self._last_u, self._weights)
         atm = self.loop.atmospheric_pressure_pa
-        y = (sample.fluid_pressure - atm) / BAR
-        reference = ((self._reference.fluid_pressure - atm) / BAR
+        y = (sample.fluid_pressure - atm) / PA_PER_BAR
+        reference = ((self._reference.fluid_pressure - atm) / PA_PER_BAR
                      if self._reference is not None else y)
         if self._last_stamp_ns is None:
             # start every filter at the first measurement, with the valve closed: a filter
@@ -119,9 +118,9 @@ class KalmanEstimatorNode(Node):
         self._steps += 1
         state, predicted, innovation = self.bank.blend(estimates, weights)
         self._last_innovation = innovation
-        msg = StateEstimate(state=state, predicted_output_pa=predicted * BAR + atm,
-                            innovation_pa=innovation * BAR,
-                            operating_point_pa=(rho * BAR + atm) if math.isfinite(rho)
+        msg = StateEstimate(state=state, predicted_output_pa=predicted * PA_PER_BAR + atm,
+                            innovation_pa=innovation * PA_PER_BAR,
+                            operating_point_pa=(rho * PA_PER_BAR + atm) if math.isfinite(rho)
                             else math.nan, weights=list(weights))
         msg.header.stamp = sample.header.stamp
         msg.header.frame_id = "kalman_estimator"

@@ -10,11 +10,10 @@ from __future__ import annotations
 from airbrake_msgs.msg import ControllerStatus
 
 from airbrake_ros.core.control.pid import PidController, PidParameters
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 from airbrake_ros.ros.executor import run
-
-BAR = 1.0e5
 
 
 class PidControllerNode(ControlLoopNode):
@@ -38,7 +37,7 @@ class PidControllerNode(ControlLoopNode):
         self.pid.reset()
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
-        out = self.pid.step(measured_gauge_pa / BAR, reference_gauge_pa / BAR)
+        out = self.pid.step(measured_gauge_pa / PA_PER_BAR, reference_gauge_pa / PA_PER_BAR)
         return ControlResult(
             u=out.u, u_unclamped=out.u_unclamped,
             status=(ControllerStatus.STATUS_SATURATED if out.saturated

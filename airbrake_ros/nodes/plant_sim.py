@@ -33,6 +33,7 @@ from std_srvs.srv import Trigger
 
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.core.valve_driver import (
     MODE_NAMES,
     ValveCommand,
@@ -130,7 +131,7 @@ class PlantSimNode(Node):
             self._running = True
         self.get_logger().info(
             f"plant_sim ready: {s.clock_mode}, supply "
-            f"{self.plant_params.supply_pressure_gauge_pa / 1e5:.2f} bar gauge, "
+            f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
             f"safe state {self.driver.params.safe_state}")
 
     # --- lockstep -----------------------------------------------------------------
@@ -231,7 +232,8 @@ class PlantSimNode(Node):
                   "ignored_stale_commands": self._ignored_commands,
                   "republished_samples": self._republished,
                   "sim_time_s": f"{self.plant.time_s:.3f}",
-                  "chamber_pressure_gauge_bar": f"{self.plant.chamber_pressure_gauge_pa / 1e5:.4f}"}
+                  "chamber_pressure_gauge_bar":
+                      f"{self.plant.chamber_pressure_gauge_pa / PA_PER_BAR:.4f}"}
         values.update({f"rejected_{k}": v for k, v in d.rejected.items()})
         if d.accepted_count == 0:
             level, message = diagnostics.WARN, f"no command yet: safe state {MODE_NAMES[mode]}"

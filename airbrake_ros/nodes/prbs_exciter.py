@@ -20,11 +20,10 @@ from airbrake_msgs.msg import ControllerStatus
 
 from airbrake_ros.core.ident.prbs import PrbsParameters, PrbsSignal
 from airbrake_ros.core.parameters import ParameterSet, param
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 from airbrake_ros.ros.executor import run
-
-BAR = 1.0e5
 
 
 @dataclass(frozen=True)
@@ -64,14 +63,14 @@ class PrbsExciterNode(ControlLoopNode):
             f"{self.prbs.period_s:.2f} s, at {self.excitation.operating_point_gauge_bar} bar")
 
     def fixed_reference_gauge_pa(self) -> float:
-        return self.excitation.operating_point_gauge_bar * BAR
+        return self.excitation.operating_point_gauge_bar * PA_PER_BAR
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
         k = self._step_index - self._first_step
         self._step_index += 1
         active = -self._preroll_steps <= k < self._excited_steps
         prbs = self.prbs(k) if active else 0.0
-        u_p = self.excitation.kp_per_bar * (reference_gauge_pa - measured_gauge_pa) / BAR
+        u_p = self.excitation.kp_per_bar * (reference_gauge_pa - measured_gauge_pa) / PA_PER_BAR
         u_unclamped = u_p + prbs
         u = min(max(u_unclamped, -1.0), 1.0)
         return ControlResult(

@@ -8,7 +8,7 @@
 # Caution: printed to 4 significant digits, these models are nearly integrating
 # (1 + theta3 + theta4 = -0.0004, 0.001, 0.002), so their DC gains (-75.6, 30.7, 16.6) are
 # rounding artefacts; a preset to compare against, not a model of this project's plant
-# (that one is config/lpv_identified.yaml). Read with airbrake_ros.core.models.lpv.load_lpv;
+# (that one is config/lpv_identified.yaml). Read with airbrake_ros.system.lpv_file.load_lpv;
 # format: doc/lpv_model.md.
 lpv_model:
   source: "paper Table 1"

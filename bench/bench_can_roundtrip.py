@@ -85,8 +85,9 @@ class Procs:
 def generator(port: int, duration_s: float, rate_fps: float, result: dict) -> None:
     """Valid status frames (pressures + state pairs) at ``rate_fps`` (a thread)."""
     from airbrake_ros.can.bus import CanBusSettings, make_message, open_bus
+    from airbrake_ros.can.protocol import valve_protocol
     from airbrake_ros.core.can import codec as cc
-    proto = cc.ValveProtocol()
+    proto = valve_protocol()
     bus = open_bus(CanBusSettings(port=port))
     status = cc.ValveStatus(mode=0, command_timeout=False, supply_duty=0.0, exhaust_duty=0.0)
     frames = [(make_message(*proto.encode_pressures(2e5 + 1000 * k, 6.8e5, 0, k)),
@@ -169,14 +170,14 @@ def main() -> int:
 
 def run_ros(args, port, procs, start_emulator) -> dict:
     import rclpy
+    from airbrake_msgs.msg import ValveCommand, ValveState
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import FluidPressure
 
-    from airbrake_msgs.msg import ValveCommand, ValveState
     from airbrake_ros.can.bus import CanBusSettings, open_bus
-    from airbrake_ros.core.can import codec as cc
-    from airbrake_ros.ros.qos import CONTROL_QOS
+    from airbrake_ros.can.protocol import valve_protocol
     from airbrake_ros.interface import topics
+    from airbrake_ros.ros.qos import CONTROL_QOS
 
     rclpy.init(args=[])
     node = rclpy.create_node("bench_can_roundtrip")
@@ -271,7 +272,7 @@ def run_ros(args, port, procs, start_emulator) -> dict:
 
         # 4. transmit throughput (emulator still up: the link stays ok)
         sniff = open_bus(CanBusSettings(port=port))
-        proto = cc.ValveProtocol()
+        proto = valve_protocol()
         counted = {"n": 0}
         stop = threading.Event()
 

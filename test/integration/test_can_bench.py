@@ -62,7 +62,8 @@ class Sniffer:
 
     def __init__(self, port: int):
         from airbrake_ros.can.bus import CanBusSettings, open_bus
-        self.proto = cc.ValveProtocol()
+        from airbrake_ros.can.protocol import valve_protocol
+        self.proto = valve_protocol()
         self.port = port
         self._open = lambda: open_bus(CanBusSettings(port=port))
         self.bus = self._open()
@@ -170,13 +171,13 @@ class Rig:
         self.context = rclpy.Context()
         rclpy.init(args=[], context=self.context)
         self.node = rclpy.create_node("can_test_controller", context=self.context)
+        from airbrake_msgs.msg import ValveCommand, ValveState
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import FluidPressure
 
-        from airbrake_msgs.msg import ValveCommand, ValveState
         from airbrake_ros.core.pwm import duties_from_u
-        from airbrake_ros.ros.qos import CONTROL_QOS
         from airbrake_ros.interface import topics
+        from airbrake_ros.ros.qos import CONTROL_QOS
         self.ValveCommand = ValveCommand
         self.pub = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND,
                                               CONTROL_QOS)
@@ -499,8 +500,8 @@ def _udp_sockets(pid: int) -> list[tuple[str, str]]:
 
 def test_dds_transport_choice():
     """udp_loopback only where it replaces rmw_fastrtps's LOCALHOST set-up one for one."""
-    from airbrake_ros.ros import dds_transport
     from airbrake_ros.nodes.can_bridge import configure_dds_transport
+    from airbrake_ros.ros import dds_transport
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     dds_transport.configure(None, env)            # the default of every node: no change
     assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -665,8 +666,8 @@ def _frozen(out: Path, scenario: str, record, sample_times, latencies) -> str | 
     import re
 
     from airbrake_ros.analysis.latency import scenario_window
-    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
     from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
     from airbrake_ros.system import config as config_files
     duration = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [str(config_files.scenario(scenario))],
@@ -708,8 +709,11 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     the tolerance the run's own measured latency explains."""
     import json
 
-    from airbrake_ros.analysis.latency import (_window_table, compare_with_simulator,
-                                               latency_tolerances)
+    from airbrake_ros.analysis.latency import (
+        _window_table,
+        compare_with_simulator,
+        latency_tolerances,
+    )
     from airbrake_ros.runner.experiment import run_experiment
     d, record, (sample_times, latencies) = _unfrozen_can_run(tmp_path, scenario)
     assert len(latencies) > 200

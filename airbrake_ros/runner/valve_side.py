@@ -32,9 +32,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from airbrake_ros.system import config as config_files
-from airbrake_ros.runner.session import BenchError, NodeSpec
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, load, param
+from airbrake_ros.runner.session import BenchError, NodeSpec
+from airbrake_ros.system import config as config_files
 
 SECTION = "airbrake_bench"
 BENCH_FILES = {"sim": "bench_sim.yaml", "can": "bench_can.yaml"}

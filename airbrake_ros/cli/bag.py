@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+from airbrake_ros.interface import topics
+
 _EPOCH_2001_NS = 978_307_200 * 1_000_000_000
 
 
@@ -74,11 +76,11 @@ def add_subcommands(subparsers) -> None:
                      help="auto: lockstep when the bag has /clock")
     rep.add_argument("--tolerance", type=float, default=1e-9,
                      help="largest accepted absolute difference (default 1e-9)")
-    rep.add_argument("--trigger", default="/brake/chamber_pressure",
+    rep.add_argument("--trigger", default=topics.CHAMBER_PRESSURE,
                      help="the input whose samples the nodes answer")
     rep.add_argument("--inputs", default="", help="comma-separated (default: from the graph)")
     rep.add_argument("--outputs", default="", help="comma-separated (default: from the graph)")
-    rep.add_argument("--late-inputs", default="/brake/valve_command",
+    rep.add_argument("--late-inputs", default=topics.VALVE_COMMAND,
                      help="inputs of stamp t sent after the trigger of stamp t")
     rep.add_argument("--ignore-fields", default="compute_time_s,sequence",
                      help="comma-separated field names not compared")
@@ -253,7 +255,8 @@ def _play(args) -> int:
 
 # --------------------------------------------------------------------------- replay
 def _replay(args) -> int:
-    from airbrake_ros.runner.replay import ReplayError, run_replay, write_report
+    from airbrake_ros.analysis.replay import ReplayError, write_report
+    from airbrake_ros.runner.replay import run_replay
 
     nodes = _split(args.nodes)
     try:

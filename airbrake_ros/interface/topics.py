@@ -12,6 +12,9 @@ CONTROLLER_STATUS = "/brake/controller_status"
 STATE_ESTIMATE = "/brake/state_estimate"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
+# What every ROS 2 node publishes itself (logging, parameter changes).
+ROSOUT = "/rosout"
+PARAMETER_EVENTS = "/parameter_events"
 
 # What `airbrake bench` records and waits for the recorder to have matched.
 RECORDED = (CHAMBER_PRESSURE, SUPPLY_PRESSURE, VALVE_STATE, VALVE_COMMAND,

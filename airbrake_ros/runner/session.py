@@ -22,6 +22,15 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from airbrake_ros.runner.processes import ProcessGroup
+
+if TYPE_CHECKING:
+    from airbrake_ros.ros.bench_monitor import BenchMonitor
+
+#: Exit codes of a node stopped on purpose: 0, SIGINT (-2) or 130 (its shell's SIGINT).
+STOPPED_CLEANLY = (0, -2, 130)
 
 
 class BenchError(RuntimeError):
@@ -54,6 +63,18 @@ def choose_domain_id(requested: int | None) -> int:
     return random.Random(os.getpid() ^ time.time_ns()).randint(1, 101)
 
 
+def join_domain(domain_id: int) -> dict[str, str]:
+    """The environment of the node processes (private domain, discovery on loopback);
+    this process joins the same domain, for its own node."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"),
+               PYTHONUNBUFFERED="1")
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "RMW_IMPLEMENTATION")})
+    return env
+
+
 def _wait_for(predicate, timeout_s: float, what: str, spin, group) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -73,74 +94,21 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 timeout_factor: float = 20.0, recorder_args: list[str] | None = None,
                 log=print) -> SessionResult:
     """Run one experiment; raises BenchError on failure (after stopping everything)."""
-    from airbrake_ros.runner.processes import ProcessGroup
+    # rclpy only now: the CLI and the offline analysis import this module without ROS
+    from airbrake_ros.ros.bench_monitor import BenchMonitor
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"),
-               PYTHONUNBUFFERED="1")
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "RMW_IMPLEMENTATION")})
-    files_args: list[str] = []
-    for f in params_files:
-        files_args += ["--params-file", str(f)]
-    sim_time = ["-p", f"use_sim_time:={'true' if lockstep else 'false'}"]
-
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rosgraph_msgs.msg import Clock
-    from std_srvs.srv import Trigger
-
-    group = ProcessGroup(out / "logs", env)
-    rclpy.init(args=[])
-    node = rclpy.create_node("airbrake_bench")
-    state = {"clock_s": -1.0, "recorder": {}}
-
-    def on_clock(msg):
-        state["clock_s"] = msg.clock.sec + msg.clock.nanosec * 1e-9
-
-    def on_diag(msg):
-        for status in msg.status:
-            if status.name.startswith("mcap_recorder"):
-                state["recorder"] = {kv.key: kv.value for kv in status.values}
-
-    node.create_subscription(Clock, "/clock", on_clock, 100)
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-
-    def spin(timeout_s):
-        rclpy.spin_once(node, timeout_sec=timeout_s)
-
-    def recorder_ready():
-        rec = state["recorder"]
-        return all(int(rec.get(f"matched_publishers:{t}", "0")) >= 1
-                   for t in recorded_topics)
-
+    group = ProcessGroup(out / "logs", join_domain(domain_id))
+    monitor = BenchMonitor()
     interrupted = False
     error: BenchError | None = None
     wall_s = 0.0
     try:
-        group.start("mcap_recorder", "mcap_recorder", files_args + sim_time + [
-            "-p", f"output_directory:={bag_dir}"] + (recorder_args or []))
-        for spec in nodes:
-            uses_clock = [] if spec.executable == "plant_sim" else sim_time
-            group.start(spec.name, spec.executable, files_args + uses_clock + spec.ros_args)
+        _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args)
         t_setup = time.monotonic()
-        _wait_for(recorder_ready, startup_timeout_s,
-                  "every node to start and the recorder to match every topic", spin, group)
-        client = node.create_client(Trigger, start_service)
-        _wait_for(client.service_is_ready, startup_timeout_s,
-                  f"the {start_service} service", spin, group)
-        future = client.call_async(Trigger.Request())
-        _wait_for(future.done, 10.0, f"the {start_service} service to answer", spin, group)
+        _start_experiment(monitor, group, recorded_topics, start_service, startup_timeout_s)
         t_start = time.monotonic()
         log(f"bench: all matched after {t_start - t_setup:.1f} s; running")
-        if lockstep:
-            _wait_for(lambda: state["clock_s"] >= duration_s,
-                      timeout_factor * duration_s + 60.0,
-                      f"simulated time to reach {duration_s:.1f} s", spin, group)
-        else:
-            _wait_for(lambda: time.monotonic() - t_start >= duration_s + 0.5,
-                      duration_s + 60.0, "the scenario to end", spin, group)
+        _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start)
         wall_s = time.monotonic() - t_start
     except KeyboardInterrupt:
         print("bench: interrupted, stopping every node", file=sys.stderr)
@@ -151,14 +119,49 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
         codes = group.stop([s.name for s in nodes])
         time.sleep(0.3)  # let the recorder drain what the producers sent last
         codes.update(group.stop(["mcap_recorder"], grace_s=15.0))
-        node.destroy_node()
-        rclpy.try_shutdown()
+        monitor.close()
         group.write_manifest(out / "logs" / "processes.json", codes)
     if error is not None:
         raise error
-    result = SessionResult(wall_s=wall_s, exit_codes=codes, domain_id=domain_id,
-                           interrupted=interrupted)
-    bad = {k: v for k, v in codes.items() if v not in (0, -2, 130)}
+    bad = {k: v for k, v in codes.items() if v not in STOPPED_CLEANLY}
     if bad and not interrupted:
         raise BenchError(f"processes ended with errors: {bad} (logs in {out / 'logs'})")
-    return result
+    return SessionResult(wall_s=wall_s, exit_codes=codes, domain_id=domain_id,
+                         interrupted=interrupted)
+
+
+def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
+                     params_files: list[str], lockstep: bool,
+                     recorder_args: list[str] | None) -> None:
+    """The recorder first, then the nodes, each with the parameter files; every node but
+    the simulator (which makes the clock) on sim time in lockstep."""
+    files_args = [a for f in params_files for a in ("--params-file", str(f))]
+    sim_time = ["-p", f"use_sim_time:={'true' if lockstep else 'false'}"]
+    group.start("mcap_recorder", "mcap_recorder", files_args + sim_time + [
+        "-p", f"output_directory:={bag_dir}"] + (recorder_args or []))
+    for spec in nodes:
+        uses_clock = [] if spec.executable == "plant_sim" else sim_time
+        group.start(spec.name, spec.executable, files_args + uses_clock + spec.ros_args)
+
+
+def _start_experiment(monitor: BenchMonitor, group: ProcessGroup, recorded_topics: list[str],
+                      start_service: str, startup_timeout_s: float) -> None:
+    """Once the recorder has matched every topic, call the start service."""
+    _wait_for(lambda: monitor.recorder_matched(recorded_topics), startup_timeout_s,
+              "every node to start and the recorder to match every topic", monitor.spin,
+              group)
+    _wait_for(lambda: monitor.service_ready(start_service), startup_timeout_s,
+              f"the {start_service} service", monitor.spin, group)
+    future = monitor.call(start_service)
+    _wait_for(future.done, 10.0, f"the {start_service} service to answer", monitor.spin,
+              group)
+
+
+def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool,
+                      duration_s: float, timeout_factor: float, t_start: float) -> None:
+    if lockstep:
+        _wait_for(lambda: monitor.clock_s >= duration_s, timeout_factor * duration_s + 60.0,
+                  f"simulated time to reach {duration_s:.1f} s", monitor.spin, group)
+    else:
+        _wait_for(lambda: time.monotonic() - t_start >= duration_s + 0.5,
+                  duration_s + 60.0, "the scenario to end", monitor.spin, group)

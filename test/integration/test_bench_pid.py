@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-BAR = 1e5
+from airbrake_ros.core.units import PA_PER_BAR
+from airbrake_ros.interface import topics
 
 
 def airbrake(*args, timeout=240):
@@ -54,11 +55,11 @@ def test_bag_reads_back_with_rosbags_and_is_complete(step_run):
     out, _ = step_run
     with AnyReader([out / "bag"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        for topic in ("/brake/chamber_pressure", "/brake/reference_pressure",
-                      "/brake/valve_command", "/brake/controller_status",
-                      "/brake/valve_state", "/clock"):
+        for topic in (topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE,
+                      topics.VALVE_COMMAND, topics.CONTROLLER_STATUS,
+                      topics.VALVE_STATE, topics.CLOCK):
             assert counts.get(topic, 0) > 0, (topic, counts)
-        conns = [c for c in reader.connections if c.topic == "/brake/valve_command"]
+        conns = [c for c in reader.connections if c.topic == topics.VALVE_COMMAND]
         sequences, stamps = [], []
         for conn, _t, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -99,8 +100,8 @@ def test_lockstep_over_dds_reproduces_the_offline_loop_exactly(step_run):
     pid = PidController(load(PidParameters, files, "pid_controller"))
     profile = ReferenceProfile.from_parameters(
         load(ScenarioParameters, files, "reference_generator"))
-    offline = simulate(plant, lambda t, r, y: pid.make_step(y / BAR, r / BAR), profile,
-                       profile.duration_s)
+    offline = simulate(plant, lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR),
+                       profile, profile.duration_s)
     record = experiment.load_record(out / "bag", plant.atmospheric_pressure_pa)
     n = min(record.t_s.size, offline.t_s.size)
     assert n >= 300
@@ -123,7 +124,7 @@ def test_params_file_overrides_the_supply_pressure(tmp_path):
     assert metrics["supply_pressure_gauge_bar"] == pytest.approx(7.0)
     from rosbags.highlevel import AnyReader
     with AnyReader([out / "bag"]) as reader:
-        conns = [c for c in reader.connections if c.topic == "/brake/supply_pressure"]
+        conns = [c for c in reader.connections if c.topic == topics.SUPPLY_PRESSURE]
         _, _, raw = next(reader.messages(connections=conns))
         supply = reader.deserialize(raw, conns[0].msgtype).fluid_pressure
     assert supply == pytest.approx(7.0e5 + 101325.0)
@@ -153,7 +154,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
             "State:\tZ" in Path(f"/proc/{p['pid']}/status").read_text()
     # what was recorded up to the interruption is a closed, readable bag
     from airbrake_ros.bag.reader import bag_summary
-    assert bag_summary(tmp_path / "bag")["counts"]["/brake/chamber_pressure"] > 10
+    assert bag_summary(tmp_path / "bag")["counts"][topics.CHAMBER_PRESSURE] > 10
 
 
 def test_realtime_mode_runs_the_same_experiment(tmp_path):

@@ -15,12 +15,14 @@ from pathlib import Path
 import pytest
 
 from airbrake_ros.bag.reader import open_bag
-from airbrake_ros.runner.replay import ReplayError, build_plan, compare_message, default_params_files
+from airbrake_ros.analysis.replay import ReplayError, build_plan, compare_message
+from airbrake_ros.interface import topics
+from airbrake_ros.runner.replay import default_params_files
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE_BAG = REPO / "bags" / "step_4bar_pid"
-INPUTS = ["/brake/chamber_pressure", "/brake/reference_pressure"]
-OUTPUTS = ["/brake/controller_status", "/brake/valve_command"]
+INPUTS = [topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE]
+OUTPUTS = [topics.CONTROLLER_STATUS, topics.VALVE_COMMAND]
 
 
 def replay(*args, timeout=120):
@@ -32,8 +34,8 @@ def test_reference_bag_is_small_and_complete():
     size = sum(p.stat().st_size for p in REFERENCE_BAG.iterdir())
     assert size < 1_000_000
     with open_bag(REFERENCE_BAG) as bag:
-        assert bag.topics["/brake/chamber_pressure"]["count"] == 301
-        assert bag.topics["/brake/valve_command"]["count"] >= 299
+        assert bag.topics[topics.CHAMBER_PRESSURE]["count"] == 301
+        assert bag.topics[topics.VALVE_COMMAND]["count"] >= 299
 
 
 def test_plan_of_the_reference_bag():
@@ -41,13 +43,13 @@ def test_plan_of_the_reference_bag():
         plan = build_plan(bag, INPUTS, OUTPUTS, mode="lockstep")
         assert len(plan.steps) == 301
         first = plan.steps[0]
-        assert first.stamp_ns == 0 and first.trigger.topic == "/brake/chamber_pressure"
-        assert [m.topic for m in first.before] == ["/brake/reference_pressure"]
+        assert first.stamp_ns == 0 and first.trigger.topic == topics.CHAMBER_PRESSURE
+        assert [m.topic for m in first.before] == [topics.REFERENCE_PRESSURE]
         assert first.expect == tuple(OUTPUTS)
         assert all(len(s.before) == 1 and not s.after for s in plan.steps)
         assert sum(1 for s in plan.steps if s.expect) >= 299
         with pytest.raises(ReplayError, match="trigger"):
-            build_plan(bag, ["/brake/reference_pressure"], OUTPUTS, mode="lockstep")
+            build_plan(bag, [topics.REFERENCE_PRESSURE], OUTPUTS, mode="lockstep")
         with pytest.raises(ReplayError, match="no topic"):
             build_plan(bag, INPUTS + ["/nope"], OUTPUTS, mode="lockstep")
         ordered = build_plan(bag, INPUTS, OUTPUTS, mode="ordered")
@@ -98,15 +100,15 @@ def test_reference_bag_replays_exactly_into_a_fresh_pid_controller(tmp_path, ros
     assert "PASS" in result.stdout
     report = json.loads(report_path.read_text())
     assert report["mode"] == "lockstep" and report["passed"]
-    assert report["inputs"] == {"/brake/chamber_pressure": "sensor_msgs/msg/FluidPressure",
-                                "/brake/reference_pressure": "sensor_msgs/msg/FluidPressure"}
+    assert report["inputs"] == {topics.CHAMBER_PRESSURE: "sensor_msgs/msg/FluidPressure",
+                                topics.REFERENCE_PRESSURE: "sensor_msgs/msg/FluidPressure"}
     assert set(report["outputs"]) == set(OUTPUTS)
     assert report["max_abs_diff"] <= 1e-9
     fields = {(f["topic"], f["field"]): f for f in report["fields"]}
-    u = fields[("/brake/valve_command", "u")]
+    u = fields[(topics.VALVE_COMMAND, "u")]
     assert u["compared"] >= 299 and u["max_abs_diff"] == 0.0
-    assert fields[("/brake/controller_status", "u_unclamped")]["compared"] >= 299
-    assert fields[("/brake/controller_status", "status")]["max_abs_diff"] == 0.0
+    assert fields[(topics.CONTROLLER_STATUS, "u_unclamped")]["compared"] >= 299
+    assert fields[(topics.CONTROLLER_STATUS, "status")]["max_abs_diff"] == 0.0
     assert not any(report["missing"].values())
 
 

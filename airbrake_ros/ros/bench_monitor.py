@@ -1,0 +1,71 @@
+"""The bench session's own node: what it watches while an experiment runs.
+
+:mod:`airbrake_ros.runner.session` starts the node processes and decides when the
+experiment starts and ends; this node tells it what the graph shows: the recorder's
+matched publishers (from its ``/diagnostics``), the simulated time (``/clock``), and it
+calls the start service.
+"""
+
+from __future__ import annotations
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from airbrake_ros.interface import topics
+from airbrake_ros.ros import stamps
+from airbrake_ros.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS
+
+RECORDER = "mcap_recorder"
+
+
+class BenchMonitor:
+    """A node of its own context named ``name``; :meth:`close` ends both."""
+
+    def __init__(self, name: str = "airbrake_bench"):
+        self._context = Context()
+        rclpy.init(args=[], context=self._context)
+        self.node = rclpy.create_node(name, context=self._context)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self.node)
+        self.clock_s = -1.0
+        self._recorder: dict[str, str] = {}
+        self._clients: dict[str, object] = {}
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                      DIAGNOSTICS_QOS)
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock_s = stamps.stamp_ns(msg.clock) * 1e-9
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith(RECORDER):
+                self._recorder = {kv.key: kv.value for kv in status.values}
+
+    def recorder_matched(self, recorded_topics) -> bool:
+        """The recorder reports a matched publisher on every one of ``recorded_topics``."""
+        return all(int(self._recorder.get(f"matched_publishers:{t}", "0")) >= 1
+                   for t in recorded_topics)
+
+    def service_ready(self, service: str) -> bool:
+        """Whether the ``std_srvs/Trigger`` service ``service`` is there to be called."""
+        if service not in self._clients:
+            self._clients[service] = self.node.create_client(Trigger, service)
+        return self._clients[service].service_is_ready()
+
+    def call(self, service: str):
+        """Call the Trigger service; the future (its ``done()`` says when it answered)."""
+        self.service_ready(service)
+        return self._clients[service].call_async(Trigger.Request())
+
+    def spin(self, timeout_s: float) -> None:
+        self._executor.spin_once(timeout_sec=timeout_s)
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._context)

@@ -52,9 +52,7 @@ def offline_controller(param_files: Sequence[str | Path] = (), *,
     settings = replace(settings, **groups[GainScheduleSettings])
     mpc = replace(mpc, **groups[MpcParameters])
     kalman = replace(kalman, **groups[KalmanParameters])
-    sched = replace(sched, **groups[SchedulingParameters])
-    for p in (mpc, kalman, sched):
-        p.validate()
+    sched = replace(sched, **groups[SchedulingParameters])  # replace() checks each set
     model, _path = load_model_parameter(settings.lpv_model_path)
     designs = build_designs(settings, model, mpc, kalman)
     return GainScheduledMpc(designs, sched, pwm_deadband=pwm_deadband)

@@ -61,9 +61,8 @@ def horizons_per_point(settings: GainScheduleSettings,
         if m_i > p_i:
             raise ParameterError("control_horizons", f"M={m_i} exceeds P={p_i} at "
                                  f"{settings.design_points_bar[i]:g} bar: need M <= P")
+        # replace() checks the new set (ranges, then M <= P) as any construction does
         mpc.append(replace(mpc_common, prediction_horizon=p_i, control_horizon=m_i))
-    for m in mpc:
-        m.validate()
     return mpc
 
 

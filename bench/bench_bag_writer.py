@@ -38,13 +38,14 @@ def _payloads(count: int) -> list[bytes]:
 def run_once(root: Path, payloads: list[bytes], messages: int, chunk: int,
              compression: str) -> tuple[float, float, int]:
     from airbrake_ros.bag.writer import BagWriter
+    from airbrake_ros.interface import topics
 
     bag = root / f"bench_{chunk}_{compression}_{time.monotonic_ns()}"
     n_payloads = len(payloads)
     writer = BagWriter(bag, compression=compression, chunk_size_bytes=chunk)
-    writer.add_topic("/brake/chamber_pressure", "sensor_msgs/msg/FluidPressure")
+    topic = topics.CHAMBER_PRESSURE
+    writer.add_topic(topic, "sensor_msgs/msg/FluidPressure")
     write = writer.write
-    topic = "/brake/chamber_pressure"
     t0_ns = 1_700_000_000_000_000_000
     start = time.perf_counter()
     for i in range(messages):

@@ -12,18 +12,19 @@ import yaml
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure
 
-from airbrake_ros.cli import bag as bag_cli
 from airbrake_ros.bag.writer import BagWriter
+from airbrake_ros.cli import bag as bag_cli
+from airbrake_ros.interface import topics
 
 T0 = 1_700_000_000_000_000_000
 
 
 def make_bag(path, n=200, custom=None):
     with BagWriter(path, chunk_size_bytes=2048, custom_data=custom) as w:
-        w.add_topic("/brake/chamber_pressure", "sensor_msgs/msg/FluidPressure")
+        w.add_topic(topics.CHAMBER_PRESSURE, "sensor_msgs/msg/FluidPressure")
         w.add_topic("/slow", "sensor_msgs/msg/FluidPressure")
         for i in range(n):
-            w.write("/brake/chamber_pressure",
+            w.write(topics.CHAMBER_PRESSURE,
                     serialize_message(FluidPressure(fluid_pressure=float(i))),
                     T0 + i * 10_000_000)
             if i % 10 == 0:
@@ -44,7 +45,7 @@ def test_info_shows_topics_types_counts_duration_and_rates(tmp_path, capsys):
     assert code == 0, err
     assert "duration:     1.990 s" in out and "messages:     220" in out
     assert "custom_data:  scenario=step_4bar" in out
-    line = next(ln for ln in out.splitlines() if ln.startswith("/brake/chamber_pressure"))
+    line = next(ln for ln in out.splitlines() if ln.startswith(topics.CHAMBER_PRESSURE))
     assert "sensor_msgs/msg/FluidPressure" in line and " 200 " in line and "100.00" in line
     slow = next(ln for ln in out.splitlines() if ln.startswith("/slow"))
     assert " 20 " in slow and "10.00" in slow

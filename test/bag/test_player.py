@@ -18,6 +18,7 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import String
 
 from airbrake_ros.bag.writer import BagWriter
+from airbrake_ros.interface import topics
 
 BIN = Path(sys.executable).parent
 T0 = 1_700_000_000_000_000_000
@@ -32,14 +33,14 @@ def make_bag(path: Path) -> Path:
         w.add_topic("/p", "sensor_msgs/msg/FluidPressure",
                     [QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)])
         w.add_topic("/s", "std_msgs/msg/String", [LATCHED])
-        w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        w.add_topic(topics.CLOCK, "rosgraph_msgs/msg/Clock")
         w.write("/s", serialize_message(String(data="hello")), T0)
         for i in range(50):
             t = T0 + i * 20 * MS
             msg = FluidPressure(fluid_pressure=float(i))
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
             w.write("/p", serialize_message(msg), t)
-            w.write("/clock", serialize_message(Clock()), t)
+            w.write(topics.CLOCK, serialize_message(Clock()), t)
     return path
 
 
@@ -51,7 +52,7 @@ def player(bag, *params):
 
 
 class Listener:
-    def __init__(self, topics: dict):
+    def __init__(self, subscriptions: dict):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -62,8 +63,8 @@ class Listener:
         self.node = rclpy.create_node("player_test", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.got = {t: [] for t in topics}
-        for topic, (msg_type, qos) in topics.items():
+        self.got = {t: [] for t in subscriptions}
+        for topic, (msg_type, qos) in subscriptions.items():
             self.node.create_subscription(
                 msg_type, topic,
                 lambda m, t=topic: self.got[t].append((time.monotonic(), m)), qos)
@@ -83,7 +84,7 @@ class Listener:
 def test_plays_with_timing_rate_remap_clock_and_qos(tmp_path, ros_domain_id):
     bag = make_bag(tmp_path / "b")
     listener = Listener({"/pp": (FluidPressure, 100), "/s": (String, LATCHED),
-                         "/clock": (Clock, 100)})
+                         topics.CLOCK: (Clock, 100)})
     proc = player(bag, "rate:=2.0", "remap:=['/p:=/pp']", "publish_clock:=true",
                   "clock_period_s:=0.1", "wait_for_subscribers:=1", "delay_s:=0.3")
     try:
@@ -102,7 +103,7 @@ def test_plays_with_timing_rate_remap_clock_and_qos(tmp_path, ros_domain_id):
     span = got[-1][0] - got[0][0]
     assert 0.49 - 0.1 < span < 0.49 + 0.15  # 0.98 s of bag time at rate 2
     assert [m.data for _, m in listener.got["/s"]] == ["hello"]
-    clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.got["/clock"]]
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.got[topics.CLOCK]]
     # only the player's ticks: bag time on a 0.1 s grid (the recorded /clock is not played)
     assert len(clock) >= 8 and clock == sorted(clock)
     assert all((c - T0) % (100 * MS) == 0 for c in clock) and clock[-1] == T0 + 900 * MS

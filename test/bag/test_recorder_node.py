@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from airbrake_ros.bag.reader import bag_info, bag_summary, read_messages
+from airbrake_ros.interface import topics
 
 BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[2]
@@ -54,7 +55,7 @@ class Graph:
                     self.level = status.level[0] if isinstance(status.level, bytes) \
                         else status.level
                     self.message = status.message
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
 
     def spin_until(self, predicate, timeout, proc=None):
         deadline = time.monotonic() + timeout

@@ -184,7 +184,6 @@ class Variant:
             p = replace(p, chamber_dead_volume_m3=p.chamber_dead_volume_m3 * k,
                         chamber_full_stroke_volume_m3=p.chamber_full_stroke_volume_m3 * k,
                         chamber_spring_rate_n_per_m=p.chamber_spring_rate_n_per_m / k)
-        p.validate()
         return p
 
 

@@ -39,6 +39,7 @@ from airbrake_ros.core.models.second_order import SecondOrderModel
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
+from airbrake_ros.interface import topics
 
 
 @dataclass
@@ -122,7 +123,7 @@ def load_point_record(bag_dir: Path) -> PointRecord:
     n = exp.excitation_periods * PrbsSignal(exp.prbs).period_samples
     rows: dict[int, tuple[float, float, float]] = {}
     for _topic, _type, _t, msg in read_messages(str(bag_dir),
-                                                 topics=["/brake/controller_status"]):
+                                                 topics=[topics.CONTROLLER_STATUS]):
         if msg.controller != "prbs":
             continue
         k = msg.sequence - 1 - first

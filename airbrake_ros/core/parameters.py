@@ -236,7 +236,7 @@ def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any]) -> None:
             out[name] = value
 
 
-def _yaml_load(stream):
+def yaml_load_ros(stream):
     """``yaml.safe_load`` that reads ``7.0e5`` as a float, as ROS's parameter parser does.
 
     PyYAML follows YAML 1.1, where a float needs a signed exponent (``7.0e+5``).
@@ -265,7 +265,7 @@ def read_params_files(paths, node_name: str) -> dict[str, Any]:
     merged: dict[str, Any] = {}
     for path in paths:
         with open(path, encoding="utf-8") as stream:
-            doc = _yaml_load(stream) or {}
+            doc = yaml_load_ros(stream) or {}
         for key in ("/**", node_name, "/" + node_name):
             section = doc.get(key)
             if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"),

@@ -65,14 +65,14 @@ def package_executables() -> list[str]:
 
 def default_params_files(executable: str) -> list[str]:
     """The package's ``config/*.yaml`` files with a section for node ``executable``."""
-    from airbrake_ros.core.parameters import _yaml_load
+    from airbrake_ros.core.parameters import yaml_load_ros
     from airbrake_ros.system.config import config_dir
 
     out = []
     for path in sorted(config_dir().glob("*.yaml")):
         try:
             with open(path, encoding="utf-8") as stream:
-                doc = _yaml_load(stream)
+                doc = yaml_load_ros(stream)
         except (OSError, ValueError):
             continue
         if isinstance(doc, dict) and (executable in doc or "/" + executable in doc):

@@ -35,7 +35,7 @@ import yaml
 
 from airbrake_ros.core.models.lpv import LpvModel
 from airbrake_ros.core.models.second_order import THETA_NAMES, SecondOrderModel
-from airbrake_ros.core.parameters import ParameterError, _yaml_load
+from airbrake_ros.core.parameters import ParameterError, yaml_load_ros
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.system import config as config_files
 from airbrake_ros.system.atomic_file import write_text_atomically
@@ -171,7 +171,7 @@ def _number(origin: str, key: str, value: Any) -> float:
 def _top_mapping(text: str, origin: str) -> Mapping:
     """The ``lpv_model`` mapping of the document, its keys checked."""
     try:
-        doc = _yaml_load(text)  # reads 7.0e5 as ROS does
+        doc = yaml_load_ros(text)  # reads 7.0e5 as ROS does
     except yaml.YAMLError as exc:
         raise LpvFormatError(origin, "lpv_model", f"not valid YAML: {exc}") from None
     if not isinstance(doc, Mapping):

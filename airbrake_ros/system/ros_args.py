@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-from airbrake_ros.core.parameters import ParameterError, _yaml_load, read_params_files
+from airbrake_ros.core.parameters import ParameterError, read_params_files, yaml_load_ros
 
 #: Options of a ROS command line that take a value: accepted and ignored (no ROS here).
 _OPTIONS_WITH_VALUE = {"-r", "--remap", "--log-level", "-e", "--enclave",
@@ -60,7 +60,7 @@ def parse_ros_args(argv: list[str]) -> tuple[list[str], dict]:
             if i + 1 >= len(argv) or ":=" not in argv[i + 1]:
                 raise ParameterError(a, "expects name:=value")
             name, text = argv[i + 1].split(":=", 1)
-            value = _yaml_load(text) if text.strip() else ""
+            value = yaml_load_ros(text) if text.strip() else ""
             overrides[name.strip()] = "" if value is None else value
             i += 2
         elif a in _OPTIONS_WITH_VALUE:

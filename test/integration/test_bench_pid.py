@@ -130,6 +130,32 @@ def test_params_file_overrides_the_supply_pressure(tmp_path):
     assert supply == pytest.approx(7.0e5 + 101325.0)
 
 
+def _samples_seen(domain: int, topic: str, count: int, timeout_s: float) -> int:
+    """Messages of ``topic`` received in ``domain`` until ``count`` or the timeout."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import FluidPressure
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("ctrl_c_probe", context=context)
+        seen = []
+        node.create_subscription(FluidPressure, topic, seen.append, 100)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout_s
+        while len(seen) < count and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        node.destroy_node()
+        return len(seen)
+    finally:
+        rclpy.shutdown(context=context)
+
+
 def test_ctrl_c_stops_every_node(tmp_path):
     import signal
     import time
@@ -143,7 +169,9 @@ def test_ctrl_c_stops_every_node(tmp_path):
     for line in proc.stdout:  # wait until the experiment runs, then interrupt it
         if "running" in line or time.monotonic() > deadline:
             break
-    time.sleep(0.5)
+    # interrupt once the loop has visibly run (not after a fixed sleep: on a loaded
+    # machine a lockstep period can take longer than any sleep chosen here)
+    assert _samples_seen(domain, topics.CHAMBER_PRESSURE, 20, timeout_s=60) >= 20
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130
     manifest = json.loads((tmp_path / "logs" / "processes.json").read_text())

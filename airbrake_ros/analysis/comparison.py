@@ -20,7 +20,11 @@ import numpy as np
 
 from airbrake_ros.core.closed_loop import LoopRecord, simulate
 from airbrake_ros.core.control.pid import PidController, PidParameters
-from airbrake_ros.core.metrics import StepMetrics, integral_absolute_error
+from airbrake_ros.core.metrics import (
+    StepMetrics,
+    integral_absolute_error,
+    root_mean_square_error_bar,
+)
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
@@ -65,10 +69,9 @@ def tracking_errors(records: dict[str, object]) -> str:
     """Whole-record IAE and RMS tracking error per controller (ramps and sines too)."""
     parts = []
     for name, rec in records.items():
-        e = (rec.reference_pa - rec.pressure_pa) / PA_PER_BAR
-        iae = integral_absolute_error(rec.t_s, e)
-        parts.append(f"{name}: IAE {iae:.3f} bar s, RMS error {np.sqrt(np.mean(e ** 2)):.3f} "
-                     "bar")
+        iae = integral_absolute_error(rec.t_s, rec.reference_pa - rec.pressure_pa) / PA_PER_BAR
+        rms = root_mean_square_error_bar(rec.reference_pa, rec.pressure_pa)
+        parts.append(f"{name}: IAE {iae:.3f} bar s, RMS error {rms:.3f} bar")
     return "whole record: " + "; ".join(parts)
 
 
@@ -256,12 +259,5 @@ def format_robustness(results: list[dict]) -> str:
 
 
 def write_json(path: Path, doc) -> None:
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        return v
-    path.write_text(json.dumps(clean(doc), indent=2) + "\n")
+    from airbrake_ros.analysis.record import finite_or_none
+    path.write_text(json.dumps(finite_or_none(doc), indent=2) + "\n")

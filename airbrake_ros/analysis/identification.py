@@ -1,4 +1,4 @@
-"""``airbrake identify``: PRBS experiments at several pressures, q-Markov models, LPV model.
+"""The analysis of ``airbrake identify``: q-Markov models and their validation from PRBS records.
 
 For each operating point (paper section 3.2):
 

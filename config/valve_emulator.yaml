@@ -22,9 +22,17 @@ valve_emulator:
     sensor_noise_std_pa: 0.0    # as plant_sim's default: noise-free sensor
     noise_seed: 1
     max_counter_delta: 3
-    # the module's own watchdog: no valid command frame for 0.1 s -> hold (as plant_sim)
+    # the module's own watchdog: no valid command frame for 0.1 s -> hold (as plant_sim):
+    # the module's holding loop keeps the chamber pressure measured when the hold began
     safe_state: hold
     command_timeout_s: 0.1
+    # the module's pressure envelope (doc/safety.md): above it the supply closes and the valve
+    # vents; a module has no reset input, so it resumes below the hysteresis and the bridge
+    # (which sees the same pressures) latches the fault until its reset service
+    max_chamber_pressure_gauge_pa: 6.0e+05
+    max_supply_fraction: 1.0
+    envelope_hysteresis_pa: 2.0e+04
+    over_pressure_latch: false
     # --- fault injection (tests): also on request by EMULATOR_FAULT_REQUEST frames
     fault: none
     fault_percent: 100.0

@@ -6,8 +6,10 @@ real I/O module would: it keeps its own (wall, monotonic) clock, integrates the 
 ``integration_step_s`` steps, drives the solenoids only from valid ``VALVE_COMMAND``
 frames through the same :class:`~airbrake_ros.core.valve_driver.ValveDriver` as the
 simulator (rejection of bad commands, safe state after ``command_timeout_s`` without a
-valid command: the module's own watchdog), and sends ``VALVE_PRESSURES`` and
-``VALVE_STATE`` every ``status_period_s``.
+valid command: the module's own watchdog; ``hold`` is the module's holding loop on the
+chamber pressure; the pressure envelope vents above its limit, unlatched by default
+because a module has no reset input: the bridge latches), and sends ``VALVE_PRESSURES``
+and ``VALVE_STATE`` every ``status_period_s``.
 
 It is not a ROS node (a CAN device is not on DDS), but it takes the command line the
 bench gives every node: ``valve_emulator --ros-args --params-file F ... -p name:=value``.
@@ -40,6 +42,7 @@ from airbrake_ros.core import parameters as core_params
 from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
+from airbrake_ros.core.safety import EnvelopeParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.core.valve_driver import ValveCommand, ValveDriver, ValveDriverParameters
 from airbrake_ros.system.realtime import set_realtime_priority
@@ -90,13 +93,14 @@ class ValveEmulator:
 
     def __init__(self, plant_params: PlantParameters, driver_params: ValveDriverParameters,
                  settings: EmulatorSettings, protocol: cc.ValveProtocol | None = None, *,
-                 now_s: float = 0.0, log: Callable[[str], None] = lambda m: None):
+                 envelope: EnvelopeParameters | None = None, now_s: float = 0.0,
+                 log: Callable[[str], None] = lambda m: None):
         self.settings = settings
         self.protocol = protocol or valve_protocol(settings.dbc_file)
         self.plant = ValvePlant(plant_params, dt_s=settings.integration_step_s)
         self.plant.reset(chamber_pressure_pa=plant_params.atmospheric_pressure_pa
                          + settings.initial_chamber_pressure_gauge_pa)
-        self.driver = ValveDriver(driver_params)
+        self.driver = ValveDriver(driver_params, envelope)
         self.decoder = cc.FrameDecoder(self.protocol, cc.EMULATOR_RX,
                                        max_counter_delta=settings.max_counter_delta,
                                        decode_brakes=False)
@@ -134,8 +138,9 @@ class ValveEmulator:
             self._t0 += (steps - 1000) * dt
             steps = 1000
         plant, driver = self.plant, self.driver
+        supply = plant.params.supply_pressure_gauge_pa
         for _ in range(max(steps, 0)):
-            s, e, _m = driver.output(plant.time_s)
+            s, e, _m = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa, supply)
             plant.step(s, e)
 
     def next_deadline(self) -> float:
@@ -247,7 +252,8 @@ class ValveEmulator:
     def _status_frames(self, now_s: float, extra: bool = False) -> list[tuple[int, bytes]]:
         self.advance_to(now_s)
         plant, driver, proto = self.plant, self.driver, self.protocol
-        supply, exhaust, mode = driver.output(plant.time_s)
+        supply, exhaust, mode = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa,
+                                              plant.params.supply_pressure_gauge_pa)
         fault = self._active_fault(now_s)
         noise = self.settings.sensor_noise_std_pa
         chamber = plant.chamber_pressure_pa + (self._noise.gauss(0.0, noise) if noise else 0.0)
@@ -318,10 +324,11 @@ class ValveEmulator:
 # ------------------------------------------------------------------ command line and run
 
 def load_configuration(argv: list[str]):
-    """(EmulatorSettings, CanBusSettings, ValveDriverParameters, PlantParameters) of the
-    node command line ``argv`` (:mod:`airbrake_ros.system.ros_args`)."""
+    """(EmulatorSettings, CanBusSettings, ValveDriverParameters, PlantParameters,
+    EnvelopeParameters) of the node command line ``argv``
+    (:mod:`airbrake_ros.system.ros_args`)."""
     files, values = node_parameters(argv, NODE_NAME)
-    sets = (EmulatorSettings, CanBusSettings, ValveDriverParameters)
+    sets = (EmulatorSettings, CanBusSettings, ValveDriverParameters, EnvelopeParameters)
     known = sorted(s.name for cls in sets for s in core_params.specs(cls))
     for name in sorted(values):
         if name not in known:
@@ -339,7 +346,7 @@ def load_configuration(argv: list[str]):
     steps = settings.status_period_s / settings.integration_step_s
     if steps < 1.0:
         raise ParameterError("status_period_s", "must be at least integration_step_s")
-    return settings, built[1], built[2], plant
+    return settings, built[1], built[2], plant, built[3]
 
 
 def _log(message: str) -> None:
@@ -468,9 +475,11 @@ def _on_bus(emu: ValveEmulator, link: _ReopeningBus, now_s: float,
 
 def run(settings: EmulatorSettings, bus_settings, driver_params: ValveDriverParameters,
         plant_params: PlantParameters, stop: threading.Event, *,
+        envelope: EnvelopeParameters | None = None,
         clock: Callable[[], float] = time.monotonic, log=_log) -> ValveEmulator:
     """The module's loop over a python-can bus (reopened whenever it breaks)."""
-    emu = ValveEmulator(plant_params, driver_params, settings, now_s=clock(), log=log)
+    emu = ValveEmulator(plant_params, driver_params, settings, envelope=envelope,
+                        now_s=clock(), log=log)
     link = _ReopeningBus(bus_settings, settings, emu.stats, log, clock)
     period = settings.report_period_s
     next_report = clock() + period if period else None
@@ -500,7 +509,7 @@ def _realtime(priority: int) -> None:
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
     try:
-        settings, bus_settings, driver_params, plant = load_configuration(argv)
+        settings, bus_settings, driver_params, plant, envelope = load_configuration(argv)
         valve_protocol(settings.dbc_file)  # a bad DBC fails here, not later
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
@@ -520,7 +529,7 @@ def main(args: list[str] | None = None) -> int:
          f"{settings.status_period_s * 1e3:.0f} ms, command timeout "
          f"{driver_params.command_timeout_s} s -> {driver_params.safe_state}, fault "
          f"{settings.fault}")
-    emu = run(settings, bus_settings, driver_params, plant, stop)
+    emu = run(settings, bus_settings, driver_params, plant, stop, envelope=envelope)
     _log(f"stopped at t={emu.time_s:.2f} s: {dict(emu.stats)}, driver accepted "
          f"{emu.driver.accepted_count}, rejected {dict(emu.driver.rejected)}")
     if settings.latency_file:

@@ -189,8 +189,10 @@ class PlantSimNode(Node):
     # --- shared -------------------------------------------------------------------
     def _advance(self, steps: int) -> None:
         plant, driver = self.plant, self.driver
+        supply_gauge = self.plant_params.supply_pressure_gauge_pa
         for _ in range(steps):
-            supply, exhaust, _mode = driver.output(plant.time_s)
+            supply, exhaust, _mode = driver.output(
+                plant.time_s, plant.chamber_pressure_gauge_pa, supply_gauge)
             plant.step(supply, exhaust)
 
     def _publish_sample(self, stamp_ns: int | None = None) -> None:
@@ -212,7 +214,7 @@ class PlantSimNode(Node):
         self._pub_supply.publish(FluidPressure(
             header=Header(stamp=stamp, frame_id="supply"), fluid_pressure=plant.supply_pressure_pa,
             variance=0.0))
-        _s, _e, mode = self.driver.output(plant.time_s)
+        mode = self.driver.mode
         self._pub_state.publish(ValveState(
             header=Header(stamp=stamp, frame_id="valve"), supply_opening=plant.supply_opening,
             exhaust_opening=plant.exhaust_opening,
@@ -226,7 +228,7 @@ class PlantSimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         d = self.driver
-        _s, _e, mode = d.output(self.plant.time_s)
+        mode = d.mode
         values = {"mode": MODE_NAMES[mode], "accepted_commands": d.accepted_count,
                   "rejected_commands": d.rejected_count,
                   "ignored_stale_commands": self._ignored_commands,

@@ -190,7 +190,7 @@ def test_emulator_drives_the_plant_from_command_frames_only(plant_params):
     # a bad frame (wrong CRC) moves nothing and is counted in the state frame
     i, d = proto.encode_command(0.0, 1.0, cc.MODE_NORMAL, 31, counter.next())
     emu.handle_frame(i, bytes([d[0] ^ 0xFF]) + d[1:], t + 0.005)
-    assert emu.driver.output(emu.time_s)[:2] == (1.0, 0.0)
+    assert emu.driver.output(emu.time_s, emu.plant.chamber_pressure_gauge_pa)[:2] == (1.0, 0.0)
     st = [bridge.decode(*f).value for f in emu.due_frames(t + 0.01)][1]
     assert st.fault_command_rejected and st.rejected_commands == 1
     # the module's watchdog: no valid command for 0.1 s -> hold
@@ -258,9 +258,11 @@ def test_emulator_command_line_like_a_node(tmp_path):
                                   "port:=1234", "-p", "use_sim_time:=false", "-r",
                                   "a:=b", "--"])
     assert files == [str(f)] and over == {"port": 1234, "use_sim_time": False}
-    s, bus, drv, plant = load_configuration(["--ros-args", "--params-file", str(f), "-p",
-                                             "port:=1234", "-p", "use_sim_time:=false"])
+    s, bus, drv, plant, envelope = load_configuration(
+        ["--ros-args", "--params-file", str(f), "-p", "port:=1234", "-p",
+         "use_sim_time:=false", "-p", "over_pressure_latch:=false"])
     assert (s.status_period_s, bus.port, drv.safe_state) == (0.02, 1234, "hold")
+    assert not envelope.over_pressure_latch
     assert plant.supply_pressure_gauge_pa == 7.0e5      # the plant_sim section
     with pytest.raises(ParameterError, match="status_perod_s.*did you mean"):
         load_configuration(["--ros-args", "-p", "status_perod_s:=0.1"])

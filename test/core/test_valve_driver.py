@@ -8,6 +8,9 @@ from airbrake_ros.core.valve_driver import (MODE_HOLD, MODE_NORMAL, MODE_VENT,
                                             ValveDriverParameters)
 
 
+P = 3.0e5  # chamber pressure (gauge) the driver measures: steady, so a hold is at rest
+
+
 def driver(**kw):
     return ValveDriver(build(ValveDriverParameters, kw))
 
@@ -15,9 +18,9 @@ def driver(**kw):
 def test_applies_valid_commands_and_modes():
     d = driver()
     assert d.submit(ValveCommand(0.5, 0.5, 0.0, sequence=1), 0.0) is None
-    assert d.output(0.01) == (0.5, 0.0, MODE_NORMAL)
+    assert d.output(0.01, P) == (0.5, 0.0, MODE_NORMAL)
     d.submit(ValveCommand(0.0, 0.0, 0.0, mode=MODE_VENT, sequence=2), 0.02)
-    assert d.output(0.03) == (0.0, 1.0, MODE_VENT)
+    assert d.output(0.03, P) == (0.0, 1.0, MODE_VENT)
     assert d.last_sequence == 2
 
 
@@ -34,16 +37,16 @@ def test_bad_commands_are_rejected_counted_and_keep_the_last_state(cmd, reason):
     d.submit(ValveCommand(0.4, 0.4, 0.0), 0.0)
     assert d.submit(cmd, 0.01) == reason
     assert d.rejected[reason] == 1 and d.rejected_count == 1
-    assert d.output(0.02) == (0.4, 0.0, MODE_NORMAL)
+    assert d.output(0.02, P) == (0.4, 0.0, MODE_NORMAL)
 
 
 @pytest.mark.parametrize("safe,expected", [("hold", (0.0, 0.0, MODE_HOLD)),
                                            ("vent", (0.0, 1.0, MODE_VENT))])
 def test_timeout_applies_the_safe_state_until_a_new_command(safe, expected):
     d = driver(safe_state=safe, command_timeout_s=0.1)
-    assert d.output(0.0) == expected  # nothing received yet
+    assert d.output(0.0, P) == expected  # nothing received yet
     d.submit(ValveCommand(0.8, 0.8, 0.0), 1.0)
-    assert d.output(1.1) == (0.8, 0.0, MODE_NORMAL)
-    assert d.output(1.1001) == expected and d.timed_out
+    assert d.output(1.1, P) == (0.8, 0.0, MODE_NORMAL)
+    assert d.output(1.1001, P) == expected and d.timed_out
     d.submit(ValveCommand(-0.5, 0.0, 0.5), 1.2)
-    assert d.output(1.21) == (0.0, 0.5, MODE_NORMAL) and not d.timed_out
+    assert d.output(1.21, P) == (0.0, 0.5, MODE_NORMAL) and not d.timed_out

@@ -16,6 +16,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/ValveState.msg"
   "msg/StateEstimate.msg"
+  "msg/EmergencyStop.msg"
+  "msg/ValveOwner.msg"
+  "srv/SwitchValveOwner.srv"
   DEPENDENCIES std_msgs
 )
 

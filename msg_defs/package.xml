@@ -3,7 +3,7 @@
 <package format="3">
   <name>airbrake_msgs</name>
   <version>0.1.0</version>
-  <description>Message definitions of the airbrake_ros air-brake test bench (valve command, valve state, controller status, state estimate).</description>
+  <description>Message definitions of the airbrake_ros air-brake test bench (valve command, valve state, controller status, state estimate, emergency stop, valve owner; the valve owner switch service).</description>
   <maintainer email="airbrake_ros@example.com">airbrake_ros developers</maintainer>
   <license>BSD-3-Clause</license>
 

@@ -51,9 +51,12 @@ class CanBridgeEngine:
     :meth:`submit_command` (any thread, e.g. the ROS executor) sends a controller command
     at once while the link is ``ok``; otherwise, and while the controller is silent, the
     receive thread sends the safe state (``safe_state``: hold or vent) every
-    ``safe_command_period_s``. Sends are serialised (the alive counter leaves in order)
-    and bounded by ``send_timeout_s``; a failed send is counted, never raised, and
-    ``tx_failure_limit`` failures in a row (or a broken connection) reopen the bus.
+    ``safe_command_period_s``. :meth:`set_override` makes it send a given state instead of
+    any controller command (the valve side's protection: emergency stop, over-pressure,
+    disarmed), at once and every ``safe_command_period_s``, until it is lifted. Sends are
+    serialised (the alive counter leaves in order) and bounded by ``send_timeout_s``; a
+    failed send is counted, never raised, and ``tx_failure_limit`` failures in a row (or a
+    broken connection) reopen the bus.
     Callbacks run in the receive thread.
     """
 
@@ -81,6 +84,8 @@ class CanBridgeEngine:
         self._threads: list[threading.Thread] = []
         self._counter = cc.AliveCounter()    # only under _bus_lock
         self._last_sequence = 0
+        self._override: tuple[int, str] | None = None   # (mode, why) instead of commands
+        self._next_override_s = 0.0
         self._sent_at: dict[int, float] = {}  # sequence byte -> send time (echo latency)
         self._echo_ms: deque = deque(maxlen=500)
         self._full_sequence: dict[int, int] = {}
@@ -126,6 +131,9 @@ class CanBridgeEngine:
                 self.command_rejected[reason] += 1
                 return f"rejected: {reason}"
             self.link.on_controller_command(now)
+            if self._override is not None:
+                self.tx_stats["commands_held_override"] += 1
+                return f"held: {self._override[1]}"
             if not self.link.forward_commands(now):
                 self.tx_stats["commands_held"] += 1
                 return f"held: link {self.link.state}"
@@ -134,14 +142,38 @@ class CanBridgeEngine:
         return self._transmit(cmd.supply_duty, cmd.exhaust_duty, cmd.mode, cmd.sequence,
                               "command", sample_counter)
 
+    def set_override(self, mode: int | None, reason: str = "") -> None:
+        """Send ``mode`` (hold or vent) instead of every controller command, at once and
+        every ``safe_command_period_s``; ``None`` lifts it (the link decides again)."""
+        with self._lock:
+            old = None if self._override is None else self._override[0]
+            self._override = None if mode is None else (mode, reason)
+            if mode is None or mode == old:
+                return
+            self._next_override_s = self._clock()
+        self._send_safe_if_due(self._clock())
+
+    @property
+    def override(self) -> tuple[int, str] | None:
+        return self._override
+
     def _send_safe_if_due(self, now: float) -> None:
         with self._lock:
-            if not self.link.safe_command_due(now):
+            if self._override is not None:
+                if now < self._next_override_s:
+                    return
+                period = self.link.params.safe_command_period_s
+                self._next_override_s = max(self._next_override_s + period,
+                                            now + 0.5 * period)
+                mode, kind = self._override[0], "override"
+            elif self.link.safe_command_due(now):
+                self.link.on_safe_sent(now)
+                mode, kind = self.safe_mode, "safe"
+            else:
                 return
-            self.link.on_safe_sent(now)
             sequence = self._last_sequence
-        s, e = (0.0, 1.0) if self.safe_mode == MODE_VENT else (0.0, 0.0)
-        self._transmit(s, e, self.safe_mode, sequence, "safe")
+        s, e = (0.0, 1.0) if mode == MODE_VENT else (0.0, 0.0)
+        self._transmit(s, e, mode, sequence, kind)
 
     def _transmit(self, supply: float, exhaust: float, mode: int, sequence: int,
                   kind: str, sample_counter: int | None = None) -> str | None:
@@ -223,6 +255,8 @@ class CanBridgeEngine:
         frame already waiting; the time after the last one, None when the bus was lost."""
         with self._lock:
             deadline = self.link.next_deadline(now)
+            if self._override is not None:
+                deadline = min(deadline, self._next_override_s)
         try:
             msg = bus.recv(min(max(deadline - now, 0.0), 0.05))
         except Exception as exc:  # noqa: BLE001 - the bus went away

@@ -1,4 +1,4 @@
-"""Topic names of the bench, defined once.
+"""Topic and service names of the bench, defined once.
 
 Changed the ROS way, by remapping (``--ros-args -r /brake/chamber_pressure:=/bench2/p``).
 """
@@ -11,6 +11,14 @@ VALVE_STATE = "/brake/valve_state"
 CONTROLLER_STATUS = "/brake/controller_status"
 STATE_ESTIMATE = "/brake/state_estimate"
 DIAGNOSTICS = "/diagnostics"
+# The valve side's protection (doc/safety.md): latched topics and the services that
+# plant_sim and can_bridge both offer under these names.
+EMERGENCY_STOP = "/brake/emergency_stop"
+VALVE_OWNER = "/brake/valve_owner"
+VALVE_ARM = "/brake/valve/arm"
+VALVE_SWITCH_OWNER = "/brake/valve/switch_owner"
+VALVE_EMERGENCY_STOP = "/brake/valve/emergency_stop"
+VALVE_RESET = "/brake/valve/reset"
 CLOCK = "/clock"
 # What every ROS 2 node publishes itself (logging, parameter changes).
 ROSOUT = "/rosout"

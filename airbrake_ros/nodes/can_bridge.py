@@ -17,6 +17,13 @@ reports it on ``/diagnostics`` at once, sends the safe state (``safe_state``: ho
 vent) every control period instead of the controller's commands, reconnects with
 back-off, and returns to forwarding once valid status frames arrive again. Nothing
 received from the bus can make it raise; failed sends are counted, not raised.
+
+The valve side's protection (doc/safety.md) is the bridge's as it is ``plant_sim``'s, with
+the same services and topics (:class:`~airbrake_ros.ros.valve_side.ValveSideSafety`):
+only the armed owner's fresh commands are forwarded; an emergency stop, the disarmed
+state and the pressure envelope (judged on every pressure frame, latched here: the
+module's own envelope does not latch) replace them on the bus by the stop, safe, vent or
+hold state (the module's holding loop keeps the chamber where the hold began).
 """
 
 from __future__ import annotations
@@ -43,14 +50,29 @@ from airbrake_ros.core.can import codec as cc
 from airbrake_ros.core.can import link as can_link
 from airbrake_ros.core.can.link import LinkParameters
 from airbrake_ros.core.parameters import ParameterError, param
-from airbrake_ros.core.units import AtmosphereParameters
-from airbrake_ros.core.valve_driver import MODE_NAMES, ValveCommand, ValveDriverParameters
+from airbrake_ros.core.safety import (
+    ENVELOPE_LATCHED,
+    ENVELOPE_VENTING,
+    CommandGate,
+    CommandGateParameters,
+    EnvelopeParameters,
+    PressureEnvelope,
+)
+from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
+from airbrake_ros.core.valve_driver import (
+    MODE_BY_NAME,
+    MODE_HOLD,
+    MODE_NAMES,
+    MODE_VENT,
+    ValveCommand,
+    ValveDriverParameters,
+)
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import dds_transport, diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.qos import CONTROL_QOS
-from airbrake_ros.ros.valve_side import create_valve_side_publishers
+from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
@@ -95,6 +117,8 @@ class CanBridgeNode(Node):
         self.link_params: LinkParameters = ros_params.declare(self, LinkParameters)
         self.driver_params: ValveDriverParameters = ros_params.declare(
             self, ValveDriverParameters)
+        self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
+        self.envelope = PressureEnvelope(ros_params.declare(self, EnvelopeParameters))
         ros_params.reject_unknown_overrides(self)
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("use_sim_time", "the valve behind CAN keeps its own clock: "
@@ -141,12 +165,21 @@ class CanBridgeNode(Node):
                                       on_transition=self._on_transition))
         self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
+        self._chamber_pa = math.nan
+        self._safety_lock = threading.Lock()
+        self.safety = ValveSideSafety(
+            self, self.gate, on_change=self._on_safety_change,
+            measured_pressure_pa=lambda: self._chamber_pa,
+            reset_faults=self.envelope.reset,
+            blocking_fault=lambda: (self.envelope.describe() if self.envelope.blocking
+                                    else None))
+        self._apply_override()
         b = self.bus_settings
         where = f" at {b.host}:{b.port}" if b.interface in ("socketcand", "remote") else ""
         self.get_logger().info(
             f"can_bridge ready: {b.interface} {b.channel}{where}, status timeout "
             f"{self.link_params.status_timeout_s * 1e3:.0f} ms, safe state "
-            f"{self.driver_params.safe_state}; "
+            f"{self.driver_params.safe_state}, {self.gate.describe()}; "
             f"{dds_transport.last_note or 'DDS transport: rmw default'}")
         self.engine.start()
 
@@ -166,19 +199,52 @@ class CanBridgeNode(Node):
     # --- ROS -> CAN ---------------------------------------------------------------
     def _on_command(self, msg: ValveCommandMsg) -> None:
         self._commands += 1
+        judged = gated(msg)
+        reason = self.gate.check(judged)
+        if reason is not None:
+            self._not_forwarded += 1
+            self.get_logger().warning(
+                f"valve command #{msg.sequence} of '{msg.controller}' not sent: {reason}",
+                throttle_duration_sec=1.0)
+            return
         cmd = ValveCommand(u=msg.u, supply_duty=msg.supply_duty,
                            exhaust_duty=msg.exhaust_duty, mode=msg.mode,
-                           sequence=msg.sequence)
+                           sequence=msg.sequence, controller=msg.controller,
+                           stamp_ns=judged.stamp_ns)
         with self._samples_lock:
-            sample = self._sample_counters.get(stamps.stamp_ns(msg.header.stamp))
+            sample = self._sample_counters.get(judged.stamp_ns)
         why = self.engine.submit_command(cmd, sample)
-        if why is not None:
-            self._not_forwarded += 1
-            if why.startswith("rejected"):
-                self.get_logger().warning(
-                    f"valve command #{msg.sequence} not sent, {why} (u={msg.u}, supply="
-                    f"{msg.supply_duty}, exhaust={msg.exhaust_duty}, mode={msg.mode})",
-                    throttle_duration_sec=1.0)
+        if why is None:
+            self.gate.applied(judged)
+            return
+        self._not_forwarded += 1
+        if why.startswith("rejected"):
+            self.get_logger().warning(
+                f"valve command #{msg.sequence} not sent, {why} (u={msg.u}, supply="
+                f"{msg.supply_duty}, exhaust={msg.exhaust_duty}, mode={msg.mode})",
+                throttle_duration_sec=1.0)
+
+    # --- the valve side's protection --------------------------------------------------
+    def _override(self) -> tuple[int, str] | None:
+        """What goes on the bus instead of the controller's commands, or None."""
+        forced = self.safety.forced_state(self.driver_params.safe_state)
+        if self.gate.emergency_stop is not None:
+            return MODE_BY_NAME[forced[0]], forced[1]
+        if self.envelope.state == ENVELOPE_VENTING:
+            return MODE_VENT, self.envelope.describe()
+        if self.envelope.state == ENVELOPE_LATCHED:
+            return MODE_HOLD, self.envelope.describe()
+        if forced is not None:
+            return MODE_BY_NAME[forced[0]], forced[1]
+        return None
+
+    def _apply_override(self) -> None:
+        with self._safety_lock:    # the executor (services) and the receive thread (envelope)
+            self.engine.set_override(*(self._override() or (None,)))
+
+    def _on_safety_change(self, _event: str) -> None:
+        self._apply_override()
+        self._publish_diagnostics()
 
     # --- CAN -> ROS (receive thread) -------------------------------------------------
     def _stamp(self, frame_time_s: float | None = None, sample: bool = False) -> int:
@@ -255,6 +321,8 @@ class CanBridgeNode(Node):
     @_guarded
     def _on_pressures(self, ps: cc.PressureStatus, _t: float, frame_t: float) -> None:
         stamp_ns = self._stamp(frame_t, sample=True)
+        self.gate.observe_sample(stamp_ns)
+        self._judge_envelope(ps)
         with self._samples_lock:
             self._sample_counters[stamp_ns] = ps.counter
             while len(self._sample_counters) > 64:
@@ -268,6 +336,20 @@ class CanBridgeNode(Node):
             header=Header(stamp=stamp, frame_id="supply"),
             fluid_pressure=ps.supply_pressure_pa,
             variance=self.settings.pressure_variance_pa2))
+
+    def _judge_envelope(self, ps: cc.PressureStatus) -> None:
+        """The envelope on every pressure frame: a change of its state changes what the
+        bus gets at once (from this receive thread) and is reported at once."""
+        atm = self.settings.atmospheric_pressure_pa
+        self._chamber_pa = ps.chamber_pressure_pa
+        before = self.envelope.state
+        if self.envelope.update(ps.chamber_pressure_pa - atm,
+                                ps.supply_pressure_pa - atm) != before:
+            self._apply_override()
+            try:
+                self._outbox.put_nowait(self._publish_diagnostics)
+            except queue.Full:
+                self._publish_dropped += 1
 
     @_guarded
     def _on_state(self, st: cc.ValveStatus, _t: float, frame_t: float) -> None:
@@ -308,6 +390,45 @@ class CanBridgeNode(Node):
             self._publish_dropped += 1
 
     # --- diagnostics ----------------------------------------------------------------
+    def _link_status(self, snap: dict) -> tuple[int, str]:
+        state = snap["state"]
+        safe = self.driver_params.safe_state
+        if state == can_link.OK:
+            if not self.engine.link.controller_timed_out(self.engine.clock()):
+                return diagnostics.OK, "status frames valid, commands forwarded"
+            message = ("no controller command yet" if self._commands == 0 else
+                       f"no controller command for {self.driver_params.command_timeout_s} s")
+            return diagnostics.WARN, message + f": safe state {safe} commanded"
+        if state == can_link.WAITING:
+            return diagnostics.WARN, f"{snap['detail']}; safe state {safe} commanded"
+        return (diagnostics.ERROR,
+                f"{snap['fault']}: {snap['detail']}; safe state {safe} commanded")
+
+    def _safety_status(self) -> tuple[int, str]:
+        """The valve side's protection: what overrides the controller, and foreign senders."""
+        g = self.gate
+        override = self.engine.override
+        if override is not None:
+            level = diagnostics.WARN if override[1] == "disarmed" else diagnostics.ERROR
+            return level, f"{override[1]}: {MODE_NAMES[override[0]]} commanded"
+        if not g.owner:
+            return diagnostics.WARN, "no command owner: nothing forwarded"
+        if g.foreign_senders:
+            names = ", ".join(sorted(g.foreign_senders))
+            return diagnostics.WARN, f"commands of {names} rejected: the owner is {g.owner}"
+        return diagnostics.OK, ""
+
+    def _safety_values(self) -> dict:
+        g, env = self.gate, self.envelope
+        values = {"armed": g.armed, "owner": g.owner,
+                  "emergency_stop": g.describe() if g.emergency_stop else "",
+                  "envelope": env.state,
+                  "envelope_limit_gauge_bar": f"{env.limit_gauge_pa / PA_PER_BAR:.3f}",
+                  "over_pressure_trips": env.trips}
+        values.update({f"rejected_{k}": v for k, v in g.rejected.items()})
+        values.update({f"rejected_sender:{k}": v for k, v in g.foreign_senders.items()})
+        return values
+
     def _publish_diagnostics(self) -> None:
         stall = self.engine.rx_last_stall
         if stall is not None and self.engine.rx_stalls != self._stalls_logged:
@@ -316,23 +437,10 @@ class CanBridgeNode(Node):
                 f"the CAN receive loop stood still {stall[0] * 1e3:.0f} ms at "
                 f"{stall[1]:.3f} (this process got no CPU, or a call held the GIL)")
         snap = self.engine.snapshot()
-        now = self.engine.clock()
-        state = snap["state"]
-        safe = self.driver_params.safe_state
-        if state == can_link.OK:
-            if self.engine.link.controller_timed_out(now):
-                level = diagnostics.WARN
-                message = ("no controller command yet" if self._commands == 0 else
-                           f"no controller command for "
-                           f"{self.driver_params.command_timeout_s} s")
-                message += f": safe state {safe} commanded"
-            else:
-                level, message = diagnostics.OK, "status frames valid, commands forwarded"
-        elif state == can_link.WAITING:
-            level, message = diagnostics.WARN, f"{snap['detail']}; safe state {safe} commanded"
-        else:
-            level = diagnostics.ERROR
-            message = f"{snap['fault']}: {snap['detail']}; safe state {safe} commanded"
+        level, message = self._link_status(snap)
+        safety_level, safety_message = self._safety_status()
+        if safety_level > level:   # the link's own message stays when it is as bad
+            level, message = safety_level, f"{safety_message} (link {snap['state']})"
         values = dict(snap)
         values["faults"] = ",".join(f"{k}={v}" for k, v in sorted(snap["faults"].items()))
         values["samples_stamped_by_frame"] = self._frame_stamps
@@ -341,7 +449,8 @@ class CanBridgeNode(Node):
         values["publish_queue_dropped"] = self._publish_dropped
         values["controller_commands"] = self._commands
         values["controller_commands_not_forwarded"] = self._not_forwarded
-        values["safe_state"] = safe
+        values["safe_state"] = self.driver_params.safe_state
+        values.update(self._safety_values())
         if "module_mode" in values:
             values["module_mode"] = MODE_NAMES.get(values["module_mode"], "?")
         with self._diag_lock:

@@ -3,7 +3,10 @@
 Publishes what the bench's sensors and the valve driver would (chamber and supply pressure,
 valve state, diagnostics) and applies the solenoid duties of ``ValveCommand`` messages
 through the same :class:`~airbrake_ros.core.valve_driver.ValveDriver` rules as the real
-valve (rejection of bad commands, safe state on timeout).
+valve (rejection of bad commands, safe state on timeout, the holding loop, the pressure
+envelope), behind the valve side's protection (:class:`~airbrake_ros.ros.valve_side.
+ValveSideSafety`: arming, the one command owner, fresh commands only, the emergency stop;
+doc/safety.md).
 
 Clock modes:
 
@@ -15,7 +18,10 @@ Clock modes:
     command that answers it (``header.stamp`` equal to the sample's), advances exactly
     ``control_period_s`` and repeats. A sample that gets no answer within
     ``lockstep_republish_s`` of wall time is published again (a subscriber that matched
-    late may have missed it), so the loop cannot dead-lock on discovery.
+    late may have missed it), so the loop cannot dead-lock on discovery. Only the command
+    owner's answer advances the time (applied, or rejected when disarmed or stopped: the
+    safe or stop state is then what the plant gets for that period); another
+    controller's answer is rejected and counted, and the plant waits for the owner.
 """
 
 from __future__ import annotations
@@ -33,8 +39,10 @@ from std_srvs.srv import Trigger
 
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
+from airbrake_ros.core.safety import CommandGate, CommandGateParameters, EnvelopeParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.core.valve_driver import (
+    MODE_BY_NAME,
     MODE_NAMES,
     ValveCommand,
     ValveDriver,
@@ -45,7 +53,7 @@ from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS
-from airbrake_ros.ros.valve_side import create_valve_side_publishers
+from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 
 
 @dataclass(frozen=True)
@@ -85,7 +93,9 @@ class PlantSimNode(Node):
         super().__init__("plant_sim")
         self.settings: SimulatorSettings = ros_params.declare(self, SimulatorSettings)
         self.plant_params: PlantParameters = ros_params.declare(self, PlantParameters)
-        self.driver = ValveDriver(ros_params.declare(self, ValveDriverParameters))
+        self.driver = ValveDriver(ros_params.declare(self, ValveDriverParameters),
+                                  ros_params.declare(self, EnvelopeParameters))
+        self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
         ros_params.reject_unknown_overrides(self)
         s = self.settings
         if s.clock_mode == "lockstep":
@@ -120,6 +130,13 @@ class PlantSimNode(Node):
         self._ignored_commands = 0
         self._republished = 0
         self._samples = 0
+        self.safety = ValveSideSafety(
+            self, self.gate, on_change=self._on_safety_change,
+            measured_pressure_pa=lambda: self.plant.chamber_pressure_pa,
+            reset_faults=self.driver.reset_over_pressure,
+            blocking_fault=lambda: (self.driver.envelope.describe()
+                                    if self.driver.envelope.blocking else None))
+        self._on_safety_change("start")
         if s.clock_mode == "lockstep":
             self._pub_clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
             self.create_service(Trigger, "~/start", self._on_start)
@@ -132,7 +149,7 @@ class PlantSimNode(Node):
         self.get_logger().info(
             f"plant_sim ready: {s.clock_mode}, supply "
             f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
-            f"safe state {self.driver.params.safe_state}")
+            f"safe state {self.driver.params.safe_state}, {self.gate.describe()}")
 
     # --- lockstep -----------------------------------------------------------------
     def _on_start(self, request, response):
@@ -156,26 +173,48 @@ class PlantSimNode(Node):
             self._publish_sample()
 
     def _on_command(self, msg: ValveCommandMsg) -> None:
+        stamp_ns = stamps.stamp_ns(msg.header.stamp)
         cmd = ValveCommand(u=msg.u, supply_duty=msg.supply_duty,
                            exhaust_duty=msg.exhaust_duty, mode=msg.mode,
-                           sequence=msg.sequence)
+                           sequence=msg.sequence, controller=msg.controller,
+                           stamp_ns=stamp_ns)
         if self.settings.clock_mode == "lockstep":
-            if not self._running or stamps.stamp_ns(msg.header.stamp) != self._sample_stamp_ns:
+            if not self._running or stamp_ns != self._sample_stamp_ns:
                 self._ignored_commands += 1  # answers an older sample (a re-publication)
                 return
-            self._submit(cmd)
+            if msg.controller != self.gate.owner:
+                self._reject(cmd, self.gate.check(gated(msg)))  # the owner's answer advances
+                return
+            self._submit(cmd, gated(msg))
             self._advance(self._steps_per_period)
             self._publish_sample()
+            self._report_if_changed()
         else:
-            self._submit(cmd)
+            self._submit(cmd, gated(msg))
 
-    def _submit(self, cmd: ValveCommand) -> None:
-        reason = self.driver.submit(cmd, self.plant.time_s)
-        if reason is not None:
-            self.get_logger().warning(
-                f"rejected valve command #{cmd.sequence}: {reason} (u={cmd.u}, "
-                f"supply={cmd.supply_duty}, exhaust={cmd.exhaust_duty}, mode={cmd.mode})",
-                throttle_duration_sec=1.0)
+    def _submit(self, cmd: ValveCommand, judged) -> None:
+        reason = self.gate.check(judged) or self.driver.submit(cmd, self.plant.time_s)
+        if reason is None:
+            self.gate.applied(judged)
+        else:
+            self._reject(cmd, reason)
+
+    def _reject(self, cmd: ValveCommand, reason: str) -> None:
+        self.get_logger().warning(
+            f"rejected valve command #{cmd.sequence} of '{cmd.controller}': {reason} "
+            f"(u={cmd.u}, supply={cmd.supply_duty}, exhaust={cmd.exhaust_duty}, "
+            f"mode={cmd.mode})", throttle_duration_sec=1.0)
+        self._report_if_changed()
+
+    def _on_safety_change(self, event: str) -> None:
+        """Apply the gate's state to the driver at once (the next integration step)."""
+        forced = self.safety.forced_state(self.driver.params.safe_state)
+        if forced is not None:
+            self.driver.force(MODE_BY_NAME[forced[0]], forced[1])
+        elif event in ("armed", "reset"):
+            self.driver.force(self.driver.params.safe_mode,
+                              f"{event}: waiting for the owner's next command")
+        self._publish_diagnostics()
 
     # --- realtime -----------------------------------------------------------------
     def _realtime_tick(self) -> None:
@@ -185,6 +224,7 @@ class PlantSimNode(Node):
             self._advance(min(steps, 1000))  # beyond 1 s late, skip rather than stall
             self._last_wall_ns += int(steps * self.settings.integration_step_s * 1e9)
         self._publish_sample(stamp_ns=now)
+        self._report_if_changed()
 
     # --- shared -------------------------------------------------------------------
     def _advance(self, steps: int) -> None:
@@ -201,6 +241,7 @@ class PlantSimNode(Node):
             stamp_ns = round(plant.time_s * 1e9)
             self._pub_clock.publish(Clock(clock=stamps.to_time_msg(stamp_ns)))
         self._sample_stamp_ns = stamp_ns
+        self.gate.observe_sample(stamp_ns)
         self._sample_wall_ns = self.get_clock().now().nanoseconds
         stamp = stamps.to_time_msg(stamp_ns)
         noise = self.settings.sensor_noise_std_pa
@@ -224,29 +265,57 @@ class PlantSimNode(Node):
             chamber_temperature_k=plant.chamber_temperature_k,
             pushrod_stroke_m=plant.pushrod_stroke_m, mode=mode,
             last_command_sequence=self.driver.last_sequence,
-            rejected_commands=self.driver.rejected_count))
+            rejected_commands=min(2**32 - 1, self.driver.rejected_count
+                                  + self.gate.rejected_count)))
+
+    def _status_line(self) -> tuple[int, str]:
+        """The level and message of the valve side now (cheap: judged at every event)."""
+        d, g = self.driver, self.gate
+        mode = MODE_NAMES[d.mode]
+        if g.emergency_stop is not None:
+            return diagnostics.ERROR, f"{g.describe()}: {mode}; reset needed"
+        if d.envelope.blocking:
+            return diagnostics.ERROR, d.envelope.describe()
+        if not g.armed:
+            return diagnostics.WARN, f"disarmed: safe state {mode}"
+        if not g.owner:
+            return diagnostics.WARN, f"no command owner: safe state {mode}"
+        if d.accepted_count == 0:
+            return diagnostics.WARN, f"no command yet: safe state {mode}"
+        if d.timed_out:
+            return diagnostics.ERROR, (f"command timeout ({d.params.command_timeout_s} s): "
+                                       f"safe state {mode}")
+        if g.foreign_senders:
+            names = ", ".join(sorted(g.foreign_senders))
+            return diagnostics.WARN, (f"commands of {names} rejected: the owner is "
+                                      f"{g.owner}")
+        rejected = d.rejected_count + g.rejected_count
+        if rejected:
+            return diagnostics.WARN, f"{rejected} commands rejected"
+        return diagnostics.OK, "commands applied"
+
+    def _report_if_changed(self) -> None:
+        """A level change is reported at once, not at the next diagnostics period."""
+        if self.diagnostics.changed("valve driver", self._status_line()[0]):
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        d = self.driver
-        mode = d.mode
-        values = {"mode": MODE_NAMES[mode], "accepted_commands": d.accepted_count,
-                  "rejected_commands": d.rejected_count,
+        d, g = self.driver, self.gate
+        values = {"mode": MODE_NAMES[d.mode], "reason": d.reason, "armed": g.armed,
+                  "owner": g.owner, "emergency_stop": g.describe() if g.emergency_stop
+                  else "", "envelope": d.envelope.state,
+                  "envelope_limit_gauge_bar": f"{d.envelope.limit_gauge_pa / PA_PER_BAR:.3f}",
+                  "over_pressure_trips": d.envelope.trips,
+                  "accepted_commands": d.accepted_count,
+                  "rejected_commands": d.rejected_count + g.rejected_count,
                   "ignored_stale_commands": self._ignored_commands,
                   "republished_samples": self._republished,
                   "sim_time_s": f"{self.plant.time_s:.3f}",
                   "chamber_pressure_gauge_bar":
                       f"{self.plant.chamber_pressure_gauge_pa / PA_PER_BAR:.4f}"}
-        values.update({f"rejected_{k}": v for k, v in d.rejected.items()})
-        if d.accepted_count == 0:
-            level, message = diagnostics.WARN, f"no command yet: safe state {MODE_NAMES[mode]}"
-        elif d.timed_out:
-            level, message = diagnostics.ERROR, (
-                f"command timeout ({d.params.command_timeout_s} s): safe state "
-                f"{MODE_NAMES[mode]}")
-        elif d.rejected_count:
-            level, message = diagnostics.WARN, f"{d.rejected_count} commands rejected"
-        else:
-            level, message = diagnostics.OK, "commands applied"
+        values.update({f"rejected_{k}": v for k, v in (d.rejected + g.rejected).items()})
+        values.update({f"rejected_sender:{k}": v for k, v in g.foreign_senders.items()})
+        level, message = self._status_line()
         self.diagnostics.publish([("valve driver", level, message, values)])
 
 

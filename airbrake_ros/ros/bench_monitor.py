@@ -3,17 +3,18 @@
 :mod:`airbrake_ros.runner.session` starts the node processes and decides when the
 experiment starts and ends; this node tells it what the graph shows: the recorder's
 matched publishers (from its ``/diagnostics``), the simulated time (``/clock``), and it
-calls the start service.
+calls the services: the valve side's owner switch and arming (doc/safety.md), the start.
 """
 
 from __future__ import annotations
 
 import rclpy
+from airbrake_msgs.srv import SwitchValveOwner
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import stamps
@@ -51,16 +52,30 @@ class BenchMonitor:
         return all(int(self._recorder.get(f"matched_publishers:{t}", "0")) >= 1
                    for t in recorded_topics)
 
-    def service_ready(self, service: str) -> bool:
-        """Whether the ``std_srvs/Trigger`` service ``service`` is there to be called."""
+    def service_ready(self, service: str, srv_type=None) -> bool:
+        """Whether the service ``service`` (of ``srv_type``, default ``std_srvs/Trigger``)
+        is there to be called."""
         if service not in self._clients:
-            self._clients[service] = self.node.create_client(Trigger, service)
+            self._clients[service] = self.node.create_client(srv_type or Trigger, service)
         return self._clients[service].service_is_ready()
 
-    def call(self, service: str):
-        """Call the Trigger service; the future (its ``done()`` says when it answered)."""
-        self.service_ready(service)
-        return self._clients[service].call_async(Trigger.Request())
+    def call(self, service: str, request=None, srv_type=None):
+        """Call the service (a Trigger unless told); the future (its ``done()`` says when
+        it answered)."""
+        srv_type = srv_type or Trigger
+        self.service_ready(service, srv_type)
+        return self._clients[service].call_async(request or srv_type.Request())
+
+    def valve_owner_request(self, controller: str):
+        """(service, request, type) that makes ``controller`` the valve side's owner."""
+        return (topics.VALVE_SWITCH_OWNER,
+                SwitchValveOwner.Request(activate_controller=controller,
+                                         strictness=SwitchValveOwner.Request.STRICT),
+                SwitchValveOwner)
+
+    def valve_arm_request(self, armed: bool = True):
+        """(service, request, type) that arms (or disarms) the valve side."""
+        return topics.VALVE_ARM, SetBool.Request(data=armed), SetBool
 
     def spin(self, timeout_s: float) -> None:
         self._executor.spin_once(timeout_sec=timeout_s)

@@ -30,11 +30,17 @@ from airbrake_ros.runner.session import BenchError, NodeSpec, choose_domain_id, 
 from airbrake_ros.runner.valve_side import ValveSide
 from airbrake_ros.system import config as config_files
 
-#: The node processes of each controller option: (process name, executable).
+#: The node processes of each controller option: (process name, executable). The option
+#: is also the controller's name in its commands (``ValveCommand.controller``): the bench
+#: makes it the valve side's command owner.
 CONTROLLERS = {
     "pid": [("pid_controller", "pid_controller")],
     "gs_mpc": [("kalman_estimator", "kalman_estimator"), ("gs_mpc", "gs_mpc")],
 }
+
+#: Topics a controller option publishes besides the bench's (``topics.RECORDED``): the
+#: recorder must have matched them too before the clock starts, or it misses the first.
+CONTROLLER_TOPICS = {"pid": (), "gs_mpc": (topics.STATE_ESTIMATE,)}
 
 #: Parameter files every experiment starts from, before scenario, bench and the user's.
 BASE_FILES = ("plant.yaml", "pid.yaml", "gs_mpc.yaml")
@@ -119,9 +125,10 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
         session = run_session(
             nodes, out=out, bag_dir=bag_dir, params_files=files, lockstep=lockstep,
             duration_s=duration_s,
-            recorded_topics=[t for t in topics.RECORDED if lockstep or t != topics.CLOCK],
+            recorded_topics=[t for t in topics.RECORDED if lockstep or t != topics.CLOCK]
+            + list(CONTROLLER_TOPICS[controller]),
             start_service="/plant_sim/start" if lockstep else "/reference_generator/start",
-            domain_id=domain, startup_timeout_s=startup_timeout_s,
+            domain_id=domain, valve_owner=controller, startup_timeout_s=startup_timeout_s,
             timeout_factor=timeout_factor, log=log)
     info = {"scenario": scenario, "controller": controller, "bench": valve.name,
             "clock_mode": clock, "domain_id": domain,

@@ -57,6 +57,7 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
         lockstep=True, duration_s=exp.duration_s,
         recorded_topics=[topics.CONTROLLER_STATUS],
         start_service="/plant_sim/start", domain_id=job.domain_id,
+        valve_owner="prbs",   # the exciter's name in its commands: the valve's owner
         # only what the identification reads (each status carries the sample it answered,
         # the reference, the excitation and the command) and diagnostics: the recorder
         # shares the two cores with the loop, and lockstep runs at the pace of the slowest

@@ -7,10 +7,12 @@ on loopback in a private domain. The session
 1. starts ``mcap_recorder`` first, then the given nodes;
 2. waits until the recorder reports (in ``/diagnostics``) a matched publisher on every
    topic that must be recorded, so that nothing published after the start is lost;
-3. calls the start service (``/plant_sim/start`` in lockstep: the simulator starts the
+3. makes the experiment's controller the valve side's command owner and arms the valve
+   side (its services, doc/safety.md: until then it applies nothing but its safe state);
+4. calls the start service (``/plant_sim/start`` in lockstep: the simulator starts the
    clock; in realtime the scenario's own start service);
-4. waits until the simulated time (``/clock``) or the wall time reaches the duration;
-5. stops the producers (SIGINT), lets the recorder drain, stops the recorder, and writes
+5. waits until the simulated time (``/clock``) or the wall time reaches the duration;
+6. stops the producers (SIGINT), lets the recorder drain, stops the recorder, and writes
    ``logs/processes.json``; on Ctrl-C or any failure every process is stopped all the same.
 """
 
@@ -90,10 +92,11 @@ def _wait_for(predicate, timeout_s: float, what: str, spin, group) -> None:
 
 def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files: list[str],
                 lockstep: bool, duration_s: float, recorded_topics: list[str],
-                start_service: str, domain_id: int, startup_timeout_s: float = 60.0,
-                timeout_factor: float = 20.0, recorder_args: list[str] | None = None,
-                log=print) -> SessionResult:
-    """Run one experiment; raises BenchError on failure (after stopping everything)."""
+                start_service: str, domain_id: int, valve_owner: str,
+                startup_timeout_s: float = 60.0, timeout_factor: float = 20.0,
+                recorder_args: list[str] | None = None, log=print) -> SessionResult:
+    """Run one experiment with ``valve_owner`` (a ``ValveCommand.controller`` name) in
+    command of the valve; raises BenchError on failure (after stopping everything)."""
     # rclpy only now: the CLI and the offline analysis import this module without ROS
     from airbrake_ros.ros.bench_monitor import BenchMonitor
 
@@ -105,7 +108,8 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     try:
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args)
         t_setup = time.monotonic()
-        _start_experiment(monitor, group, recorded_topics, start_service, startup_timeout_s)
+        _start_experiment(monitor, group, recorded_topics, start_service, valve_owner,
+                          startup_timeout_s)
         t_start = time.monotonic()
         log(f"bench: all matched after {t_start - t_setup:.1f} s; running")
         _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start)
@@ -144,17 +148,30 @@ def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
         group.start(spec.name, spec.executable, files_args + uses_clock + spec.ros_args)
 
 
+def _call(monitor: BenchMonitor, group: ProcessGroup, service: str, request, srv_type,
+          startup_timeout_s: float):
+    """Call a service once it is there; its response."""
+    _wait_for(lambda: monitor.service_ready(service, srv_type), startup_timeout_s,
+              f"the {service} service", monitor.spin, group)
+    future = monitor.call(service, request, srv_type)
+    _wait_for(future.done, 10.0, f"the {service} service to answer", monitor.spin, group)
+    return future.result()
+
+
 def _start_experiment(monitor: BenchMonitor, group: ProcessGroup, recorded_topics: list[str],
-                      start_service: str, startup_timeout_s: float) -> None:
-    """Once the recorder has matched every topic, call the start service."""
+                      start_service: str, valve_owner: str, startup_timeout_s: float) -> None:
+    """Once the recorder has matched every topic: the owner, arming, the start service."""
     _wait_for(lambda: monitor.recorder_matched(recorded_topics), startup_timeout_s,
               "every node to start and the recorder to match every topic", monitor.spin,
               group)
-    _wait_for(lambda: monitor.service_ready(start_service), startup_timeout_s,
-              f"the {start_service} service", monitor.spin, group)
-    future = monitor.call(start_service)
-    _wait_for(future.done, 10.0, f"the {start_service} service to answer", monitor.spin,
-              group)
+    switched = _call(monitor, group, *monitor.valve_owner_request(valve_owner),
+                     startup_timeout_s)
+    if not switched.ok:
+        raise BenchError(f"the valve side refused {valve_owner} as owner: {switched.message}")
+    armed = _call(monitor, group, *monitor.valve_arm_request(True), startup_timeout_s)
+    if not armed.success:
+        raise BenchError(f"the valve side refused to arm: {armed.message}")
+    _call(monitor, group, start_service, None, None, startup_timeout_s)
 
 
 def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool,

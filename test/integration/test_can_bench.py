@@ -162,9 +162,11 @@ class Rig:
         self.start_emulator()
         bus = ["-p", "interface:=slcan", "-p", f"channel:={self.slcan_link}"] \
             if self.slcan_link else []
+        # armed from the start, with this test's controller ("test") as the command owner
         self.start("can_bridge", [str(BIN / "can_bridge"), "--ros-args", *self.files,
                                   "-p", f"port:={self.port}", "-p",
-                                  "diagnostics_period_s:=0.1", *bus])
+                                  "diagnostics_period_s:=0.1", "-p", "arm_at_start:=true",
+                                  "-p", "command_owner:=test", *bus])
         self.sniffer = Sniffer(self.port)
         # the controller: a P law to 2 bar, one command per pressure sample
         os.environ["ROS_DOMAIN_ID"] = str(domain)

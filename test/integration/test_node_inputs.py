@@ -40,7 +40,8 @@ def test_bad_parameter_stops_the_node_with_a_message(ros_domain_id, exe, arg, na
 
 
 class PlantHarness:
-    """plant_sim in realtime mode in its own process; this test is the controller."""
+    """plant_sim in realtime mode in its own process, armed, with this test as the command
+    owner (controller "test"); commands are stamped now, so they are fresh."""
 
     def __init__(self, *params):
         import rclpy
@@ -49,7 +50,8 @@ class PlantHarness:
 
         self.proc = subprocess.Popen(
             [str(BIN / "plant_sim"), "--ros-args", "-p", "clock_mode:=realtime",
-             "-p", "diagnostics_period_s:=0.1", *params],
+             "-p", "diagnostics_period_s:=0.1", "-p", "arm_at_start:=true",
+             "-p", "command_owner:=test", *params],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         rclpy.init(args=[])
         self.rclpy = rclpy
@@ -80,9 +82,10 @@ class PlantHarness:
 
     def send(self, u, supply, exhaust, mode=0):
         self.seq += 1
-        self.pub.publish(self.ValveCommand(sequence=self.seq, u=u, supply_duty=supply,
-                                           exhaust_duty=exhaust, mode=mode,
-                                           controller="test"))
+        msg = self.ValveCommand(sequence=self.seq, u=u, supply_duty=supply,
+                                exhaust_duty=exhaust, mode=mode, controller="test")
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(msg)
 
     def close(self):
         self.node.destroy_node()

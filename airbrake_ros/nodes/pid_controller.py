@@ -1,4 +1,5 @@
-"""``pid_controller``: the paper's baseline PID (Eq. 1) as a node.
+"""``pid_controller``: the baseline PID (the paper's Eq. 1 with a bench engineer's aids) as a
+node.
 
 A thin layer: :class:`~airbrake_ros.ros.control_loop.ControlLoopNode` handles topics,
 timing and the PWM rule; the control law is :class:`airbrake_ros.core.control.pid.PidController`.
@@ -24,13 +25,17 @@ class PidControllerNode(ControlLoopNode):
         params = ros_params.declare(self, PidParameters, dynamic=True,
                                     on_change=self._on_gains)
         ros_params.reject_unknown_overrides(self)
-        self.pid = PidController(params)
+        # the feed-forward, gain schedule and dead-band compensation work with the
+        # loop's own PWM dead band and atmosphere
+        self.pid = PidController(params, pwm_deadband=self.loop.pwm_deadband,
+                                 atmospheric_pressure_pa=self.loop.atmospheric_pressure_pa)
         self.get_logger().info(
             f"PID: Kp={params.kp_per_bar}/bar Ki={params.ki_per_bar_s}/(bar s) "
-            f"Kd={params.kd_s_per_bar} s/bar Ts={params.sample_time_s} s")
+            f"Kd={params.kd_s_per_bar} s/bar Ts={params.sample_time_s} s, "
+            f"feed-forward {params.feedforward_gain}, hold band {params.hold_band_bar} bar")
 
     def _on_gains(self, params: PidParameters) -> None:
-        self.pid.params = params  # keep the integral: a gain change must not bump
+        self.pid.params = params  # keep the state: a gain change must not bump
         self.get_logger().info(f"PID gains changed: {params}")
 
     def on_safe_command(self) -> None:

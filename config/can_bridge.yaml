@@ -22,8 +22,17 @@ can_bridge:
     reconnect_max_s: 2.0
     tx_failure_limit: 5         # 5 failed sends in a row (50 ms of commands) close and reopen the connection
     # --- safe state (same meaning as plant_sim's valve driver)
-    safe_state: hold            # both solenoids closed: the chamber keeps its pressure (vent: release)
+    safe_state: hold            # the module's holding loop keeps the chamber pressure it had when the hold began (vent: release)
     command_timeout_s: 0.1      # no controller command for 10 periods: the bridge sends the safe state itself
+    # --- the valve side's protection (doc/safety.md), as plant_sim's
+    arm_at_start: false         # forward nothing (hold frames) until /brake/valve/arm
+    command_owner: ""           # none until /brake/valve/switch_owner (airbrake bench names its controller)
+    max_command_age_s: 0.05     # a command answering a sample older than 5 periods is stale
+    emergency_stop_state: vent  # vent frames at once and every 10 ms until /brake/valve/reset
+    max_chamber_pressure_gauge_pa: 6.0e+05  # envelope, judged on every pressure frame, latched here
+    max_supply_fraction: 1.0
+    envelope_hysteresis_pa: 2.0e+04
+    over_pressure_latch: true
     # --- ROS side
     pressure_variance_pa2: 208.33  # (50 Pa resolution)^2 / 12
     atmospheric_pressure_pa: 101325.0

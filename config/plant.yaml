@@ -47,3 +47,17 @@ plant_sim:
     chamber_wall_area_m2: 0.05                 # assumption: domed housing (~1.3 A_b) plus diaphragm (A_b) plus side walls
     # --- numerics
     integration_substeps: 2                    # numerical: two 0.5 ms sub-steps per 1 ms step; chamber pressure within 0.019 bar (0.3 % FS) of a Radau rtol 1e-8 reference on charge/hold/discharge (one sub-step: 0.038 bar)
+    # --- the valve side's protection (doc/safety.md; not physical: plant_sim's own keys)
+    safe_state: hold                           # command timeout, disarmed: the holding loop keeps the chamber pressure measured when it began
+    command_timeout_s: 0.1                     # no accepted command for 10 control periods: safe state
+    hold_gain_per_bar: 3.0                     # holding loop, tuned on this plant (doc/safety.md section 2): settles within 0.01 bar
+    hold_damping_s_per_bar: 0.08               # holding loop rate term: stops a pilot that ran ahead of the chamber
+    hold_deadband: 0.02                        # holding loop quiet inside 0.007 bar
+    max_chamber_pressure_gauge_pa: 6.0e+05     # envelope: the bench's rated chamber pressure (with 5.8 bar supply the supply itself is the limit)
+    max_supply_fraction: 1.0                   # envelope relative to the measured supply
+    envelope_hysteresis_pa: 2.0e+04            # after a trip vent to 0.2 bar below the limit, then hold, latched until /brake/valve/reset
+    over_pressure_latch: true
+    arm_at_start: false                        # apply nothing until /brake/valve/arm (airbrake bench arms it)
+    command_owner: ""                          # none until /brake/valve/switch_owner (airbrake bench names its controller)
+    max_command_age_s: 0.05                    # a command answering a sample older than 5 periods is stale
+    emergency_stop_state: vent                 # /brake/emergency_stop or /brake/valve/emergency_stop: the brake releases

@@ -12,7 +12,14 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
 * applies the PWM rule of section 2.2 and publishes ``ValveCommand`` and
   ``ControllerStatus`` (compute time, status) for every step;
 * sends the safe command (u = 0: both solenoids closed) while the reference is missing or
-  stale, and reports it in diagnostics.
+  stale, and reports it in diagnostics;
+* refuses a reference above the pressure envelope (the valve side's
+  :class:`~airbrake_ros.core.safety.EnvelopeParameters`, declared here with the same names
+  and defaults, against the measured supply): it keeps the last reference it accepted (or
+  sends the safe command when there is none), warns and reports it (doc/safety.md);
+* follows the valve side's latched ``/brake/valve_owner``: when this controller becomes
+  the command owner after another one, :meth:`ControlLoopNode.on_handover` gets the
+  measured pressure and the last applied command to start from.
 
 A controller that acts on another sample than the pressure (``gs_mpc`` on the state
 estimate) sets ``trigger_topic``/``trigger_type`` and overrides
@@ -27,18 +34,19 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from airbrake_msgs.msg import ControllerStatus, ValveCommand
+from airbrake_msgs.msg import ControllerStatus, ValveCommand, ValveOwner
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
 from airbrake_ros.core.parameters import param
 from airbrake_ros.core.pwm import duties_from_u
-from airbrake_ros.core.units import AtmosphereParameters
+from airbrake_ros.core.safety import EnvelopeParameters, envelope_limit_gauge_pa
+from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
-from airbrake_ros.ros.qos import CONTROL_QOS
+from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class ControlLoopNode(Node):
     def __init__(self, node_name: str):
         super().__init__(node_name)
         self.loop: ControlLoopSettings = ros_params.declare(self, ControlLoopSettings)
+        self.envelope: EnvelopeParameters = ros_params.declare(self, EnvelopeParameters)
         sync = self.loop.synchronize_reference
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
@@ -93,6 +102,10 @@ class ControlLoopNode(Node):
                                      self._on_reference, CONTROL_QOS)
         else:
             self._sync = False
+        self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
+                                 CONTROL_QOS)
+        self.create_subscription(ValveOwner, topics.VALVE_OWNER, self._on_owner,
+                                 LATCHED_QOS)
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
@@ -104,6 +117,12 @@ class ControlLoopNode(Node):
         self._steps = 0
         self._waiting_steps = 0
         self._last_status = ControllerStatus.STATUS_WAITING
+        self._supply_gauge_pa: float | None = None
+        self._accepted_reference: float | None = None   # last one within the envelope
+        self._refused_references = 0
+        self._refusing = False
+        self._owner = ""
+        self._handovers = 0
 
     # --- to be implemented by the controller ---------------------------------------
     def control(self, t_s: float, reference_gauge_pa: float,
@@ -125,7 +144,51 @@ class ControlLoopNode(Node):
     def on_safe_command(self) -> None:
         """Called when the safe command is sent instead of the control law (reset state)."""
 
+    def on_handover(self, measured_gauge_pa: float, last_u: float) -> None:
+        """This controller became the valve's command owner after another one, which last
+        applied ``last_u`` with the chamber at ``measured_gauge_pa``. A law that can start
+        from a command sets its state so that its first output continues it; by default
+        the law starts afresh (:meth:`on_safe_command`)."""
+        self.on_safe_command()
+
     # --- inputs -------------------------------------------------------------------
+    def _on_supply(self, msg: FluidPressure) -> None:
+        self._supply_gauge_pa = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
+
+    def _on_owner(self, msg: ValveOwner) -> None:
+        becomes = msg.owner == self.controller_name and self._owner != self.controller_name
+        self._owner = msg.owner
+        if not becomes or not msg.has_applied_command \
+                or msg.last_applied_controller == self.controller_name:
+            return  # nothing applied by another controller: the law starts as it is
+        self._handovers += 1
+        measured = msg.measured_pressure_pa - self.loop.atmospheric_pressure_pa
+        self.get_logger().info(
+            f"command owner after {msg.previous_owner or 'none'}: starting from "
+            f"{measured / PA_PER_BAR:.3f} bar and u = {msg.last_applied_u:.3f}")
+        self.on_handover(measured, msg.last_applied_u)
+
+    def _within_envelope(self, reference_gauge_pa: float | None) -> float | None:
+        """The reference to follow: one above the envelope is refused (the last accepted
+        one is kept, or None: the safe command)."""
+        if reference_gauge_pa is None:
+            return None
+        limit = envelope_limit_gauge_pa(self.envelope, self._supply_gauge_pa)
+        if reference_gauge_pa <= limit:
+            self._accepted_reference = reference_gauge_pa
+            self._refusing = False
+            return reference_gauge_pa
+        self._refused_references += 1
+        if not self._refusing:
+            self._refusing = True
+            self.get_logger().warning(
+                f"reference {reference_gauge_pa / PA_PER_BAR:.3f} bar is above the pressure "
+                f"envelope ({limit / PA_PER_BAR:.3f} bar): refused, keeping "
+                + ("no reference: safe command" if self._accepted_reference is None else
+                   f"{self._accepted_reference / PA_PER_BAR:.3f} bar"))
+            self._publish_diagnostics()
+        return self._accepted_reference
+
     def _on_reference(self, msg: FluidPressure) -> None:
         self._reference = msg
         if self._pending is not None and self._reference_ready(self._pending):
@@ -165,6 +228,7 @@ class ControlLoopNode(Node):
             age_s = (t_ns - stamps.stamp_ns(self._reference.header.stamp)) * 1e-9
             if age_s <= self.loop.reference_timeout_s:
                 reference = self.reference_gauge_pa(self._reference.fluid_pressure - atm)
+        reference = self._within_envelope(reference)
         start = time.perf_counter()
         if reference is None:
             self.on_safe_command()
@@ -196,14 +260,22 @@ class ControlLoopNode(Node):
             operating_points_pa=list(result.operating_points_pa),
             weights=list(result.weights), solver_iterations=result.solver_iterations,
             excitation=result.excitation))
+        if self.diagnostics.changed("control loop", self._status_line()[0]):
+            self._publish_diagnostics()   # a change of level at once, not a period later
+
+    def _status_line(self) -> tuple[int, str]:
+        if self._steps == 0:
+            return diagnostics.WARN, "no pressure sample yet"
+        if self._refusing:
+            return diagnostics.WARN, "reference above the pressure envelope: refused"
+        if self._last_status == ControllerStatus.STATUS_WAITING:
+            return diagnostics.WARN, "no current reference: sending the safe command"
+        return diagnostics.OK, "controlling"
 
     def _publish_diagnostics(self) -> None:
         values = {"steps": self._steps, "steps_without_reference": self._waiting_steps,
-                  "synchronize_reference": self._sync}
-        if self._steps == 0:
-            level, message = diagnostics.WARN, "no pressure sample yet"
-        elif self._last_status == ControllerStatus.STATUS_WAITING:
-            level, message = diagnostics.WARN, "no current reference: sending the safe command"
-        else:
-            level, message = diagnostics.OK, "controlling"
+                  "synchronize_reference": self._sync,
+                  "references_refused_above_envelope": self._refused_references,
+                  "valve_owner": self._owner, "handovers": self._handovers}
+        level, message = self._status_line()
         self.diagnostics.publish([("control loop", level, message, values)])

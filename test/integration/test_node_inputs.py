@@ -41,7 +41,8 @@ def test_bad_parameter_stops_the_node_with_a_message(ros_domain_id, exe, arg, na
 
 class PlantHarness:
     """plant_sim in realtime mode in its own process, armed, with this test as the command
-    owner (controller "test"); commands are stamped now, so they are fresh."""
+    owner (controller "test"); commands are stamped now and may be 5 s old before they
+    count as stale (a loaded machine delays them; freshness: test_valve_safety.py)."""
 
     def __init__(self, *params):
         import rclpy
@@ -51,7 +52,7 @@ class PlantHarness:
         self.proc = subprocess.Popen(
             [str(BIN / "plant_sim"), "--ros-args", "-p", "clock_mode:=realtime",
              "-p", "diagnostics_period_s:=0.1", "-p", "arm_at_start:=true",
-             "-p", "command_owner:=test", *params],
+             "-p", "command_owner:=test", "-p", "max_command_age_s:=5.0", *params],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         rclpy.init(args=[])
         self.rclpy = rclpy
@@ -112,7 +113,10 @@ def test_bad_commands_are_rejected_counted_and_reported(plant):
                 (0.5, 0.5, 0.5)]:
         plant.send(*bad)
     plant.spin_until(lambda: plant.states[-1].rejected_commands >= 4, 5)
-    plant.spin_until(lambda: any("rejected" in d.message for d in plant.diags[-3:]), 5)
+    # the first rejection is reported at once (a change of level), the count follows
+    plant.spin_until(lambda: any("rejected" in d.message and any(
+        kv.key == "rejected_commands" and int(kv.value) >= 4 for kv in d.values)
+        for d in plant.diags[-3:]), 5)
     last = plant.diags[-1]
     values = {kv.key: kv.value for kv in last.values}
     assert values["rejected_not_finite"] == "2"

@@ -100,8 +100,11 @@ def test_reference_bag_replays_exactly_into_a_fresh_pid_controller(tmp_path, ros
     assert "PASS" in result.stdout
     report = json.loads(report_path.read_text())
     assert report["mode"] == "lockstep" and report["passed"]
+    # the supply too: a controller refuses references above the envelope, which is
+    # relative to the supply pressure (doc/safety.md)
     assert report["inputs"] == {topics.CHAMBER_PRESSURE: "sensor_msgs/msg/FluidPressure",
-                                topics.REFERENCE_PRESSURE: "sensor_msgs/msg/FluidPressure"}
+                                topics.REFERENCE_PRESSURE: "sensor_msgs/msg/FluidPressure",
+                                topics.SUPPLY_PRESSURE: "sensor_msgs/msg/FluidPressure"}
     assert set(report["outputs"]) == set(OUTPUTS)
     assert report["max_abs_diff"] <= 1e-9
     fields = {(f["topic"], f["field"]): f for f in report["fields"]}

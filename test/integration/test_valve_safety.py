@@ -178,8 +178,8 @@ def test_nothing_is_applied_before_arming_and_the_owner_alone_after(valve):
     assert valve.owners[-1].owner == "" and not valve.owners[-1].armed
     valve.drive(0.3, ("pid", 1.0))
     assert valve.states[-1].supply_opening == 0.0 and valve.states[-1].mode == 1  # hold
-    d, values = valve.diag(lambda d: "disarmed" in d.message)
-    assert int(values["rejected_disarmed"]) > 10
+    valve.diag(lambda d: "disarmed" in d.message
+               and int(values_of(d).get("rejected_disarmed", 0)) > 10)
     assert valve.arm().success
     valve.spin_until(lambda: valve.owners[-1].armed, 5)
     d, values = valve.diag(lambda d: "no command owner" in d.message)
@@ -199,15 +199,16 @@ def test_a_second_publisher_is_rejected_and_named_in_diagnostics(valve):
     p0 = valve.gauge_bar()
     valve.drive(1.0, ("pid", 0.0), ("rogue", 1.0))   # full supply from another process
     assert abs(valve.gauge_bar() - p0) < 0.05        # the owner's hold is what is applied
-    d, values = valve.diag(lambda d: "rogue" in d.message)
-    assert level(d) == 1 and "the owner is pid" in d.message
-    assert int(values["rejected_sender:rogue"]) >= 50
+    sent = valve.sequences["rogue"]                  # every one rejected and counted
+    d, values = valve.diag(lambda d: int(values_of(d).get("rejected_sender:rogue", 0)) == sent)
+    assert sent >= 20 and any(level(d) == 1 and "commands of rogue rejected: the owner is "
+                              "pid" in d.message for d in valve.diags)
     assert int(values["rejected_not_owner"]) == int(values["rejected_sender:rogue"])
     # a stale command (a sample 1 s old) of the owner is rejected too, and counted
     old = valve.node.get_clock().now().nanoseconds - 1_000_000_000
     from builtin_interfaces.msg import Time
     valve.send("pid", 1.0, stamp=Time(sec=old // 10**9, nanosec=old % 10**9))
-    valve.diag(lambda d: values_of(d).get("rejected_stale") == "1")
+    valve.diag(lambda d: int(values_of(d).get("rejected_stale", 0)) >= 1)
 
 
 def test_emergency_stop_service_vents_within_a_period_and_needs_reset_and_arming(valve):
@@ -249,6 +250,7 @@ def test_emergency_stop_topic_latches_and_refuses_the_reset_while_pressed(valve)
 def test_owner_switch_is_strict_bumpless_and_latched(valve):
     assert valve.switch("pid").ok and valve.arm().success
     valve.drive(0.3, ("pid", 0.4))
+    valve.spin_for(0.05)     # the last command in flight arrives before the switch
     refused = valve.switch("gs_mpc", deactivate="prbs")
     assert not refused.ok and refused.owner == "pid"
     switched = valve.switch("gs_mpc", deactivate="pid")
@@ -263,8 +265,8 @@ def test_owner_switch_is_strict_bumpless_and_latched(valve):
     assert valve.states[-1].mode == 0 and valve.states[-1].supply_opening > 0.3
     valve.drive(0.3, ("pid", 1.0), ("gs_mpc", 0.0))
     assert valve.states[-1].supply_opening < 0.05
-    d, values = valve.diag(lambda d: "pid" in d.message and "gs_mpc" in d.message)
-    assert int(values["rejected_sender:pid"]) > 10
+    valve.diag(lambda d: "pid" in d.message and "gs_mpc" in d.message
+               and int(values_of(d).get("rejected_sender:pid", 0)) > 10)
 
 
 def test_the_envelope_vents_latches_and_refuses_arming_until_reset(domain):
@@ -273,7 +275,8 @@ def test_the_envelope_vents_latches_and_refuses_arming_until_reset(domain):
                   "-p", "arm_at_start:=true", "-p", "command_owner:=pid")
     try:
         valve.drive(1.5, ("pid", 1.0))
-        d, values = valve.diag(lambda d: "over-pressure fault latched" in d.message)
+        d, values = valve.diag(lambda d: "over-pressure fault latched" in d.message
+                               and int(values_of(d).get("rejected_over_pressure", 0)) > 10)
         assert level(d) == 2 and values["over_pressure_trips"] == "1"
         peak = max((p.fluid_pressure - ATM) / 1e5 for p in valve.pressures)
         assert 4.0 < peak < 4.7
@@ -317,3 +320,62 @@ def test_in_lockstep_only_the_owners_answer_advances_the_time(domain):
         valve.diag(lambda d: int(values_of(d).get("rejected_sender:rogue", 0)) >= 99)
     finally:
         valve.close()
+
+
+def test_a_controller_refuses_references_above_the_envelope(domain):
+    """pid_controller with a 3 bar envelope: a 4 bar reference gets the safe command while
+    no reference was accepted, then the last accepted one (2 bar) is kept."""
+    import rclpy
+    from airbrake_msgs.msg import ControllerStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import FluidPressure
+
+    from airbrake_ros.ros.qos import CONTROL_QOS
+
+    proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", "-p",
+                             "max_chamber_pressure_gauge_pa:=300000.0", "-p",
+                             "synchronize_reference:=always"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node("test_references", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        pub = {t: node.create_publisher(FluidPressure, t, CONTROL_QOS)
+               for t in (topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE)}
+        statuses = []
+        node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS,
+                                 statuses.append, CONTROL_QOS)
+
+        def spin_until(cond, timeout=20.0):
+            deadline = time.monotonic() + timeout
+            while not cond():
+                assert time.monotonic() < deadline and proc.poll() is None
+                executor.spin_once(timeout_sec=0.01)
+
+        spin_until(lambda: all(p.get_subscription_count() for p in pub.values()))
+
+        def step(reference_bar):
+            stamp = node.get_clock().now().to_msg()
+            for topic, value in ((topics.REFERENCE_PRESSURE, ATM + reference_bar * 1e5),
+                                 (topics.CHAMBER_PRESSURE, ATM + 1.0e5)):
+                msg = FluidPressure(fluid_pressure=value)
+                msg.header.stamp = stamp
+                pub[topic].publish(msg)
+            spin_until(lambda: any(s.header.stamp == stamp for s in statuses))
+            return next(s for s in statuses if s.header.stamp == stamp)
+
+        refused = step(4.0)
+        assert refused.status == ControllerStatus.STATUS_WAITING and math.isnan(
+            refused.reference_pa)
+        assert step(2.0).reference_pa == ATM + 2.0e5
+        kept = step(4.0)
+        assert kept.reference_pa == ATM + 2.0e5 and kept.status != ControllerStatus.STATUS_WAITING
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+        proc.send_signal(2)
+        proc.wait(10)
+    log = proc.stdout.read().decode()
+    assert "above the pressure envelope" in log and "Traceback" not in log

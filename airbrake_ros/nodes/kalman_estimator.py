@@ -10,7 +10,9 @@ variable, and the blended predicted output and innovation.
 The command applied after sample k (``ValveCommand`` stamped t_k) is the filters' input for
 the time update to k + 1. Under ``use_sim_time`` the node waits for that command before it
 treats sample k + 1 (and for the reference of the sample's stamp), so a lockstep run is
-deterministic; in wall-clock mode a missing command is replaced by the last one.
+deterministic; in wall-clock mode a missing command is replaced by the last one. A sample
+published again (the lockstep simulator's answer to a lost message) is answered again
+with the estimate already published for it, so that the loop never waits for ever.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ class KalmanEstimatorNode(Node):
         self._steps = 0
         self._missed_commands = 0
         self._last_innovation = math.nan
+        self._last_estimate: StateEstimate | None = None   # published for _last_stamp_ns
         self.get_logger().info(
             f"{len(designs)} Kalman filters at {[d.point_bar for d in designs]} bar on "
             f"{self.model_path}")
@@ -81,8 +84,13 @@ class KalmanEstimatorNode(Node):
 
     def _on_pressure(self, msg: FluidPressure) -> None:
         stamp = stamps.stamp_ns(msg.header.stamp)
-        if self._last_stamp_ns is not None and stamp <= self._last_stamp_ns:
-            return  # a re-published sample: already treated
+        if stamp == self._last_stamp_ns and self._last_estimate is not None:
+            self._pub.publish(self._last_estimate)  # a re-published sample: same estimate
+            return
+        if self._last_stamp_ns is not None and stamp < self._last_stamp_ns:
+            return  # older than what was estimated already
+        if any(stamps.stamp_ns(p.header.stamp) == stamp for p in self._pending):
+            return  # re-published while it waits: it is in line already
         self._pending.append(msg)
         self._drain()
 
@@ -124,6 +132,7 @@ class KalmanEstimatorNode(Node):
                             else math.nan, weights=list(weights))
         msg.header.stamp = sample.header.stamp
         msg.header.frame_id = "kalman_estimator"
+        self._last_estimate = msg
         self._pub.publish(msg)
 
     def _publish_diagnostics(self) -> None:

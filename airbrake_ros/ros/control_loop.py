@@ -8,7 +8,11 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
 * with ``synchronize_reference`` (the default under ``use_sim_time``) waits for the
   reference sample of the same stamp, which makes a lockstep run deterministic;
 * answers a re-published sample (same stamp) with the command already computed for it, so
-  that a lost command never makes the controller integrate the same sample twice;
+  that a lost command never makes the controller integrate the same sample twice; a
+  controller triggered by another message (``gs_mpc``, by the estimate) also watches the
+  samples in lockstep and repeats its last command when the simulator publishes a sample
+  again: the loop stalled after it, and its command may be what was lost (the estimator
+  waits for it before it estimates the next sample);
 * applies the PWM rule of section 2.2 and publishes ``ValveCommand`` and
   ``ControllerStatus`` (compute time, status) for every step;
 * sends the safe command (u = 0: both solenoids closed) while the reference is missing or
@@ -97,6 +101,10 @@ class ControlLoopNode(Node):
             ControllerStatus, topics.CONTROLLER_STATUS, CONTROL_QOS)
         self.create_subscription(self.trigger_type, self.trigger_topic, self._on_pressure,
                                  CONTROL_QOS)
+        self._newest_sample_ns = -1
+        if self.trigger_topic != topics.CHAMBER_PRESSURE and use_sim_time:
+            self.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE,
+                                     self._on_sample_seen, CONTROL_QOS)
         if self.uses_reference_topic:
             self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
                                      self._on_reference, CONTROL_QOS)
@@ -167,6 +175,12 @@ class ControlLoopNode(Node):
             f"command owner after {msg.previous_owner or 'none'}: starting from "
             f"{measured / PA_PER_BAR:.3f} bar and u = {msg.last_applied_u:.3f}")
         self.on_handover(measured, msg.last_applied_u)
+
+    def _on_sample_seen(self, msg: FluidPressure) -> None:
+        t_ns = stamps.stamp_ns(msg.header.stamp)
+        if t_ns <= self._newest_sample_ns and self._last_command is not None:
+            self._pub_command.publish(self._last_command)  # the lockstep loop stalled
+        self._newest_sample_ns = max(self._newest_sample_ns, t_ns)
 
     def _within_envelope(self, reference_gauge_pa: float | None) -> float | None:
         """The reference to follow: one above the envelope is refused (the last accepted

@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/ValveState.msg"
   "msg/StateEstimate.msg"
+  "msg/ReferencePreview.msg"
   "msg/EmergencyStop.msg"
   "msg/ValveOwner.msg"
   "srv/SwitchValveOwner.srv"

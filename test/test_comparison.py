@@ -48,12 +48,14 @@ def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_s
 
 def test_telling_the_estimators_the_realised_command_halves_the_overshoot(plant):
     """Inside the PWM dead band no air moves; filters told the computed command integrate
-    a pilot pressure that is not there (measured: 4.05 % overshoot and an unsettled step,
-    against 1.23 %)."""
+    a pilot pressure that is not there (measured on the second-order design as tuned
+    before the pilot-relay design: 4.05 % overshoot and an unsettled step, against
+    1.23 %)."""
     worst = {}
+    files = [config_files.path("gs_mpc_second_order.yaml")]
     for deadband in (0.1, None):
-        rec, rows = comparison.offline_run(comparison.offline_gs_mpc(pwm_deadband=deadband),
-                                           "paper_steps", plant)
+        rec, rows = comparison.offline_run(
+            comparison.offline_gs_mpc(files, pwm_deadband=deadband), "paper_steps", plant)
         worst[deadband] = comparison.summarize(rows, rec)
     assert worst[0.1]["max_overshoot_percent"] < 0.5 * worst[None]["max_overshoot_percent"]
     assert worst[0.1]["unsettled_steps"] == 0

@@ -65,7 +65,9 @@ def test_compare_suite_writes_a_finite_scoreboard(one_step_suite, tmp_path, caps
             assert value is not None and math.isfinite(value), (c, key)
     for key, _header, _fmt in suite.SCORE_COLUMNS:
         if score["results"]["pid"][key]:          # a ratio to 0 is undefined
-            assert score["ratios"]["gs_mpc"][key] > 0.0, key
+            # the ratio of the two values: 0 exactly where the GS-MPC's is 0 (no overshoot)
+            ratio = score["ratios"]["gs_mpc"][key]
+            assert ratio >= 0.0 and (ratio > 0.0) == bool(score["results"]["gs_mpc"][key]), key
     assert doc["iae_ratio_geometric_mean"]["gs_mpc"] == pytest.approx(
         score["ratios"]["gs_mpc"]["iae_bar_s"])
     md = (tmp_path / "scoreboard.md").read_text()

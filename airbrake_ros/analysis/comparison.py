@@ -130,19 +130,40 @@ def plot_comparison(records: dict[str, object], path: Path, title: str) -> None:
 
 # ------------------------------------------------------------------ offline controllers
 
-def offline_pid(files: Sequence[str | Path] = ()) -> Callable[[float, float, float], float]:
+def offline_pid(files: Sequence[str | Path] = (), plant: PlantParameters | None = None
+                ) -> Callable[[float, float, float], float]:
     """The PID of ``pid_controller`` from ``config/pid.yaml`` as a loop controller."""
     pid = PidController(load(PidParameters, list(files) or [config_files.path("pid.yaml")],
                              "pid_controller"))
     return lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
 
 
-def offline_gs_mpc(files: Sequence[str | Path] = (), **options
-                   ) -> Callable[[float, float, float], float]:
-    """Kalman filters + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller
-    (``options``: those of :func:`airbrake_ros.analysis.twin.offline_controller`)."""
+class PreviewingLaw:
+    """A loop controller that takes the reference preview (``simulate``'s
+    ``reference_preview_samples``): ``(t_s, r_pa, y_pa, preview_pa) -> u``."""
+
+    def __init__(self, controller, preview_samples: int):
+        self.controller = controller
+        self.preview_samples = preview_samples
+
+    def __call__(self, t_s: float, reference_pa: float, measured_pa: float,
+                 preview_pa: Sequence[float] = ()) -> float:
+        return self.controller.make_step(measured_pa / PA_PER_BAR, reference_pa / PA_PER_BAR,
+                                         [v / PA_PER_BAR for v in preview_pa])
+
+
+def offline_gs_mpc(files: Sequence[str | Path] = (), plant: PlantParameters | None = None,
+                   **options) -> Callable[..., float]:
+    """Estimator(s) + gain-scheduled MPC of ``config/gs_mpc.yaml`` as a loop controller
+    (``options``: those of :func:`airbrake_ros.analysis.twin.offline_controller`), built
+    for the supply pressure of ``plant`` (the nodes measure it)."""
     from airbrake_ros.analysis.twin import offline_controller
+    from airbrake_ros.core.control.pilot_mpc import PilotRelayController
+    if plant is not None:
+        options.setdefault("supply_gauge_pa", plant.supply_pressure_gauge_pa)
     gs = offline_controller(files, **options)
+    if isinstance(gs, PilotRelayController):
+        return PreviewingLaw(gs, gs.mpc.P)
     gs.reset(y_measured=0.0, u_applied=0.0)
     return lambda t, r, y: gs.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
 
@@ -150,20 +171,51 @@ def offline_gs_mpc(files: Sequence[str | Path] = (), **options
 OFFLINE_CONTROLLERS = {"pid": offline_pid, "gs_mpc": offline_gs_mpc}
 
 
-def offline_run(controller: str | Callable[[float, float, float], float], scenario: str,
+def controller_spec(spec: str) -> tuple[str, list[Path]]:
+    """(controller, parameter files) of ``name`` or ``name:file``: a shipped controller,
+    optionally with its own parameter file (a path, or a name in ``config/``) instead
+    of its default one (``gs_mpc:gs_mpc_paper.yaml``)."""
+    name, _sep, file = spec.partition(":")
+    if name not in OFFLINE_CONTROLLERS:
+        raise ValueError(f"unknown controller '{name}' in '{spec}'; known: "
+                         + ", ".join(sorted(OFFLINE_CONTROLLERS)))
+    if not file:
+        return name, []
+    path = Path(file)
+    if not path.is_file():
+        path = config_files.config_dir() / file
+    if not path.is_file():
+        raise FileNotFoundError(f"controller '{spec}': no parameter file {file}")
+    return name, [path.resolve()]
+
+
+def controller_label(spec: str) -> str:
+    """How a controller spec is named in tables: ``gs_mpc:gs_mpc_paper`` (file stem)."""
+    name, _sep, file = spec.partition(":")
+    return f"{name}:{Path(file).stem}" if file else name
+
+
+def offline_run(controller: str | Callable[..., float], scenario: str,
                 plant: PlantParameters, *, noise_std_bar: float = 0.0, seed: int = 1
                 ) -> tuple[LoopRecord, list[StepMetrics]]:
     """One scenario closed around the ROS-free plant, with the metrics of the bench.
 
-    ``controller`` names a shipped controller (built fresh from its parameter file) or is
-    a loop controller ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u`` itself.
+    ``controller`` names a shipped controller, optionally with its own parameter file
+    (:func:`controller_spec`; built fresh for the scenario) or is a loop controller
+    ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u`` itself (with a
+    ``preview_samples`` attribute it gets the reference preview too).
     """
     from airbrake_ros.analysis import record as experiment
     ref = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
-    law = OFFLINE_CONTROLLERS[controller]() if isinstance(controller, str) else controller
+    if isinstance(controller, str):
+        name, files = controller_spec(controller)
+        law = OFFLINE_CONTROLLERS[name](files, plant=plant)
+    else:
+        law = controller
     rec = simulate(plant, law, ref, ref.duration_s,
-                   measurement_noise_std_pa=noise_std_bar * PA_PER_BAR, seed=seed)
+                   measurement_noise_std_pa=noise_std_bar * PA_PER_BAR, seed=seed,
+                   reference_preview_samples=getattr(law, "preview_samples", 0))
     return rec, experiment.analyse(rec, plant)
 
 

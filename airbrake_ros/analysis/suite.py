@@ -123,27 +123,34 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
               log: Callable[[str], None] | None = None) -> Scoreboard:
     """Every scenario of ``suite`` with each controller on the offline twin.
 
-    ``controllers`` name shipped controllers (``comparison.OFFLINE_CONTROLLERS``), each
-    built fresh from its parameter file for every scenario; the first is the baseline of
-    the ratios. ``plant`` defaults to ``config/plant.yaml`` (5.8 bar supply). With
-    ``plot_dir``, one ``<scenario>.png`` per scenario (reference, pressures, commands).
+    ``controllers`` name shipped controllers (``comparison.OFFLINE_CONTROLLERS``),
+    optionally each with its own parameter file (``gs_mpc:gs_mpc_paper.yaml``,
+    :func:`comparison.controller_spec`), each built fresh for every scenario; the first
+    is the baseline of the ratios. The scoreboard names them by
+    :func:`comparison.controller_label` (``gs_mpc:gs_mpc_paper``). ``plant`` defaults
+    to ``config/plant.yaml`` (5.8 bar supply). With ``plot_dir``, one
+    ``<scenario>.png`` per scenario (reference, pressures, commands).
     """
-    unknown = [c for c in controllers if c not in comparison.OFFLINE_CONTROLLERS]
-    if unknown or not controllers:
-        raise ValueError(f"unknown controller(s) {unknown}; known: "
+    if not controllers:
+        raise ValueError("no controller given; known: "
                          + ", ".join(sorted(comparison.OFFLINE_CONTROLLERS)))
+    for c in controllers:
+        comparison.controller_spec(c)  # ValueError/FileNotFoundError before anything runs
+    labels = [comparison.controller_label(c) for c in controllers]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"controllers {list(controllers)} are not distinct")
     params = load_suite(suite)
     plant = plant or load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     board = Scoreboard(suite=Path(suite).stem, description=params.description,
-                       controllers=list(controllers),
+                       controllers=labels,
                        supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR)
     began = time.perf_counter()
     for scenario in params.scenarios:
         records = {}
         score = None
-        for c in controllers:
+        for spec, c in zip(controllers, labels):
             t0 = time.perf_counter()
-            loop, rows = comparison.offline_run(c, scenario, plant)
+            loop, rows = comparison.offline_run(spec, scenario, plant)
             rec = experiment.record_from_loop(loop, c)
             hold_rows = experiment.holds(rec)
             if score is None:
@@ -157,12 +164,12 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
             Path(plot_dir).mkdir(parents=True, exist_ok=True)
             comparison.plot_comparison(
                 records, Path(plot_dir) / f"{score.scenario}.png",
-                f"{score.scenario}: " + " vs ".join(controllers) +
+                f"{score.scenario}: " + " vs ".join(labels) +
                 f", supply {board.supply_pressure_gauge_bar:.1f} bar (offline twin)")
         if log:
             log(f"suite {board.suite}: {score.scenario} ({score.duration_s:.1f} s) "
                 + ", ".join(f"{c} IAE {score.results[c]['iae_bar_s']:.3f} bar s in "
-                            f"{score.wall_s[c]:.1f} s" for c in controllers))
+                            f"{score.wall_s[c]:.1f} s" for c in labels))
     board.wall_s = time.perf_counter() - began
     return board
 

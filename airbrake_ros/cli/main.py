@@ -18,10 +18,12 @@ from airbrake_ros.runner.experiment import CONTROLLERS, run_experiment
 from airbrake_ros.runner.session import BenchError
 
 
-def _experiment(args: argparse.Namespace, controller: str, out: Path):
+def _experiment(args: argparse.Namespace, controller: str, out: Path,
+                extra_files: list | None = None):
     return run_experiment(
         args.scenario, out, controller=controller, bench=args.bench, clock=args.clock,
-        params_files=args.params_file, domain_id=args.domain_id, overwrite=args.overwrite,
+        params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
+        domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
         log=lambda m: print(m, flush=True))
 
@@ -50,12 +52,15 @@ def run_compare(args: argparse.Namespace) -> int:
         return run_compare_suite(args)
     out = Path(args.out).resolve()
     rows, records = {}, {}
-    for controller in args.controllers:
-        result = _experiment(args, controller, out / controller)
+    for spec in args.controllers:
+        # a controller with its own parameter file runs with it as one more --params-file
+        name, files = comparison.controller_spec(spec)
+        label = comparison.controller_label(spec)
+        result = _experiment(args, name, out / label.replace(":", "_"), files)
         if result.interrupted:
             return 130
-        rows[controller], records[controller] = result.rows, result.record
-    title = (f"{args.scenario}: " + " vs ".join(args.controllers) +
+        rows[label], records[label] = result.rows, result.record
+    title = (f"{args.scenario}: " + " vs ".join(rows) +
              f", supply {result.info['supply_pressure_gauge_bar']:.1f} bar")
     table = comparison.side_by_side(rows, title) + "\n" + comparison.tracking_errors(records)
     print("\n" + table)
@@ -131,9 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     _add_bench_arguments(bench)
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
-    compare.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                         default=["pid", "gs_mpc"],
-                         help="the first is the baseline of a suite's ratios")
+    compare.add_argument("--controllers", nargs="+", default=["pid", "gs_mpc"],
+                         help=f"{', '.join(sorted(CONTROLLERS))}, each optionally with "
+                              "its own parameter file instead of its default one "
+                              "(gs_mpc:gs_mpc_paper.yaml: a path or a name in config/); "
+                              "the first is the baseline of a suite's ratios")
     compare.add_argument("--suite", default=None,
                          help="a name in config/suites/ or a suite file: every scenario "
                               "of it on the offline twin, one scoreboard (--scenario unused)")

@@ -15,7 +15,11 @@ command sent before it (the path is first in, first out). The pressure frames qu
 the measurement (``pressure_resolution_pa``) and the reference generator's own timer runs
 at an arbitrary phase to the valve's sample cycle (``reference_lag_s``).
 
-``controller`` is any callable ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u``.
+``controller`` is any callable ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u``; with
+``reference_preview_samples`` N > 0 it is called as ``(t_s, reference_gauge_pa,
+measured_gauge_pa, preview)`` with the reference at the next N samples (the
+``ReferencePreview`` of the reference generator, the same floats through the same
+absolute pascals).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import numpy as np
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.plant import PlantParameters, ValvePlant
 from airbrake_ros.core.pwm import duties_from_u
+from airbrake_ros.core.reference import preview_times
 from airbrake_ros.core.valve_driver import ValveCommand, ValveDriver, ValveDriverParameters
 
 Controller = Callable[[float, float, float], float]
@@ -50,7 +55,8 @@ def simulate(plant_params: PlantParameters, controller: Controller,
              pwm_deadband: float = 0.1, initial_gauge_pa: float = 0.0,
              measurement_noise_std_pa: float = 0.0, seed: int = 1,
              command_delay_steps: Callable[[int], int] | None = None,
-             pressure_resolution_pa: float = 0.0, reference_lag_s: float = 0.0) -> LoopRecord:
+             pressure_resolution_pa: float = 0.0, reference_lag_s: float = 0.0,
+             reference_preview_samples: int = 0) -> LoopRecord:
     """Run the loop for ``duration_s``; ``reference(t_s)`` gives the gauge reference.
 
     ``measurement_noise_std_pa``: white noise on the measured pressure (``seed``);
@@ -58,7 +64,8 @@ def simulate(plant_params: PlantParameters, controller: Controller,
     ``command_delay_steps(k)``: how many integration steps late the command of sample k
     reaches the valve driver (None: at once, as in lockstep), first in, first out;
     ``reference_lag_s``: the reference the controller uses is this much older than the
-    sample (not before t = 0).
+    sample (not before t = 0); ``reference_preview_samples``: give the controller the
+    reference preview of that many samples (from the same, possibly older, instant).
     """
     atm = plant_params.atmospheric_pressure_pa
     plant = ValvePlant(plant_params, dt_s=integration_step_s)
@@ -79,8 +86,14 @@ def simulate(plant_params: PlantParameters, controller: Controller,
         if pressure_resolution_pa > 0:
             measured_abs = round(measured_abs / pressure_resolution_pa) * pressure_resolution_pa
         y = measured_abs - atm
-        r = (reference(max(0.0, t - reference_lag_s)) + atm) - atm
-        u = controller(t, r, y)
+        t_ref = max(0.0, t - reference_lag_s)
+        r = (reference(t_ref) + atm) - atm
+        if reference_preview_samples > 0:
+            preview = tuple((reference(tp) + atm) - atm for tp in preview_times(
+                t_ref, control_period_s, reference_preview_samples))
+            u = controller(t, r, y, preview)
+        else:
+            u = controller(t, r, y)
         t_out[k], r_out[k], y_out[k], u_out[k] = t, r, y, u
         if k == n - 1:
             break

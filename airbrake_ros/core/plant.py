@@ -34,7 +34,7 @@ from .units import AtmosphereParameters
 
 __all__ = [
     "PlantParameters", "PlantState", "ValvePlant", "critical_pressure_ratio",
-    "orifice_mass_flow", "chamber_pressure_rate", "paper_eq2_pressure_rate",
+    "orifice_mass_flow", "flow_law", "chamber_pressure_rate", "paper_eq2_pressure_rate",
     "ANR_DENSITY_KG_M3",
 ]
 
@@ -271,6 +271,13 @@ def _make_flow_law(gamma: float, gas_constant: float, laminar_ratio: float):
     return flow
 
 
+def flow_law(params: PlantParameters):
+    """The orifice law of the gas of ``params`` as the fast closure the plant integrates
+    with: ``flow(cda, p1, t1, p2, t2) -> (q, dq/dp1, dq/dp2)`` (:func:`_make_flow_law`)."""
+    return _make_flow_law(params.heat_capacity_ratio, params.gas_constant_j_per_kg_k,
+                          params.laminar_pressure_ratio)
+
+
 def orifice_mass_flow(cd_area_m2: float, p1_pa: float, t1_k: float, p2_pa: float,
                       t2_k: float, *, gamma: float = 1.4, gas_constant: float = 287.05,
                       laminar_pressure_ratio: float = 0.999) -> float:
@@ -425,8 +432,7 @@ class ValvePlant:
         self._dt = dt_s
         self._geom = _ChamberGeometry(params)
         p = params
-        self._flow = _make_flow_law(p.heat_capacity_ratio, p.gas_constant_j_per_kg_k,
-                                    p.laminar_pressure_ratio)
+        self._flow = flow_law(p)
         h = dt_s / p.integration_substeps
         self._h = h
         self._nsub = p.integration_substeps

@@ -141,6 +141,13 @@ class _Segment:
         return self.at(self.start_s + self.duration_s)
 
 
+def preview_times(t_s: float, period_s: float, samples: int) -> list[float]:
+    """The instants of the reference preview at ``t_s`` (paper Eq. 9, R(k+1)):
+    t + period, ..., t + samples * period. One definition for the reference generator and
+    the offline twin, so that both evaluate the profile at the same floats."""
+    return [t_s + i * period_s for i in range(1, samples + 1)]
+
+
 class ReferenceProfile:
     """Gauge pressure reference r(t) in pascals; ``profile(t_s)`` evaluates it."""
 

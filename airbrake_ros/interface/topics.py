@@ -6,6 +6,7 @@ Changed the ROS way, by remapping (``--ros-args -r /brake/chamber_pressure:=/ben
 CHAMBER_PRESSURE = "/brake/chamber_pressure"
 SUPPLY_PRESSURE = "/brake/supply_pressure"
 REFERENCE_PRESSURE = "/brake/reference_pressure"
+REFERENCE_PREVIEW = "/brake/reference_preview"
 VALVE_COMMAND = "/brake/valve_command"
 VALVE_STATE = "/brake/valve_state"
 CONTROLLER_STATUS = "/brake/controller_status"
@@ -26,4 +27,4 @@ PARAMETER_EVENTS = "/parameter_events"
 
 # What `airbrake bench` records and waits for the recorder to have matched.
 RECORDED = (CHAMBER_PRESSURE, SUPPLY_PRESSURE, VALVE_STATE, VALVE_COMMAND,
-            CONTROLLER_STATUS, REFERENCE_PRESSURE, CLOCK)
+            CONTROLLER_STATUS, REFERENCE_PRESSURE, REFERENCE_PREVIEW, CLOCK)

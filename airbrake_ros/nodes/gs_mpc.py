@@ -1,10 +1,20 @@
 """``gs_mpc``: the gain-scheduled MPC of paper section 4 as a node.
 
 Acts on every ``StateEstimate`` of ``kalman_estimator`` (stamped like the pressure sample it
-estimates): splits it into each design point's MPC state, runs the active MPCs
-(``airbrake_ros.core.control.scheduling.ControllerBank``: Eq. 15 in closed form, or the
-constrained QP with OSQP) with the estimator's weights, publishes the blended command and
-the status (compute time, solver status and iterations, active weights).
+estimates) and publishes the command and the status (compute time, solver status and
+iterations, the scheduling weights). The design is the parameter files' ``design``
+(:mod:`airbrake_ros.core.control.designs`):
+
+* ``pilot_relay`` (default): the MPC of the pilot-relay model
+  (:class:`~airbrake_ros.core.control.pilot_mpc.PilotMpc`) on the estimate's pilot and
+  chamber pressure, drift and solenoid openings, tracking the reference preview the
+  estimate carries (``reference_preview_pa``, the reference generator's
+  ``ReferencePreview`` of the sample); its pilot stage is rebuilt when the measured supply
+  pressure differs from the one it was built for;
+* ``second_order``: the paper's bank of MPCs
+  (:class:`~airbrake_ros.core.control.scheduling.ControllerBank`: Eq. 15 in closed form,
+  or the constrained QP) on each design point's part of the estimate, blended with the
+  estimator's weights.
 
 Safety: a reference outside [0, supply pressure] is clamped, with a warning; if no
 estimate has come for ``stale_estimate_periods`` control periods, the safe command (u = 0,
@@ -23,6 +33,8 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
 from airbrake_ros.core.control.mpc import STATUS_ERROR, STATUS_FALLBACK, STATUS_SATURATED
+from airbrake_ros.core.control.pilot_kalman import PilotEstimate
+from airbrake_ros.core.control.pilot_mpc import PilotMpc
 from airbrake_ros.core.control.scheduling import ControllerBank
 from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.core.units import PA_PER_BAR
@@ -32,11 +44,13 @@ from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopNode, ControlResult
 from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
-from airbrake_ros.ros.qos import CONTROL_QOS
 
 _STATUS = {STATUS_SATURATED: ControllerStatus.STATUS_SATURATED,
            STATUS_FALLBACK: ControllerStatus.STATUS_FALLBACK,
            STATUS_ERROR: ControllerStatus.STATUS_ERROR}
+
+#: Length of the pilot-relay design's state in ``StateEstimate.state``.
+_PILOT_STATE_SIZE = 5
 
 
 @dataclass(frozen=True)
@@ -58,43 +72,88 @@ class GsMpcNode(ControlLoopNode):
     def __init__(self):
         super().__init__("gs_mpc")
         self.settings = ros_params.declare(self, GsMpcSettings)
-        self.model, designs, self.sched, self.model_path = declare_designs(self)
+        self.declared = declare_designs(self)
         ros_params.reject_unknown_overrides(self)
-        self.bank = ControllerBank(designs, self.sched)
-        self.points_pa = [d.point_bar * PA_PER_BAR + self.loop.atmospheric_pressure_pa
-                          for d in designs]
-        self.state_sizes = [d.model.order + 1 for d in designs]
-        self._supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
-        self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
-                                 CONTROL_QOS)
+        atm = self.loop.atmospheric_pressure_pa
+        self._clamp_supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
+        if self.declared.pilot_relay:
+            self._build_pilot_relay(None)
+            self.points_pa = [p * PA_PER_BAR + atm for p in self.chamber.points]
+            what = (f"pilot-relay MPC (P = {self.mpc.P}, {len(self.chamber.points)} "
+                    f"design points)")
+        else:
+            designs = self.declared.designs
+            self.sched = self.declared.scheduling
+            self.bank = ControllerBank(designs, self.sched)
+            self.points_pa = [d.point_bar * PA_PER_BAR + atm for d in designs]
+            self.state_sizes = [d.model.order + 1 for d in designs]
+            what = (f"gain-scheduled MPC at {[d.point_bar for d in designs]} bar "
+                    f"({designs[0].mpc.solver})")
         self._last_estimate_ns: int | None = None
         self._stale = False
         self._clamped = 0
         self.create_timer(self.settings.control_period_s, self._watch_estimate)
         self.get_logger().info(
-            f"gain-scheduled MPC at {[d.point_bar for d in designs]} bar "
-            f"({designs[0].mpc.solver}) on {self.model_path}")
+            f"{what} on {', '.join(str(f) for f in self.declared.files)}")
+
+    def _build_pilot_relay(self, supply_gauge_pa: float | None) -> None:
+        self.stage, self.chamber = self.declared.pilot_relay_models(supply_gauge_pa)
+        self.mpc = PilotMpc(self.stage, self.chamber, self.declared.pilot_mpc)
 
     def _on_supply(self, msg: FluidPressure) -> None:
-        self._supply_gauge_pa = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
+        super()._on_supply(msg)
+        supply = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
+        self._clamp_supply_gauge_pa = supply
+        if self.declared.pilot_relay and self.declared.supply_changed(self.stage, supply):
+            self.get_logger().info(f"supply {supply / PA_PER_BAR:.3f} bar: pilot stage "
+                                   "rebuilt")
+            self._build_pilot_relay(supply)
 
     def measured_pressure_pa(self, msg: StateEstimate) -> float:
         return msg.predicted_output_pa
 
     def reference_gauge_pa(self, value_gauge_pa: float) -> float:
-        clamped = min(max(value_gauge_pa, 0.0), self._supply_gauge_pa)
+        clamped = self._clamp(value_gauge_pa)
         if clamped != value_gauge_pa:
             self._clamped += 1
             self.get_logger().warning(
                 f"reference {value_gauge_pa / PA_PER_BAR:.3f} bar outside [0, supply "
-                f"{self._supply_gauge_pa / PA_PER_BAR:.2f}] bar: clamped",
+                f"{self._clamp_supply_gauge_pa / PA_PER_BAR:.2f}] bar: clamped",
                 throttle_duration_sec=1.0)
         return clamped
+
+    def _clamp(self, value_gauge_pa: float) -> float:
+        return min(max(value_gauge_pa, 0.0), self._clamp_supply_gauge_pa)
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
         msg: StateEstimate = self.trigger_msg
         self._last_estimate_ns = self.get_clock().now().nanoseconds
         self._stale = False
+        if self.declared.pilot_relay:
+            return self._control_pilot_relay(msg, reference_gauge_pa)
+        return self._control_second_order(msg, reference_gauge_pa)
+
+    def _control_pilot_relay(self, msg: StateEstimate, reference_gauge_pa: float
+                             ) -> ControlResult:
+        ok = len(msg.state) == _PILOT_STATE_SIZE and all(math.isfinite(v) for v in msg.state)
+        if not ok:
+            self.mpc.set_applied_command(0.0)
+            return ControlResult(u=0.0, u_unclamped=0.0,
+                                 status=ControllerStatus.STATUS_ERROR,
+                                 message=f"estimate of {len(msg.state)} values is not a "
+                                 "pilot-relay state: safe command")
+        atm = self.loop.atmospheric_pressure_pa
+        preview = [self._clamp(v - atm) / PA_PER_BAR for v in msg.reference_preview_pa]
+        result = self.mpc.step(PilotEstimate.from_state(msg.state),
+                               reference_gauge_pa / PA_PER_BAR, preview)
+        return ControlResult(
+            u=result.u, u_unclamped=result.u, message=result.candidate,
+            operating_point_pa=msg.operating_point_pa,
+            operating_points_pa=tuple(self.points_pa), weights=tuple(msg.weights),
+            solver_iterations=result.qp_solves)
+
+    def _control_second_order(self, msg: StateEstimate, reference_gauge_pa: float
+                              ) -> ControlResult:
         states, offset = [], 0
         ok = len(msg.state) == sum(self.state_sizes) and len(msg.weights) == len(
             self.state_sizes)
@@ -121,7 +180,17 @@ class GsMpcNode(ControlLoopNode):
                 r is not None and r.iterations >= 0 for r in results) else -1)
 
     def on_safe_command(self) -> None:
-        self.bank.set_applied_input(0.0, [1.0] * len(self.state_sizes))
+        if self.declared.pilot_relay:
+            self.mpc.set_applied_command(0.0)
+        else:
+            self.bank.set_applied_input(0.0, [1.0] * len(self.state_sizes))
+
+    def on_handover(self, measured_gauge_pa: float, last_u: float) -> None:
+        if self.declared.pilot_relay:
+            # the estimator follows the applied duties: the plan alone starts afresh
+            self.mpc.set_applied_command(last_u)
+        else:
+            self.on_safe_command()
 
     def _watch_estimate(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -1,28 +1,42 @@
-"""``kalman_estimator``: the Kalman filters of the gain-scheduled controller (Eq. 16-18).
+"""``kalman_estimator``: the Kalman estimator of the gain-scheduled controller (Eq. 16-18).
 
-One filter per design point (``airbrake_ros.core.control.scheduling.EstimatorBank``), all running
-at every sample so that switching is bumpless. Per pressure sample it publishes a
-``StateEstimate`` stamped like the sample: ``state`` is the concatenation of every filter's
-MPC state ([delta x; y - y_op], ``states_per_point`` values each), ``weights`` the blending
-weights of the scheduling variable (the reference by default), ``operating_point_pa`` that
-variable, and the blended predicted output and innovation.
+Per pressure sample it publishes a ``StateEstimate`` stamped like the sample. The design is
+the parameter files' ``design`` (:mod:`airbrake_ros.core.control.designs`):
 
-The command applied after sample k (``ValveCommand`` stamped t_k) is the filters' input for
-the time update to k + 1. Under ``use_sim_time`` the node waits for that command before it
-treats sample k + 1 (and for the reference of the sample's stamp), so a lockstep run is
-deterministic; in wall-clock mode a missing command is replaced by the last one. A sample
-published again (the lockstep simulator's answer to a lost message) is answered again
-with the estimate already published for it, so that the loop never waits for ever.
+* ``pilot_relay`` (default): the extended Kalman filter of pilot pressure, chamber
+  pressure and drift (:class:`~airbrake_ros.core.control.pilot_kalman.PilotRelayEstimator`);
+  ``state`` is (pilot, chamber, drift, supply opening, exhaust opening), ``weights`` the
+  relay-chamber table's interpolation weights at the estimated chamber pressure (its
+  scheduling variable, ``operating_point_pa``), and ``reference_preview_pa`` the reference
+  generator's preview of the sample, which the MPC tracks (the estimate carries it so that
+  the MPC gets state and preview of one sample in one message). The pilot stage is rebuilt
+  when the measured supply pressure differs from the one it was built for;
+* ``second_order``: one filter per design point
+  (:class:`~airbrake_ros.core.control.scheduling.EstimatorBank`), all running at every
+  sample so that switching is bumpless; ``state`` is the concatenation of every filter's
+  MPC state ([delta x; y - y_op]), ``weights`` the blending weights of the scheduling
+  variable (the reference by default), ``operating_point_pa`` that variable, and the
+  blended predicted output and innovation.
+
+The command applied after sample k (``ValveCommand`` stamped t_k) is the estimator's input
+for the time update to k + 1: the duties the solenoids realise (0 inside the PWM dead
+band), not u. Under ``use_sim_time`` the node waits for that command before it treats
+sample k + 1 (and for the reference, and the preview, of the sample's stamp), so a
+lockstep run is deterministic; in wall-clock mode a missing command is replaced by the
+last one. A sample published again (the lockstep simulator's answer to a lost message) is
+answered again with the estimate already published for it, so that the loop never waits
+for ever.
 """
 
 from __future__ import annotations
 
 import math
 
-from airbrake_msgs.msg import StateEstimate, ValveCommand
+from airbrake_msgs.msg import ReferencePreview, StateEstimate, ValveCommand
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
+from airbrake_ros.core.control.pilot_kalman import PilotRelayEstimator
 from airbrake_ros.core.control.scheduling import EstimatorBank
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
@@ -38,9 +52,20 @@ class KalmanEstimatorNode(Node):
     def __init__(self):
         super().__init__("kalman_estimator")
         self.loop = ros_params.declare(self, ControlLoopSettings)
-        self.model, designs, sched, self.model_path = declare_designs(self)
+        self.declared = declare_designs(self)
         ros_params.reject_unknown_overrides(self)
-        self.bank = EstimatorBank(designs, sched)
+        self.pilot_relay = self.declared.pilot_relay
+        if self.pilot_relay:
+            stage, chamber = self.declared.pilot_relay_models()
+            self.estimator = PilotRelayEstimator(stage, chamber, self.declared.pilot_kalman)
+            self._weights = tuple(chamber.weights(0.0))
+            what = (f"pilot-relay estimator, {len(chamber.points)} relay-chamber design "
+                    "points")
+        else:
+            designs = self.declared.designs
+            self.bank = EstimatorBank(designs, self.declared.scheduling)
+            self._weights = (1.0,) + (0.0,) * (len(designs) - 1)
+            what = f"{len(designs)} Kalman filters at {[d.point_bar for d in designs]} bar"
         self._sync = self.loop.synchronize_reference == "always" or (
             self.loop.synchronize_reference == "auto"
             and self.get_parameter("use_sim_time").value)
@@ -51,36 +76,59 @@ class KalmanEstimatorNode(Node):
                                  self._on_reference, CONTROL_QOS)
         self.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
                                  CONTROL_QOS)
+        if self.pilot_relay:
+            self.create_subscription(ReferencePreview, topics.REFERENCE_PREVIEW,
+                                     self._on_preview, CONTROL_QOS)
+            self.create_subscription(FluidPressure, topics.SUPPLY_PRESSURE, self._on_supply,
+                                     CONTROL_QOS)
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
         self._reference: FluidPressure | None = None
+        self._preview: ReferencePreview | None = None
         self._pending: list[FluidPressure] = []
         self._last_stamp_ns: int | None = None   # last sample corrected
         self._predicted = True                    # time update done since that sample
-        self._last_u = 0.0
-        self._weights = (1.0,) + (0.0,) * (len(designs) - 1)
+        self._last_duties = (0.0, 0.0)
         self._steps = 0
         self._missed_commands = 0
         self._last_innovation = math.nan
         self._last_estimate: StateEstimate | None = None   # published for _last_stamp_ns
         self.get_logger().info(
-            f"{len(designs)} Kalman filters at {[d.point_bar for d in designs]} bar on "
-            f"{self.model_path}")
+            f"{what} on {', '.join(str(f) for f in self.declared.files)}")
 
     def _on_reference(self, msg: FluidPressure) -> None:
         self._reference = msg
         self._drain()
 
+    def _on_preview(self, msg: ReferencePreview) -> None:
+        self._preview = msg
+        self._drain()
+
+    def _on_supply(self, msg: FluidPressure) -> None:
+        supply = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
+        if self.declared.supply_changed(self.estimator.pilot, supply):
+            self.get_logger().info(f"supply {supply / PA_PER_BAR:.3f} bar: pilot stage "
+                                   "rebuilt")
+            # the estimate goes on: only the pilot stage's orifice flows change
+            self.estimator.pilot = self.declared.pilot_relay_models(supply)[0]
+
     def _on_command(self, msg: ValveCommand) -> None:
         stamp = stamps.stamp_ns(msg.header.stamp)
         if self._last_stamp_ns is None or stamp != self._last_stamp_ns or self._predicted:
             return  # answers an older sample, or already accounted for
-        # the command the solenoids realise (0 inside the PWM dead band), not msg.u
-        self._last_u = msg.supply_duty - msg.exhaust_duty
-        self.bank.predict(self._last_u, self._weights)
+        # the duties the solenoids realise (0 inside the PWM dead band), not msg.u
+        self._last_duties = (msg.supply_duty, msg.exhaust_duty)
+        self._predict()
         self._predicted = True
         self._drain()
+
+    def _predict(self) -> None:
+        supply, exhaust = self._last_duties
+        if self.pilot_relay:
+            self.estimator.predict(supply, exhaust)
+        else:
+            self.bank.predict(supply - exhaust, self._weights)
 
     def _on_pressure(self, msg: FluidPressure) -> None:
         stamp = stamps.stamp_ns(msg.header.stamp)
@@ -99,9 +147,11 @@ class KalmanEstimatorNode(Node):
             return True
         if not self._predicted:
             return False  # the command answering the previous sample is not in yet
-        return self._reference is not None and (
-            stamps.stamp_ns(self._reference.header.stamp)
-            >= stamps.stamp_ns(sample.header.stamp))
+        t = stamps.stamp_ns(sample.header.stamp)
+        if self._reference is None or stamps.stamp_ns(self._reference.header.stamp) < t:
+            return False
+        return not self.pilot_relay or (
+            self._preview is not None and stamps.stamp_ns(self._preview.header.stamp) >= t)
 
     def _drain(self) -> None:
         while self._pending and self._ready(self._pending[0]):
@@ -110,36 +160,60 @@ class KalmanEstimatorNode(Node):
     def _correct(self, sample: FluidPressure) -> None:
         if not self._predicted:  # wall-clock mode: the command did not come in time
             self._missed_commands += 1
-            self.bank.predict(self._last_u, self._weights)
+            self._predict()
         atm = self.loop.atmospheric_pressure_pa
         y = (sample.fluid_pressure - atm) / PA_PER_BAR
-        reference = ((self._reference.fluid_pressure - atm) / PA_PER_BAR
-                     if self._reference is not None else y)
-        if self._last_stamp_ns is None:
-            # start every filter at the first measurement, with the valve closed: a filter
-            # started at its operating point would see an innovation of whole bars
-            self.bank.reset(y_measured=y, u_applied=0.0)
-        estimates, weights, rho, _messages = self.bank.correct(y, reference)
-        self._weights = weights
+        first = self._last_stamp_ns is None
+        msg = self._estimate_pilot_relay(y, first) if self.pilot_relay else \
+            self._estimate_second_order(y, first)
         self._last_stamp_ns = stamps.stamp_ns(sample.header.stamp)
         self._predicted = False
         self._steps += 1
-        state, predicted, innovation = self.bank.blend(estimates, weights)
-        self._last_innovation = innovation
-        msg = StateEstimate(state=state, predicted_output_pa=predicted * PA_PER_BAR + atm,
-                            innovation_pa=innovation * PA_PER_BAR,
-                            operating_point_pa=(rho * PA_PER_BAR + atm) if math.isfinite(rho)
-                            else math.nan, weights=list(weights))
         msg.header.stamp = sample.header.stamp
         msg.header.frame_id = "kalman_estimator"
         self._last_estimate = msg
         self._pub.publish(msg)
 
+    def _estimate_pilot_relay(self, y: float, first: bool) -> StateEstimate:
+        if first:
+            # start at rest at the first measurement (a filter started elsewhere would see
+            # an innovation of whole bars and kick the valve)
+            self.estimator.reset(y)
+        estimate = self.estimator.correct(y)
+        atm = self.loop.atmospheric_pressure_pa
+        self._weights = tuple(self.estimator.chamber.weights(estimate.chamber_bar))
+        self._last_innovation = estimate.innovation_bar
+        return StateEstimate(
+            state=list(estimate.state),
+            predicted_output_pa=estimate.predicted_chamber_bar * PA_PER_BAR + atm,
+            innovation_pa=estimate.innovation_bar * PA_PER_BAR,
+            operating_point_pa=estimate.chamber_bar * PA_PER_BAR + atm,
+            weights=list(self._weights),
+            reference_preview_pa=list(self._preview.pressure_pa)
+            if self._preview is not None else [])
+
+    def _estimate_second_order(self, y: float, first: bool) -> StateEstimate:
+        atm = self.loop.atmospheric_pressure_pa
+        reference = ((self._reference.fluid_pressure - atm) / PA_PER_BAR
+                     if self._reference is not None else y)
+        if first:
+            # start every filter at the first measurement, with the valve closed: a filter
+            # started at its operating point would see an innovation of whole bars
+            self.bank.reset(y_measured=y, u_applied=0.0)
+        estimates, weights, rho, _messages = self.bank.correct(y, reference)
+        self._weights = weights
+        state, predicted, innovation = self.bank.blend(estimates, weights)
+        self._last_innovation = innovation
+        return StateEstimate(state=state, predicted_output_pa=predicted * PA_PER_BAR + atm,
+                             innovation_pa=innovation * PA_PER_BAR,
+                             operating_point_pa=(rho * PA_PER_BAR + atm)
+                             if math.isfinite(rho) else math.nan, weights=list(weights))
+
     def _publish_diagnostics(self) -> None:
         values = {"steps": self._steps, "missed_commands": self._missed_commands,
                   "innovation_bar": f"{self._last_innovation:.5f}",
-                  "weights": ", ".join(f"{w:.3f}" for w in self._weights),
-                  "model": str(self.model_path)}
+                  "weights": ", ".join(f"{w:.3f}" for w in self._weights if w),
+                  "model": ", ".join(str(f) for f in self.declared.files)}
         level, message = (diagnostics.WARN, "no pressure sample yet") if self._steps == 0 else \
             (diagnostics.OK, "estimating")
         self.diagnostics.publish([("estimator", level, message, values)])

@@ -7,12 +7,18 @@ Under ``use_sim_time`` it answers every ``/clock`` tick with the reference at th
 timer publishes every ``publish_period_s``. Scenario time is the clock time minus
 ``scenario_start_time_s`` (sim time), or the time since the start (wall: at once, or when
 ``~/start`` is called with ``autostart`` false).
+
+With every reference sample it publishes the profile's preview over the next
+``preview_samples`` samples (``ReferencePreview``, stamped like the sample: the reference
+trajectory of paper Eq. 9 that the gain-scheduled MPC tracks); bench profiles are
+scripted, so the future of the reference is known.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from airbrake_msgs.msg import ReferencePreview
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
@@ -20,7 +26,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from airbrake_ros.core.parameters import param
-from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters, preview_times
 from airbrake_ros.core.units import AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import params as ros_params
@@ -40,6 +46,12 @@ class ReferenceSettings(AtmosphereParameters):
                                          "time 0", low=0.0)
     autostart: bool = param(True, "wall-clock mode: start the scenario at once; false = "
                             "hold its initial value until the ~/start service is called")
+    preview_samples: int = param(
+        30, "samples of the reference preview published with every reference sample",
+        low=0, high=10000)
+    preview_period_s: float = param(
+        0.01, "spacing of the preview's samples (the controllers' sample time)",
+        low=0.0001, high=10.0)
 
 
 class ReferenceGeneratorNode(Node):
@@ -55,6 +67,8 @@ class ReferenceGeneratorNode(Node):
             raise ParameterError("csv_profile_path", str(exc)) from None
         self._pub = self.create_publisher(FluidPressure, topics.REFERENCE_PRESSURE,
                                           CONTROL_QOS)
+        self._pub_preview = self.create_publisher(ReferencePreview, topics.REFERENCE_PREVIEW,
+                                                  CONTROL_QOS)
         self._start_ns = None
         if self.get_parameter("use_sim_time").value:
             self.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
@@ -65,10 +79,17 @@ class ReferenceGeneratorNode(Node):
         self.get_logger().info(
             f"reference profile of {self.profile.duration_s:.2f} s ready")
 
-    def _publish(self, stamp_ns: int, scenario_t_s: float) -> None:
-        value = self.profile(scenario_t_s) + self.settings.atmospheric_pressure_pa
+    def _publish(self, stamp_ns: int, scenario_t_s: float, *, moving: bool = True) -> None:
+        atm = self.settings.atmospheric_pressure_pa
+        value = self.profile(scenario_t_s) + atm
+        stamp = stamps.to_time_msg(stamp_ns)
+        period = self.settings.preview_period_s
+        times = preview_times(scenario_t_s, period, self.settings.preview_samples)
+        self._pub_preview.publish(ReferencePreview(
+            header=Header(stamp=stamp, frame_id="reference"), period_s=period,
+            pressure_pa=[self.profile(t) + atm if moving else value for t in times]))
         self._pub.publish(FluidPressure(
-            header=Header(stamp=stamps.to_time_msg(stamp_ns), frame_id="reference"),
+            header=Header(stamp=stamp, frame_id="reference"),
             fluid_pressure=value, variance=0.0))
 
     def _on_clock(self, msg: Clock) -> None:
@@ -84,7 +105,8 @@ class ReferenceGeneratorNode(Node):
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
         if not self._started:
-            self._publish(now, 0.0)  # the initial value, so that controllers can start
+            # the initial value (and no future yet), so that controllers can start
+            self._publish(now, 0.0, moving=False)
             return
         if self._start_ns is None:
             self._start_ns = now

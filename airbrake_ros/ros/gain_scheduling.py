@@ -1,23 +1,79 @@
 """The parameters of the gain-scheduled controller, declared on ``kalman_estimator`` and
 ``gs_mpc``; the designs themselves come from :mod:`airbrake_ros.core.control.designs`, the
-LPV model file from :mod:`airbrake_ros.system.lpv_file`."""
+model files from :mod:`airbrake_ros.system.lpv_file` and
+:mod:`airbrake_ros.system.pilot_relay_files`."""
 
 from __future__ import annotations
 
-from airbrake_ros.core.control.designs import GainScheduleSettings, build_designs
+from dataclasses import dataclass
+from pathlib import Path
+
+from airbrake_ros.core.control.designs import GainScheduleSettings, build_designs, build_pilot_relay
 from airbrake_ros.core.control.kalman import KalmanParameters
 from airbrake_ros.core.control.mpc import MpcParameters
-from airbrake_ros.core.control.scheduling import SchedulingParameters
+from airbrake_ros.core.control.pilot_kalman import PilotKalmanParameters
+from airbrake_ros.core.control.pilot_mpc import PilotMpcParameters
+from airbrake_ros.core.control.scheduling import ControllerDesign, SchedulingParameters
+from airbrake_ros.core.models.pilot_relay import (
+    PilotStage,
+    RelayChamberModel,
+    RelayChamberParameters,
+)
+from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.system.lpv_file import load_model_parameter
+from airbrake_ros.system.pilot_relay_files import load_pilot_relay
+
+#: A measured supply pressure this far (Pa) from the one the pilot stage was built for
+#: rebuilds it (the regulator's ripple does not).
+SUPPLY_TOLERANCE_PA = 2000.0
 
 
-def declare_designs(node):
-    """Declare the shared parameters; (LPV model, designs, scheduling parameters, path)."""
+@dataclass
+class DeclaredController:
+    """Everything both nodes declare, and the models of the chosen design."""
+
+    settings: GainScheduleSettings
+    scheduling: SchedulingParameters
+    pilot_mpc: PilotMpcParameters
+    pilot_kalman: PilotKalmanParameters
+    designs: list[ControllerDesign] | None = None   # second_order
+    valve: PlantParameters | None = None            # pilot_relay
+    relay: RelayChamberParameters | None = None     # pilot_relay
+    files: tuple[Path, ...] = ()
+
+    @property
+    def pilot_relay(self) -> bool:
+        return self.settings.design == "pilot_relay"
+
+    def pilot_relay_models(self, supply_gauge_pa: float | None = None
+                           ) -> tuple[PilotStage, RelayChamberModel]:
+        """The pilot-relay model at the measured supply pressure (default the file's)."""
+        return build_pilot_relay(self.valve, self.relay, supply_gauge_pa=supply_gauge_pa)
+
+    def supply_changed(self, stage: PilotStage, supply_gauge_pa: float) -> bool:
+        """Whether a measured supply pressure asks for a new pilot stage."""
+        return abs(supply_gauge_pa - stage.supply_gauge_bar * PA_PER_BAR) > SUPPLY_TOLERANCE_PA
+
+
+def declare_designs(node) -> DeclaredController:
+    """Declare the shared parameters of both designs (a node's file may set either) and
+    load the models of the chosen one; a bad file is a ParameterError naming its
+    parameter."""
     settings = ros_params.declare(node, GainScheduleSettings)
-    sched = ros_params.declare(node, SchedulingParameters)
+    scheduling = ros_params.declare(node, SchedulingParameters)
     mpc_common = ros_params.declare(node, MpcParameters)
     kalman = ros_params.declare(node, KalmanParameters)
-    model, path = load_model_parameter(settings.lpv_model_path)
-    designs = build_designs(settings, model, mpc_common, kalman)
-    return model, designs, sched, path
+    declared = DeclaredController(settings, scheduling,
+                                  ros_params.declare(node, PilotMpcParameters),
+                                  ros_params.declare(node, PilotKalmanParameters))
+    if declared.pilot_relay:
+        declared.valve, declared.relay, valve_file, relay_file = load_pilot_relay(
+            settings.valve_model_path, settings.relay_model_path)
+        declared.files = (valve_file, relay_file)
+    else:
+        model, path = load_model_parameter(settings.lpv_model_path)
+        declared.designs = build_designs(settings, model, mpc_common, kalman)
+        declared.files = (path,)
+    return declared

@@ -12,11 +12,16 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.mark.parametrize("exe,args,name", [
-    ("gs_mpc", ["-p", "control_horizons:=[10.0, 70.0, 14.0]"], "control_horizons"),
+    ("gs_mpc", ["-p", "move_blocks:=[1.0, 2.0]"], "move_blocks"),
+    ("gs_mpc", ["-p", "relay_model_path:=/nonexistent.yaml"], "relay_model_path"),
+    ("gs_mpc", ["-p", "design:=second_order", "-p", "control_horizons:=[10.0, 70.0, 14.0]"],
+     "control_horizons"),
     ("gs_mpc", ["-p", "move_weight:=0.0"], "move_weight"),
-    ("gs_mpc", ["-p", "lpv_model_path:=/nonexistent.yaml"], "lpv_model_path"),
+    ("gs_mpc", ["-p", "design:=second_order", "-p", "lpv_model_path:=/nonexistent.yaml"],
+     "lpv_model_path"),
     ("kalman_estimator", ["-p", "measurement_noise_variance:=-1.0"],
      "measurement_noise_variance"),
+    ("kalman_estimator", ["-p", "measurement_noise_bar2:=-1.0"], "measurement_noise_bar2"),
 ])
 def test_bad_design_stops_the_node_naming_the_parameter(ros_domain_id, exe, args, name):
     result = subprocess.run([str(BIN / exe), "--ros-args", *args], capture_output=True,
@@ -27,7 +32,7 @@ def test_bad_design_stops_the_node_naming_the_parameter(ros_domain_id, exe, args
 
 
 def test_gs_mpc_closes_the_loop_over_dds(tmp_path):
-    domain = 20 + (os.getpid() * 7 + 60) % 81
+    domain = int(os.environ.get("ROS_DOMAIN_ID") or 20 + (os.getpid() * 7 + 60) % 81)
     result = subprocess.run(
         [str(BIN / "airbrake"), "bench", "--scenario", "step_4bar", "--controller",
          "gs_mpc", "--out", str(tmp_path), "--domain-id", str(domain)],

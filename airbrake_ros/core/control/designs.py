@@ -1,9 +1,19 @@
-"""The controller designs of the gain-scheduled MPC from an LPV model (paper section 4.3).
+"""The controller designs of the gain-scheduled MPC (paper section 4.3).
 
 ``kalman_estimator`` and ``gs_mpc`` must run the same models at the same design points, so
 both declare :class:`GainScheduleSettings` (their parameter files give them the same
-values) and build their half of the controller from :func:`build_designs`; the offline
-controller of the comparison and the tests is built by the same function.
+values) and build their half of the controller from the functions here; the offline
+controller of the comparison and the tests is built by the same functions.
+
+``design`` chooses the models:
+
+* ``pilot_relay`` (the default, ``doc/mpc.md`` section 10): the pilot-relay model of
+  :mod:`airbrake_ros.core.models.pilot_relay`, its first-principles pilot stage from the
+  valve's parameter file at the measured supply pressure and its relay-chamber table
+  identified at design points from 0 bar to near supply (:func:`build_pilot_relay`);
+* ``second_order``: the paper's single-input second-order models (Eq. 3, Eq. 5) of an LPV
+  file at a few design points, one MPC and Kalman filter each, blended (section 4.3),
+  as below (:func:`build_designs`).
 
 At design point :math:`p_i` the model is the LPV model's Eq. 3 model there,
 ``model.at(p_i)`` (the identified one at an identified point, the interpolated one
@@ -18,24 +28,46 @@ from typing import Sequence
 
 from airbrake_ros.core.control.kalman import KalmanParameters
 from airbrake_ros.core.control.mpc import MpcParameters
+from airbrake_ros.core.control.pilot_kalman import PilotKalmanParameters, PilotRelayEstimator
+from airbrake_ros.core.control.pilot_mpc import PilotMpc, PilotMpcParameters, PilotRelayController
 from airbrake_ros.core.control.scheduling import ControllerDesign
 from airbrake_ros.core.models.lpv import LpvModel
+from airbrake_ros.core.models.pilot_relay import (
+    PilotStage,
+    RelayChamberModel,
+    RelayChamberParameters,
+    pilot_stage,
+)
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
+from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.core.pwm import DEFAULT_DEADBAND
 from airbrake_ros.core.units import PA_PER_BAR
 
-__all__ = ["GainScheduleSettings", "horizons_per_point", "designs_from_lpv",
-           "build_designs"]
+__all__ = ["GainScheduleSettings", "DESIGNS", "horizons_per_point", "designs_from_lpv",
+           "build_designs", "build_pilot_relay", "pilot_relay_controller"]
+
+#: The choices of ``design``.
+DESIGNS = ("pilot_relay", "second_order")
 
 
 @dataclass(frozen=True)
 class GainScheduleSettings(ParameterSet):
-    """Where the LPV model is and which design points and horizons the controllers use."""
+    """Which models the controllers use, where they are, and (second order) the design
+    points and horizons."""
 
+    design: str = param(
+        "pilot_relay", "pilot_relay: the pilot-relay model (doc/mpc.md 10); second_order: "
+        "the paper's Eq. 3/5 models of lpv_model_path at design_points_bar", choices=DESIGNS)
+    valve_model_path: str = param(
+        "plant.yaml", "pilot_relay: the valve's parameter file (section plant_sim), whose "
+        "pilot stage the model is: absolute, or a name in the package's config directory")
+    relay_model_path: str = param(
+        "relay_chamber_identified.yaml", "pilot_relay: the identified relay-chamber table")
     lpv_model_path: str = param(
         "lpv_identified.yaml", "LPV model file: absolute, or a name in the package's "
         "config directory (lpv_identified.yaml: this plant; lpv_paper.yaml: Table 1)")
-    design_points_bar: list = param([2.0, 3.0, 4.0], "design points of the controllers "
-                                    "(bar gauge), section 4.3")
+    design_points_bar: list = param([2.0, 3.0, 4.0], "second_order: design points of the "
+                                    "controllers (bar gauge), section 4.3")
     prediction_horizons: list = param(
         [50.0, 60.0, 68.0], "P per design point (Table 2); overrides prediction_horizon")
     control_horizons: list = param(
@@ -90,3 +122,27 @@ def build_designs(settings: GainScheduleSettings, model: LpvModel,
     mpc = horizons_per_point(settings, mpc_common)
     return designs_from_lpv(model, settings.design_points_bar, mpc,
                             [kalman] * len(mpc))
+
+
+def build_pilot_relay(valve: PlantParameters, relay: RelayChamberParameters, *,
+                      supply_gauge_pa: float | None = None, sample_time_s: float = 0.01,
+                      pwm_deadband: float = DEFAULT_DEADBAND
+                      ) -> tuple[PilotStage, RelayChamberModel]:
+    """The pilot-relay model: the pilot stage of ``valve`` at the supply pressure
+    ``supply_gauge_pa`` (the measured one; default the file's) and the relay-chamber
+    lag of ``relay``."""
+    if supply_gauge_pa is not None and supply_gauge_pa != valve.supply_pressure_gauge_pa:
+        valve = replace(valve, supply_pressure_gauge_pa=float(supply_gauge_pa))
+    return (pilot_stage(valve, sample_time_s, pwm_deadband),
+            RelayChamberModel(relay, sample_time_s))
+
+
+def pilot_relay_controller(valve: PlantParameters, relay: RelayChamberParameters,
+                           mpc: PilotMpcParameters, kalman: PilotKalmanParameters, *,
+                           supply_gauge_pa: float | None = None,
+                           pwm_deadband: float = DEFAULT_DEADBAND) -> PilotRelayController:
+    """Estimator and MPC of the pilot-relay design in one object (the offline twin)."""
+    stage, chamber = build_pilot_relay(valve, relay, supply_gauge_pa=supply_gauge_pa,
+                                       pwm_deadband=pwm_deadband)
+    return PilotRelayController(PilotRelayEstimator(stage, chamber, kalman),
+                                PilotMpc(stage, chamber, mpc), pwm_deadband=pwm_deadband)

@@ -1,0 +1,647 @@
+"""The MPC of the pilot-relay model, scheduled along its prediction (sections 4.1, 4.3).
+
+What the paper's MPC (Eq. 6-15, :mod:`airbrake_ros.core.control.mpc`) becomes on the
+pilot-relay model (:mod:`airbrake_ros.core.models.pilot_relay`), measured step by step
+on the envelope suite (``doc/mpc.md``, section 10).
+
+Decision variables
+------------------
+The moves are pilot increments :math:`w(k+i)` (bar): the whole pilot change the command
+of sample k+i makes. The valve command follows from the first move through the
+first-principles pilot stage, :math:`u = \\pm\\,\\mathrm{duty}(p_p, w)`
+(:meth:`PilotStage.duty_for_increment`), so the orifice law and the PWM rule are
+inverted exactly instead of being linearised. As in Eq. 11 the moves are blocked
+(``move_blocks``: a move is held over a block of samples).
+
+Prediction (Eq. 12-14 with a time-varying model)
+------------------------------------------------
+Pilot, with the solenoid lag (``carry`` :math:`\\varphi`, ``carry_decay`` :math:`\\epsilon`
+of the pilot stage, :math:`s` the openings in bar per sample):
+
+.. math::
+
+    p_p(i+1) = p_p(i) + (1 - \\varphi) w(i) + \\varphi s(i), \\qquad
+    s(i+1) = \\epsilon s(i) + (1 - \\epsilon) w(i),
+
+so :math:`p_p(i+1) = p_p(0) + \\varphi s(0) \\frac{1 - \\epsilon^{i+1}}{1 - \\epsilon}
++ \\sum_{j \\le i} (1 - \\varphi \\epsilon^{i-j}) w(j)` (a constant matrix). Chamber: the
+relay-chamber lag in the mode m(i) (charge, exhaust, closed) of the sample,
+
+.. math::
+
+    p_b(i+1) = a_i p_b(i) + (1 - a_i)(p_p(i) - o_i) + c_i (p_p(i+1) - p_p(i)),
+
+:math:`(a_i, c_i, o_i)` from :meth:`RelayChamberModel.coefficients` at the scheduled
+chamber pressure :math:`\\bar p_b(i)`: **the model is scheduled on the predicted pressure
+sample by sample**, the generalisation of the paper's switching by the reference (section
+4.3), with design points from the vented chamber to near supply instead of three. The
+schedule :math:`(\\bar p_p, \\bar p_b, m)` is the nonlinear prediction of the previous
+sample's plan, shifted by one sample; after a first solution the model is re-scheduled
+on its own prediction once (``relinearize``).
+
+Cost (Eq. 8) and constraints
+----------------------------
+.. math::
+
+    J = \\sum_{i=1}^{P} (p_b(i) - r(k+i))^2 + \\rho \\sum_i w(i)^2
+        + q_T (p_b^\\infty - r(k+P))^2 + \\lambda\\,[\\text{a solenoid opens}]
+        + \\rho_1 s + \\rho_2 s^2,
+
+:math:`p_b^\\infty` the chamber's rest pressure for the pilot at the end of the horizon
+(:meth:`RelayChamberModel.equilibrium`), R(k+1) of Eq. 9 the reference preview. Soft
+constraints (one slack each): no overshoot, :math:`\\sigma_i (p_b(i) - r(k+i)) \\le
+\\epsilon_{os}` where the reference is more than ``overshoot_guard_bar`` away from the
+measured side (:math:`\\sigma_i` its sign); the relay in its proportional band,
+:math:`p_p - p_b \\le B_c + \\delta_c` (charge), :math:`p_b - p_p \\le B_e + \\delta_e`
+(exhaust), where the linear model holds. Hard: each move within what the solenoid can
+do from the predicted pilot pressure, :math:`-C_e(p_p) \\le w \\le C_s(p_p)`
+(:meth:`PilotStage.capacity`, linearised at the schedule). Solved exactly by the dual
+active-set method (``quadprog``).
+
+The PWM dead band and the choice among plans
+--------------------------------------------
+A command inside the dead band moves no air, so the first move is either 0 or at least
+the smallest pulse (:meth:`PilotStage.minimum_pulse`): a non-convex set. Every candidate
+plan is therefore simulated on the nonlinear model (pilot stage, relay dead band and
+saturation) and scored with J; a plan whose first move is below the smallest pulse is
+scored with its first move at 0 and at the smallest pulse. The candidates: the QP plan
+on the previous schedule, the QP plan with every mode in the direction of the reference
+(after a jump the old schedule is wrong), "do nothing" and "land": the pilot moved at
+once to where the chamber comes to rest at the reference (:math:`r + \\delta_c` from
+below, :math:`r - \\delta_e` from above). At a hold with the relay closed only the last
+two are scored (no QP): a hold is the pilot at the right pressure with both solenoids
+closed, and :math:`\\lambda` keeps the valve quiet unless a correction pays for its
+switching.
+
+Reference preview
+-----------------
+``step`` takes the reference at the sample and its preview r(k+1), ..., r(k+N)
+(Eq. 9; shorter previews are extended with their last value). A departure from a hold
+is not anticipated (unless ``anticipate_hold_end``): while the reference has been
+constant, the preview is held at the hold value until the sample before the hold ends,
+so that the hold is kept as scripted and the solenoids do not switch in it; ramps and
+modulations are previewed over the whole horizon.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from airbrake_ros.core.control.pilot_kalman import PilotEstimate, PilotRelayEstimator
+from airbrake_ros.core.models.pilot_relay import (
+    CHARGE,
+    CHARGE_FULL,
+    CLOSED,
+    EXHAUST,
+    EXHAUST_FULL,
+    PilotStage,
+    RelayChamberModel,
+)
+from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
+from airbrake_ros.core.pwm import DEFAULT_DEADBAND, duties_from_u
+
+__all__ = ["PilotMpcParameters", "PilotMpcResult", "PilotMpc", "PilotRelayController"]
+
+#: A landing does not chase a pilot error below this (bar): a tenth of the smallest pulse.
+_LANDING_TOLERANCE_BAR = 0.002
+
+
+@dataclass(frozen=True)
+class PilotMpcParameters(ParameterSet):
+    """Horizon, weights and constraints of the pilot-relay MPC (module docstring)."""
+
+    horizon_samples: int = param(30, "P: samples predicted (the prediction horizon of "
+                                 "Eq. 8-14)", low=2, high=500)
+    move_blocks: list = param(
+        [1.0, 1.0, 1.0, 2.0, 3.0, 4.0, 6.0, 12.0], "samples each move of the control "
+        "horizon is held (M = len, the sum = P)")
+    move_weight_per_bar2: float = param(
+        1e-4, "rho: weight of a pilot increment (per bar^2, against bar^2 of error)",
+        low=0.0, low_open=True)
+    terminal_weight: float = param(
+        30.0, "q_T: weight of the chamber's rest pressure after the horizon (the samples "
+        "of error it stands for)", low=0.0)
+    switching_cost: float = param(
+        0.02, "lambda: cost of every opening of a solenoid a plan makes (bar^2 of error "
+        "over the horizon)", low=0.0)
+    overshoot_allowance_bar: float = param(
+        0.01, "eps_os: how far the prediction may pass the reference", low=0.0, high=1.0)
+    overshoot_guard_bar: float = param(
+        0.05, "the no-overshoot constraint applies where the reference is at least this "
+        "far from the estimated chamber pressure", low=0.0, high=10.0)
+    slack_linear_weight: float = param(100.0, "rho_1 of the slacks (per bar)", low=0.0)
+    slack_quadratic_weight: float = param(1.0e4, "rho_2 of the slacks (per bar^2)",
+                                          low=0.0, low_open=True)
+    relinearize: int = param(
+        1, "how often at most the model is re-scheduled on a solution's prediction and "
+        "solved again (while its relay modes differ from the schedule's)", low=0, high=10)
+    hold_band_bar: float = param(
+        0.1, "at a hold, with the chamber and its rest pressure within this of the "
+        "reference and no solenoid open, only 'do nothing' and 'land' are scored (no QP)",
+        low=0.0, high=10.0)
+    anticipate_hold_end: bool = param(
+        False, "preview the end of a hold (start moving before the reference does)")
+
+    def validate(self) -> None:
+        blocks = self.move_blocks
+        if not blocks or any(b != int(b) or b < 1 for b in blocks):
+            raise ParameterError("move_blocks", "needs positive whole numbers")
+        if int(sum(blocks)) != self.horizon_samples:
+            raise ParameterError("move_blocks", f"must sum to the prediction horizon "
+                                 f"P = {self.horizon_samples}, got {int(sum(blocks))}")
+
+
+@dataclass(frozen=True, slots=True)
+class PilotMpcResult:
+    """One sample: the command, the chosen plan and what it cost to find."""
+
+    u: float
+    increment_bar: float          # the first move, w(k)
+    candidate: str                # which plan was chosen
+    cost: float
+    predicted_pilot_bar: np.ndarray
+    predicted_chamber_bar: np.ndarray
+    qp_solves: int
+    compute_time_s: float
+
+
+@dataclass
+class _Plan:
+    name: str
+    moves: list                   # w(k+i), i = 0..P-1
+    pilot: list                   # p_p(k+1..k+P)
+    chamber: list                 # p_b(k+1..k+P)
+    modes: list                   # relay mode of each sample
+    cost: float = math.inf
+
+
+class PilotMpc:
+    """The gain-scheduled MPC on the pilot-relay model (module docstring)."""
+
+    def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
+                 params: PilotMpcParameters | None = None):
+        self.pilot = pilot
+        self.chamber = chamber
+        self.params = params if params is not None else PilotMpcParameters()
+        prm = self.params
+        self.P = prm.horizon_samples
+        self.blocks = [int(b) for b in prm.move_blocks]
+        self.n_moves = len(self.blocks)
+        self._block_of = [j for j, b in enumerate(self.blocks) for _ in range(b)]
+        self._block_start = [sum(self.blocks[:j]) for j in range(self.n_moves)]
+        lengths = np.array(self.blocks, dtype=float)
+        phi, eps = pilot.carry, pilot.carry_decay
+        P = self.P
+        i = np.arange(P)
+        lag = np.tril(1.0 - phi * eps ** np.subtract.outer(i, i).clip(min=0))
+        blocking = np.zeros((P, self.n_moves))
+        blocking[i, self._block_of] = 1.0
+        #: p_p(i+1) = pp0 + carry_gain[i] s0 + pilot_matrix[i] U
+        self._pilot_matrix = lag @ blocking
+        self._pilot_before = np.vstack([np.zeros(self.n_moves), self._pilot_matrix[:-1]])
+        self._carry_gain = phi * (1.0 - eps ** (i + 1)) / (1.0 - eps)
+        self._carry_before = np.r_[0.0, self._carry_gain[:-1]]
+        self._move_penalty = 2.0 * prm.move_weight_per_bar2 * np.diag(lengths)
+        self._slack_rows = np.hstack([np.zeros((2, self.n_moves)), np.eye(2)])
+        self.reset()
+
+    # ------------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the previous plan and the reference history."""
+        self._plan: _Plan | None = None
+        self._last_direction = 0
+        self._reference_history: list[float] = []
+        self._drift = 0.0
+        self._expected_reference: list[float] | None = None
+        self._guarded: tuple = (None, 0.0)
+
+    def set_applied_command(self, u: float) -> None:
+        """Someone else (a safe command) decided this sample: forget the plan."""
+        self._plan = None
+        self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
+
+    # -------------------------------------------------------------------- reference
+    def horizon_reference(self, reference_now: float, preview: Sequence[float]) -> list[float]:
+        """r(k+1..k+P): the preview extended with its last value, held at the hold value
+        until the hold ends unless ``anticipate_hold_end`` (module docstring)."""
+        P = self.P
+        r = [float(v) for v in preview[:P]]
+        last = r[-1] if r else float(reference_now)
+        r += [last] * (P - len(r))
+        history = self._reference_history
+        if not self.params.anticipate_hold_end and history and history[-1] == reference_now:
+            # the reference holds: keep it until the sample before it moves
+            for i, value in enumerate(r):
+                if value != reference_now:
+                    r[i:] = [reference_now] * (P - i)
+                    break
+        return r
+
+    def _overshoot_guard(self, r: np.ndarray, pb0: float) -> np.ndarray:
+        """sigma of the no-overshoot constraint per sample: the side of the reference the
+        chamber approaches from, where the reference is ``overshoot_guard_bar`` away or
+        more -- and on to the end of an approach already guarded: a chamber that has
+        come within the guard of a hold has not passed it yet."""
+        gap = r - pb0
+        guard = self.params.overshoot_guard_bar
+        sigma = np.where(gap > guard, 1.0, np.where(gap < -guard, -1.0, 0.0))
+        held_value, held_side = self._guarded
+        if held_side:
+            same = (r == held_value) & (sigma == 0.0) & (np.sign(gap) == held_side)
+            sigma[same] = held_side
+        end = float(r[-1])
+        side = float(sigma[-1])
+        self._guarded = (end, side) if side else (held_value if end == held_value
+                                                  else None, 0.0)
+        return sigma
+
+    # ----------------------------------------------------------------- simulation
+    def _simulate(self, x0: tuple, moves: Sequence[float], name: str) -> _Plan:
+        """The nonlinear prediction of ``moves`` (capacity-clipped) from
+        ``x0 = (p_p, s, p_b, d)``, and the relay mode of every sample."""
+        pp, s, pb, drift = x0
+        stage, chamber = self.pilot, self.chamber
+        phi, eps = stage.carry, stage.carry_decay
+        top = stage.supply_gauge_bar
+        inv, cells, cap_s, cap_e = stage.capacity_table()
+        step = chamber.step
+        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
+        full_c, full_e = dc + chamber.charge_band, de + chamber.exhaust_band
+        drift_step = drift * chamber.sample_time_s
+        pilots, chambers, modes, realised = [], [], [], []
+        for w in moves:
+            x = pp * inv
+            i = 0 if x <= 0.0 else (cells - 1 if x >= cells else int(x))
+            f = x - i
+            cs = cap_s[i] + f * (cap_s[i + 1] - cap_s[i])
+            if w > cs:
+                w = cs
+            else:
+                ce = cap_e[i] + f * (cap_e[i + 1] - cap_e[i])
+                if w < -ce:
+                    w = -ce
+            pp1 = pp + (1.0 - phi) * w + phi * s
+            pp1 = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
+            lead = 0.5 * (pp + pp1) - (pb + drift_step)
+            if lead > dc:
+                modes.append(CHARGE_FULL if lead >= full_c else CHARGE)
+                pb = step(pb, pp, pp1, 1, drift)
+            elif lead < -de:
+                modes.append(EXHAUST_FULL if lead <= -full_e else EXHAUST)
+                pb = step(pb, pp, pp1, 1, drift)
+            else:
+                modes.append(CLOSED)
+                pb += drift_step
+            s = eps * s + (1.0 - eps) * w
+            pp = pp1
+            realised.append(w)
+            pilots.append(pp)
+            chambers.append(pb)
+        return _Plan(name, realised, pilots, chambers, modes)
+
+    def _score(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]) -> float:
+        prm = self.params
+        cost = 0.0
+        worst = 0.0
+        allow = prm.overshoot_allowance_bar
+        for pb, ri, si in zip(plan.chamber, r, sigma):
+            e = pb - ri
+            cost += e * e
+            if si:
+                v = si * e - allow
+                if v > worst:
+                    worst = v
+        cost += prm.move_weight_per_bar2 * sum(w * w for w in plan.moves)
+        rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
+        cost += prm.terminal_weight * (rest - r[-1]) ** 2
+        cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
+        cost += prm.switching_cost * self._openings(plan.moves)
+        plan.cost = cost
+        return cost
+
+    def _openings(self, moves: Sequence[float]) -> int:
+        """How often the plan opens a solenoid (from the one open now): every move of
+        at least half the smallest pulse in another direction than the move before."""
+        small = 0.5 * min(self._smallest_pulses)
+        last = self._last_direction
+        count = 0
+        for w in moves:
+            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
+            if d and d != last:
+                count += 1
+            last = d
+        return count
+
+    # ------------------------------------------------------------------------- QP
+    def _qp_plan(self, x0: tuple[float, float, float], r: np.ndarray, sigma: np.ndarray,
+                 sched_pilot: Sequence[float], sched_chamber: Sequence[float],
+                 modes: Sequence[int], name: str) -> _Plan:
+        """The QP of the module docstring on the schedule (state at the start of each
+        sample) and the modes given, simulated on the nonlinear model."""
+        import quadprog
+
+        pp0, s0, pb0, drift = x0
+        nm = self.n_moves
+        prm = self.params
+        chamber, stage = self.chamber, self.pilot
+        modes_arr = np.array(self._qp_modes(modes, sched_pilot, sched_chamber))
+        a, c, off, incr = chamber.coefficient_arrays(sched_chamber, modes_arr)
+        # the drift goes through the lag where a port is in its band (step's order): all
+        # samples are modelled in a band (_qp_modes)
+        incr = incr + drift * chamber.sample_time_s * a
+        mp, mp_before = self._pilot_matrix, self._pilot_before
+        cp = pp0 + self._carry_gain * s0
+        cp_before = pp0 + self._carry_before * s0
+        # p_b(i+1) = a_i p_b(i) + v_i, v = (1 - a - c) p_p(i) + c p_p(i+1) - (1 - a) o
+        g = 1.0 - a - c
+        v_mat = g[:, None] * mp_before + c[:, None] * mp
+        v_const = g * cp_before + c * cp - (1.0 - a) * off + incr
+        log_a = np.cumsum(np.log(a))
+        phi_mat = np.tril(np.exp(np.subtract.outer(log_a, log_a)))
+        mb = phi_mat @ v_mat
+        cb = phi_mat @ v_const + np.exp(log_a) * pb0
+        # cost: tracking, moves, terminal rest pressure (RelayChamberModel.equilibrium on
+        # the side of the dead band the last sample is modelled on)
+        tc, te = chamber.time_constants(sched_chamber[-1])
+        t_row = mp[-1]
+        if modes_arr[-1] == CHARGE:
+            t_const = cp[-1] - chamber.charge_deadband + min(drift, 0.0) * tc
+        else:
+            t_const = cp[-1] + chamber.exhaust_deadband + max(drift, 0.0) * te
+        n = nm + 2
+        hess = np.zeros((n, n))
+        grad = np.zeros(n)
+        qt = prm.terminal_weight
+        hess[:nm, :nm] = 2.0 * (mb.T @ mb + qt * np.outer(t_row, t_row)) + self._move_penalty
+        grad[:nm] = 2.0 * (mb.T @ (cb - r) + qt * t_row * (t_const - r[-1]))
+        hess[nm, nm] = hess[nm + 1, nm + 1] = 2.0 * prm.slack_quadratic_weight
+        grad[nm] = grad[nm + 1] = prm.slack_linear_weight
+        rows, bounds = [], []
+        # no overshoot: sigma (p_b - r) <= eps_os + s_os
+        guarded = np.flatnonzero(sigma)
+        if guarded.size:
+            sg = sigma[guarded]
+            rows.append(np.hstack([-sg[:, None] * mb[guarded], np.ones((guarded.size, 1)),
+                                   np.zeros((guarded.size, 1))]))
+            bounds.append(sg * (cb[guarded] - r[guarded]) - prm.overshoot_allowance_bar)
+        # relay in its proportional band, by the mode of the sample
+        lead_mat, lead_const = mp - mb, cp - cb
+        for mode_value, sign, limit in (
+                (CHARGE, -1.0, chamber.charge_band + chamber.charge_deadband),
+                (EXHAUST, 1.0, chamber.exhaust_band + chamber.exhaust_deadband)):
+            idx = np.flatnonzero(modes_arr == mode_value)
+            if idx.size:
+                rows.append(np.hstack([sign * lead_mat[idx], np.zeros((idx.size, 1)),
+                                       np.ones((idx.size, 1))]))
+                bounds.append(-sign * lead_const[idx] - limit)
+        # what the solenoids can do from the (linearised) pilot at each block's start:
+        # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
+        starts = self._block_start
+        p_bar = np.array([pp0] + [sched_pilot[i0] for i0 in starts[1:]])
+        caps = np.array([stage.capacity(v) + stage.capacity_slope(v) for v in p_bar])
+        p_rows = mp_before[starts]
+        p_const = cp_before[starts] - p_bar
+        cap = np.zeros((2 * nm, n))
+        eye = np.eye(nm)
+        cap[:nm, :nm] = -eye + caps[:, 2:3] * p_rows
+        cap[nm:, :nm] = eye + caps[:, 3:4] * p_rows
+        rows.append(cap)
+        bounds.append(np.concatenate([-(caps[:, 0] + caps[:, 2] * p_const),
+                                      -(caps[:, 1] + caps[:, 3] * p_const)]))
+        rows.append(self._slack_rows)
+        bounds.append(np.zeros(2))
+        cmat = np.ascontiguousarray(np.vstack(rows).T)
+        hess[:nm, :nm] += 1e-10 * np.eye(nm)
+        try:
+            z = quadprog.solve_qp(hess, -grad, cmat, np.concatenate(bounds), 0)[0]
+        except ValueError:
+            z = np.zeros(n)  # infeasible only by rounding: do nothing this sample
+        self._qp_solves += 1
+        moves = [float(z[j]) for j in self._block_of]
+        return self._simulate(x0, moves, name)
+
+    # ------------------------------------------------------------------------ step
+    def step(self, estimate, reference_now: float, preview: Sequence[float] = ()
+             ) -> PilotMpcResult:
+        """One sample from the estimate (``pilot_bar``, ``chamber_bar``, openings), the
+        reference now and its preview (bar gauge)."""
+        t0 = time.perf_counter()
+        self._qp_solves = 0
+        prm = self.params
+        stage, chamber = self.pilot, self.chamber
+        pp0, pb0 = float(estimate.pilot_bar), float(estimate.chamber_bar)
+        self._drift = drift = float(estimate.drift_bar_per_s)
+        s0 = stage.carry_state(pp0, estimate.supply_opening, estimate.exhaust_opening)
+        x0 = (pp0, s0, pb0, drift)
+        self._smallest_pulses = stage.minimum_pulse(pp0)
+        r_list = self.horizon_reference(float(reference_now), preview)
+        self._reference_history = [float(reference_now)]
+        r = np.array(r_list)
+        P = self.P
+        sigma = self._overshoot_guard(r, pb0)
+        sigma_list = sigma.tolist()
+        target = r_list[-1]
+        if max(r_list) <= 0.0 and reference_now <= 0.0:
+            return self._vent(x0, t0)
+        plans = [self._simulate(x0, [0.0] * P, "hold")]
+        up = target > pb0
+        pilot_goal = target + chamber.charge_deadband if up else (
+            target - chamber.exhaust_deadband)
+        plans.append(self._simulate(x0, self._landing_moves(pp0, s0, pilot_goal), "land"))
+        band = prm.hold_band_bar
+        at_hold = (all(v == target for v in r_list) and abs(target - pb0) <= band
+                   and abs(chamber.equilibrium(pp0, pb0, drift) - target) <= band
+                   and abs(s0) < 1e-3)
+        if not at_hold:
+            if self._plan is not None:
+                # the previous plan, carried on: a plan stays the choice until a better one
+                # is found, so the valve does not alternate between strategies
+                plans.append(self._simulate(x0, self._plan.moves[1:] + [0.0], "carry_on"))
+            plans.extend(self._qp_plans(x0, r, sigma))
+        self._expected_reference = r_list
+        best = None
+        for plan in plans:
+            for variant in self._realisable(plan, x0):
+                cost = self._score(variant, r_list, sigma_list)
+                if best is None or cost < best.cost:
+                    best = variant
+        self._plan = best
+        w0 = best.moves[0]
+        if w0 == 0.0:
+            u = 0.0
+        else:
+            duty = min(stage.duty_for_increment(pp0, w0), 1.0)
+            u = duty if w0 > 0.0 else -duty
+        self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
+        return PilotMpcResult(
+            u=u, increment_bar=w0, candidate=best.name, cost=best.cost,
+            predicted_pilot_bar=np.array(best.pilot),
+            predicted_chamber_bar=np.array(best.chamber), qp_solves=self._qp_solves,
+            compute_time_s=time.perf_counter() - t0)
+
+    def _vent(self, x0, t0: float) -> PilotMpcResult:
+        """The vented chamber: the exhaust solenoid held open. The relay vents the chamber
+        only while it is above the pilot by the dead band, so the pilot goes all the way
+        to the atmosphere (a pilot left a little above it keeps the chamber up)."""
+        plan = self._simulate(x0, [-1.0e9] * self.P, "vent")
+        self._plan = None
+        self._last_direction = -1
+        self._expected_reference = None
+        return PilotMpcResult(
+            u=-1.0, increment_bar=plan.moves[0], candidate="vent", cost=0.0,
+            predicted_pilot_bar=np.array(plan.pilot),
+            predicted_chamber_bar=np.array(plan.chamber), qp_solves=0,
+            compute_time_s=time.perf_counter() - t0)
+
+    def _landing_moves(self, pp0: float, s0: float, goal: float) -> list[float]:
+        """Moves that take the pilot straight to ``goal`` as fast as the solenoids can,
+        counting the pilot change the open solenoids still make. A change smaller than
+        one pulse can make is made of two realisable pulses: past the goal, and back."""
+        stage = self.pilot
+        need = goal - pp0 - stage.carry * s0 / (1.0 - stage.carry_decay)
+        moves = []
+        pp = pp0
+        second = False  # the move is the second pulse of a pair: exactly the rest
+        for _ in range(self.P):
+            cs, ce = stage.capacity(pp)
+            w = cs if need > cs else (-ce if need < -ce else need)
+            if w != 0.0 and not second:
+                small_s, small_e = stage.minimum_pulse(pp)
+                same, other = (small_s, small_e) if w > 0.0 else (small_e, small_s)
+                if abs(w) < same:
+                    if abs(w) < _LANDING_TOLERANCE_BAR:
+                        w = 0.0
+                    else:
+                        # past the goal by at least the other direction's smallest pulse
+                        # (with a margin: it is taken at the pilot there)
+                        w = math.copysign(max(same, abs(w) + 1.1 * other), w)
+                        second = True
+            elif second:
+                second = False
+            moves.append(w)
+            need -= w
+            pp += w
+        return moves
+
+    def _qp_plans(self, x0, r: np.ndarray, sigma: np.ndarray) -> list[_Plan]:
+        """QP plans on the previous plan's schedule and on the reference's direction.
+
+        A schedule is the state at the start of each sample of the horizon: the previous
+        plan (made one sample ago, so its prediction i is this sample's state i) and its
+        modes shifted by one sample; without a previous plan, the present state.
+        """
+        pp0, s0, pb0, _drift = x0
+        P = self.P
+        plans = []
+        if self._plan is not None:
+            prev = self._plan
+            sched_p, sched_b = prev.pilot, prev.chamber
+            modes = prev.modes[1:] + prev.modes[-1:]
+        else:
+            sched_p, sched_b = [pp0] * P, [pb0] * P
+            modes = None
+        # the reference's direction is tried when the previous plan did not expect this
+        # reference (a jump, the end of a hold) or there is none
+        expected = self._expected_reference
+        surprised = modes is None or expected is None or any(
+            abs(a - b) > 1e-9 for a, b in zip(r[:-1], expected[1:]))
+        toward = None
+        if surprised:
+            toward = [CHARGE if ri >= pb else EXHAUST for ri, pb in zip(r, sched_b)]
+        for name, m in (("qp", modes), ("qp_toward", toward)):
+            if m is None or (name == "qp_toward" and modes is not None
+                             and self._qp_modes(m, sched_p, sched_b)
+                             == self._qp_modes(modes, sched_p, sched_b)):
+                continue
+            plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+            for _ in range(self.params.relinearize):
+                new_p, new_b = [pp0] + plan.pilot[:-1], [pb0] + plan.chamber[:-1]
+                if self._qp_modes(plan.modes, new_p, new_b) == self._qp_modes(
+                        m, sched_p, sched_b):
+                    break
+                m, sched_p, sched_b = plan.modes, new_p, new_b
+                plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+            plans.append(plan)
+        return plans
+
+    def _qp_modes(self, modes: Sequence[int], sched_pilot: Sequence[float],
+                  sched_chamber: Sequence[float]) -> list[int]:
+        """The modes as the QP models them: a fully open port by its proportional band
+        (with the band constraint; the lead beyond the band does not move the chamber
+        faster, it only has to be vented again), the dead band by the port whose edge
+        the lead is nearer (a pilot the chamber does not feel would be free to the QP,
+        and at rest on an edge the two agree)."""
+        chamber = self.chamber
+        middle = 0.5 * (chamber.charge_deadband - chamber.exhaust_deadband)
+        out = []
+        for m, pp, pb in zip(modes, sched_pilot, sched_chamber):
+            if m == CHARGE_FULL:
+                m = CHARGE
+            elif m == EXHAUST_FULL:
+                m = EXHAUST
+            elif m == CLOSED:
+                m = CHARGE if pp - pb >= middle else EXHAUST
+            out.append(m)
+        return out
+
+    def _realisable(self, plan: _Plan, x0) -> list[_Plan]:
+        """The plan, or for a first move inside the PWM dead band the plan with its first
+        move at 0 and at the smallest pulse."""
+        w0 = plan.moves[0]
+        if w0 == 0.0:
+            return [plan]
+        small_s, small_e = self.pilot.minimum_pulse(x0[0])
+        smallest = small_s if w0 > 0.0 else small_e
+        if abs(w0) >= smallest:
+            return [plan]
+        out = []
+        for first, tag in ((0.0, "0"), (math.copysign(smallest, w0), "min")):
+            moves = [first] + plan.moves[1:]
+            out.append(self._simulate(x0, moves, f"{plan.name}_{tag}"))
+        return out
+
+
+class PilotRelayController:
+    """Estimator and MPC of the pilot-relay design in one object.
+
+    The ``kalman_estimator`` and ``gs_mpc`` nodes run the two halves in two processes;
+    this runs them in one, with the same arithmetic: the estimate reaches the MPC as the
+    published state (:meth:`PilotEstimate.from_state`), the estimator's time update takes
+    the duties of the PWM rule (section 2.2) that the command gets.
+    """
+
+    def __init__(self, estimator: PilotRelayEstimator, mpc: PilotMpc, *,
+                 pwm_deadband: float = DEFAULT_DEADBAND):
+        self.estimator = estimator
+        self.mpc = mpc
+        self.pwm_deadband = pwm_deadband
+        self._started = False
+
+    def reset(self) -> None:
+        """Start again at the next measurement."""
+        self.mpc.reset()
+        self._started = False
+
+    def step(self, y_measured: float, reference: float, preview: Sequence[float] = ()
+             ) -> PilotMpcResult:
+        """One sample: measurement update, MPC, time update with the applied duties.
+        Pressures gauge bar; ``preview`` the reference at the next samples."""
+        if not self._started:
+            # start at rest at the first measurement (a filter started elsewhere would
+            # see an innovation of whole bars and kick the valve)
+            self.estimator.reset(y_measured)
+            self._started = True
+        estimate = self.estimator.correct(y_measured)
+        result = self.mpc.step(PilotEstimate.from_state(estimate.state), reference, preview)
+        self.estimator.predict(*duties_from_u(result.u, self.pwm_deadband))
+        return result
+
+    def make_step(self, y_measured: float, reference: float,
+                  preview: Sequence[float] = ()) -> float:
+        """do-mpc style: the command for this sample."""
+        return self.step(y_measured, reference, preview).u

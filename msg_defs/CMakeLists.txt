@@ -2,10 +2,9 @@ cmake_minimum_required(VERSION 3.20)
 project(airbrake_msgs)
 
 # Building against the ROS 2 Jazzy wheels from PyPI needs a workaround for their
-# exported include directories: pass
-#   -DCMAKE_PROJECT_INCLUDE=<this dir>/cmake/fix_wheel_include_dirs.cmake
-# (tools/setup_env.sh and test/test_packaging.py do). On a regular ROS 2
-# installation nothing extra is needed.
+# exported include directories (cmake/fix_wheel_include_dirs.cmake); on a regular
+# ROS 2 installation it changes nothing, so a plain `colcon build` works on both.
+include("${CMAKE_CURRENT_LIST_DIR}/cmake/fix_wheel_include_dirs.cmake")
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)

@@ -6,8 +6,15 @@
 #  3. the interface package msg_defs/ (airbrake_msgs), generated with rosidl by
 #     plain CMake in build/msg_defs and installed into the venv prefix, so that
 #     `import airbrake_msgs.msg` works in .venv/bin/python with no extra env vars;
-#  4. airbrake_ros itself, editable (pip install -e . --no-deps), which puts the
-#     console scripts into .venv/bin/.
+#  4. when ../shared/ros2-tools is there: the upstream Jazzy ros2 CLI, launch, launch_ros,
+#     launch_testing(_ros) and rosidl_runtime_py wheels, and composition_interfaces built
+#     like msg_defs/ (its README); skipped with a log line when the folder is missing;
+#  5. airbrake_ros itself, editable (pip install -e . --no-deps), which puts the
+#     console scripts into .venv/bin/ (linked into .venv/lib/airbrake_ros/ too, where
+#     `ros2 run airbrake_ros <exe>` looks);
+#  6. .venv/setup.bash, local_setup.{sh,bash}: the venv as a ROS 2 underlay, what
+#     /opt/ros/jazzy/setup.bash is on a full installation (`source .venv/setup.bash`,
+#     then `colcon build`; colcon's install/setup.bash sources it again).
 #
 # Each step writes a stamp (.venv/.airbrake-stamps/<step>) holding the content
 # hash of its inputs; a step whose hash is unchanged is skipped, so a run with
@@ -15,7 +22,8 @@
 #
 # Environment knobs: PYTHON (interpreter used to create the venv, default
 # python3.11), AIRBRAKE_VENV (default <repo>/.venv), AIRBRAKE_SETUP_FORCE=1
-# (redo every step), AIRBRAKE_SETUP_JOBS (parallel build jobs).
+# (redo every step), AIRBRAKE_SETUP_JOBS (parallel build jobs), AIRBRAKE_ROS2_TOOLS
+# (default <repo>/../shared/ros2-tools).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -27,6 +35,7 @@ STAMPS="$VENV/.airbrake-stamps"
 MSG_SRC="$ROOT/msg_defs"
 MSG_BUILD="$ROOT/build/msg_defs"
 FIX_CMAKE="$MSG_SRC/cmake/fix_wheel_include_dirs.cmake"
+ROS2_TOOLS="${AIRBRAKE_ROS2_TOOLS:-$ROOT/../shared/ros2-tools}"
 JOBS="${AIRBRAKE_SETUP_JOBS:-$(nproc 2>/dev/null || echo 2)}"
 FORCE="${AIRBRAKE_SETUP_FORCE:-0}"
 
@@ -140,24 +149,21 @@ else
     log "requirements: up to date"
 fi
 
-# ---------------------------------------------------------------- 3. airbrake_msgs
-mapfile -t MSG_FILES < <(tree_files "$MSG_SRC")
-MSG_KEY="$(hash_inputs "msgs|$REQ_KEY|$ROOT" "${MSG_FILES[@]}")"
-if ! stamp_ok msg_defs "$MSG_KEY"; then
-    log "building msg_defs (airbrake_msgs) with rosidl in ${MSG_BUILD#"$ROOT"/}"
-    rm -f "$STAMPS/msg_defs"
-    # Remove what a previous build installed, so deleted messages do not linger.
-    if [[ -f "$STAMPS/msg_defs.manifest" ]]; then
+# cmake_interfaces NAME SRC: generate the interface package in SRC with rosidl by plain
+# CMake in build/NAME and install it into the venv prefix; what a previous build of it
+# installed is removed first (its manifest), so deleted interfaces do not linger.
+cmake_interfaces() {
+    local name="$1" src="$2" build="$ROOT/build/$1" manifest="$STAMPS/$1.manifest"
+    local logfile="$ROOT/build/$1.log"
+    if [[ -f "$manifest" ]]; then
         while IFS= read -r f; do
             [[ "$f" == "$VENV"/* ]] && rm -f -- "$f"
-        done < "$STAMPS/msg_defs.manifest"
-        rm -f "$STAMPS/msg_defs.manifest"
+        done < "$manifest"
+        rm -f "$manifest"
     fi
-    rm -rf "$MSG_BUILD"
-    t0=$SECONDS
-    MSG_LOG="$ROOT/build/msg_defs.log"
-    : > "$MSG_LOG"
-    run_logged "$MSG_LOG" cmake -S "$MSG_SRC" -B "$MSG_BUILD" \
+    rm -rf "$build"
+    : > "$logfile"
+    run_logged "$logfile" cmake -S "$src" -B "$build" \
         -DCMAKE_BUILD_TYPE=Release \
         -DCMAKE_INSTALL_PREFIX="$VENV" \
         -DCMAKE_PREFIX_PATH="$VENV" \
@@ -165,17 +171,58 @@ if ! stamp_ok msg_defs "$MSG_KEY"; then
         -DPython3_FIND_VIRTUALENV=ONLY \
         -DCMAKE_PROJECT_INCLUDE="$FIX_CMAKE" \
         -DBUILD_TESTING=OFF
-    run_logged "$MSG_LOG" cmake --build "$MSG_BUILD" -j "$JOBS"
-    run_logged "$MSG_LOG" cmake --install "$MSG_BUILD"
+    run_logged "$logfile" cmake --build "$build" -j "$JOBS"
+    run_logged "$logfile" cmake --install "$build"
     mkdir -p "$STAMPS"
-    cp "$MSG_BUILD/install_manifest.txt" "$STAMPS/msg_defs.manifest"
+    cp "$build/install_manifest.txt" "$manifest"
+}
+
+# ---------------------------------------------------------------- 3. airbrake_msgs
+mapfile -t MSG_FILES < <(tree_files "$MSG_SRC")
+MSG_KEY="$(hash_inputs "msgs|$REQ_KEY|$ROOT" "${MSG_FILES[@]}")"
+if ! stamp_ok msg_defs "$MSG_KEY"; then
+    log "building msg_defs (airbrake_msgs) with rosidl in ${MSG_BUILD#"$ROOT"/}"
+    rm -f "$STAMPS/msg_defs"
+    t0=$SECONDS
+    cmake_interfaces msg_defs "$MSG_SRC"
     log "msg_defs built and installed in $((SECONDS - t0)) s"
     stamp_write msg_defs "$MSG_KEY"
 else
     log "airbrake_msgs: up to date"
 fi
 
-# ---------------------------------------------------------------- 4. airbrake_ros (editable)
+# ---------------------------------------------------------------- 4. ROS 2 tools
+# The ros2 CLI, launch and launch_testing are not on the registry (../shared/ros2-tools/
+# README.md): installed when that folder is there; the tests that need them skip otherwise.
+if [[ -d "$ROS2_TOOLS/wheels" ]]; then
+    mapfile -t TOOL_FILES < <(tree_files "$ROS2_TOOLS/wheels"
+                              tree_files "$ROS2_TOOLS/src/composition_interfaces")
+    TOOLS_KEY="$(hash_inputs "ros2tools|$REQ_KEY|$ROOT" "$ROS2_TOOLS/requirements.txt" \
+        "$FIX_CMAKE" "${TOOL_FILES[@]}")"
+    if ! stamp_ok ros2_tools "$TOOLS_KEY"; then
+        log "installing the ros2 CLI, launch and launch_testing from ${ROS2_TOOLS}"
+        rm -f "$STAMPS/ros2_tools"
+        t0=$SECONDS
+        TOOLS_LOG="$ROOT/build/pip-ros2-tools.log"
+        : > "$TOOLS_LOG"
+        run_logged "$TOOLS_LOG" "$VPY" -m pip install "${PIP_FLAGS[@]}" --no-deps \
+            --force-reinstall "$ROS2_TOOLS"/wheels/*.whl
+        run_logged "$TOOLS_LOG" "$VPY" -m pip install "${PIP_FLAGS[@]}" \
+            -r "$ROS2_TOOLS/requirements.txt"
+        run_logged "$TOOLS_LOG" "$VPY" -m pip check
+        # launch_ros imports composition_interfaces (srv/LoadNode, ...)
+        cmake_interfaces composition_interfaces "$ROS2_TOOLS/src/composition_interfaces"
+        log "ros2 tools installed in $((SECONDS - t0)) s"
+        stamp_write ros2_tools "$TOOLS_KEY"
+    else
+        log "ros2 tools: up to date"
+    fi
+else
+    log "ros2 tools: ${ROS2_TOOLS} not found: no ros2 CLI, launch or launch_testing in" \
+        "the venv (the tests that need them skip)"
+fi
+
+# ---------------------------------------------------------------- 5. airbrake_ros (editable)
 mapfile -t CONFIG_FILES < <(tree_files "$ROOT/config"; tree_files "$ROOT/resource")
 PKG_KEY="$(hash_inputs "pkg|$REQ_KEY|$ROOT" \
     "$ROOT/setup.py" "$ROOT/setup.cfg" "$ROOT/package.xml" "${CONFIG_FILES[@]}")"
@@ -199,11 +246,59 @@ mkdir -p "$VENV/share/ament_index/resource_index/packages" "$VENV/share/airbrake
 [[ -f "$VENV/share/ament_index/resource_index/packages/airbrake_ros" ]] \
     || : > "$VENV/share/ament_index/resource_index/packages/airbrake_ros"
 ln -sfn "$ROOT/package.xml" "$VENV/share/airbrake_ros/package.xml"
-if [[ -d "$ROOT/config" ]]; then
-    ln -sfn "$ROOT/config" "$VENV/share/airbrake_ros/config"
-fi
+for dir in config launch; do
+    if [[ -d "$ROOT/$dir" ]]; then
+        ln -sfn "$ROOT/$dir" "$VENV/share/airbrake_ros/$dir"
+    fi
+done
+# ... and its executables where `ros2 run airbrake_ros <exe>` and launch_ros's
+# Node(package='airbrake_ros') look: <prefix>/lib/airbrake_ros/ (links to .venv/bin/).
+mkdir -p "$VENV/lib/airbrake_ros"
+find "$VENV/lib/airbrake_ros" -maxdepth 1 -type l -delete
+for ep in "$VENV"/lib/python3.11/site-packages/airbrake_ros-*.dist-info/entry_points.txt; do
+    [[ -f "$ep" ]] || continue
+    while IFS= read -r name; do
+        ln -sfn "../../bin/$name" "$VENV/lib/airbrake_ros/$name"
+    done < <(awk -F' *= *' '/^\[/{s = ($0 == "[console_scripts]")} s && NF == 2 {print $1}' "$ep")
+done
 
-# ---------------------------------------------------------------- 5. check
+# ---------------------------------------------------------------- 6. the venv as an underlay
+# What /opt/ros/jazzy/{setup,local_setup}.{sh,bash} do on a full installation: the
+# prefix in AMENT_PREFIX_PATH and CMAKE_PREFIX_PATH, its bin/ on PATH, the ROS
+# variables. colcon chains every prefix of AMENT_PREFIX_PATH that has a local_setup.*
+# into install/setup.bash, so the workspace's setup.bash brings the venv along.
+write_if_changed() {  # FILE CONTENT
+    [[ -f "$1" && "$(cat "$1")" == "$2" ]] || printf '%s\n' "$2" > "$1"
+}
+underlay_script() {
+    printf '# generated by tools/setup_env.sh: the venv as a ROS 2 Jazzy underlay\n'
+    printf "_airbrake_prefix='%s'\n" "$VENV"
+    cat <<'SH'
+_airbrake_prepend() {  # VAR VALUE: VALUE in front of the :-list VAR, unless it is in it
+  eval "_airbrake_old=\${$1:-}"
+  case ":$_airbrake_old:" in
+    *":$2:"*) ;;
+    *) eval "export $1=\"\$2\${_airbrake_old:+:\$_airbrake_old}\"" ;;
+  esac
+}
+_airbrake_prepend AMENT_PREFIX_PATH "$_airbrake_prefix"
+_airbrake_prepend CMAKE_PREFIX_PATH "$_airbrake_prefix"
+_airbrake_prepend PATH "$_airbrake_prefix/bin"
+export VIRTUAL_ENV="${VIRTUAL_ENV:-$_airbrake_prefix}"
+export ROS_VERSION=2 ROS_PYTHON_VERSION=3 ROS_DISTRO=jazzy
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+unset _airbrake_old _airbrake_prefix
+unset -f _airbrake_prepend
+SH
+}
+write_if_changed "$VENV/local_setup.sh" "$(underlay_script)"
+for script in local_setup.bash setup.sh setup.bash; do
+    write_if_changed "$VENV/$script" "# generated by tools/setup_env.sh (see local_setup.sh)
+. '$VENV/local_setup.sh'"
+done
+
+# ---------------------------------------------------------------- 7. check
 # Run in a scrubbed environment: the venv must work with no extra variables.
 env -i HOME="${HOME:-/root}" PATH="/usr/bin:/bin" LANG=C.UTF-8 \
     "$VPY" - "$VENV" "$ROOT" <<'PY' || die "environment check failed (AIRBRAKE_SETUP_FORCE=1 redoes every step)"

@@ -137,6 +137,11 @@ class ValveDriver:
         """Apply ``mode`` (hold or vent) from now until the next accepted command."""
         self._forced = (mode, reason)
 
+    @property
+    def forced(self) -> str | None:
+        """Why a safe state is forced until the next accepted command, or None."""
+        return None if self._forced is None else self._forced[1]
+
     def reset_over_pressure(self) -> str | None:
         """Clear a latched over-pressure fault; why not, or None."""
         return self.envelope.reset()

@@ -71,7 +71,7 @@ from airbrake_ros.interface import topics
 from airbrake_ros.ros import dds_transport, diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
-from airbrake_ros.ros.qos import CONTROL_QOS
+from airbrake_ros.ros.qos import CONTROL_QOS, PeerWatch
 from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
@@ -173,6 +173,9 @@ class CanBridgeNode(Node):
             reset_faults=self.envelope.reset,
             blocking_fault=lambda: (self.envelope.describe() if self.envelope.blocking
                                     else None))
+        self._commands_fault: str | None = None   # DDS: the controllers silent or dead
+        self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
+                                       on_change=self._on_command_watch)
         self._apply_override()
         b = self.bus_settings
         where = f" at {b.host}:{b.port}" if b.interface in ("socketcand", "remote") else ""
@@ -199,6 +202,9 @@ class CanBridgeNode(Node):
     # --- ROS -> CAN ---------------------------------------------------------------
     def _on_command(self, msg: ValveCommandMsg) -> None:
         self._commands += 1
+        if self._commands_fault is not None:   # a command again: the controller is back
+            self._commands_fault = None
+            self._apply_override()
         judged = gated(msg)
         reason = self.gate.check(judged)
         if reason is not None:
@@ -236,7 +242,23 @@ class CanBridgeNode(Node):
             return MODE_HOLD, self.envelope.describe()
         if forced is not None:
             return MODE_BY_NAME[forced[0]], forced[1]
+        if self._commands_fault is not None:
+            return self.driver_params.safe_mode, self._commands_fault
         return None
+
+    def _on_command_watch(self, event: str) -> None:
+        """DDS says the controllers went silent or one died: the safe state on the bus at
+        once, not after command_timeout_s; a restarted controller counts from 1 again."""
+        if event == "lost":
+            self.gate.forget_sequences()
+        fault = self.command_watch.fault
+        if fault is not None and self.gate.armed and self.gate.owner:
+            self._commands_fault = fault
+            self.get_logger().error(f"controller: {fault}: safe state "
+                                    f"{self.driver_params.safe_state}",
+                                    throttle_duration_sec=1.0)
+            self._apply_override()
+            self._publish_diagnostics()
 
     def _apply_override(self) -> None:
         with self._safety_lock:    # the executor (services) and the receive thread (envelope)
@@ -451,6 +473,7 @@ class CanBridgeNode(Node):
         values["controller_commands_not_forwarded"] = self._not_forwarded
         values["safe_state"] = self.driver_params.safe_state
         values.update(self._safety_values())
+        values.update(self.command_watch.values())
         if "module_mode" in values:
             values["module_mode"] = MODE_NAMES.get(values["module_mode"], "?")
         with self._diag_lock:

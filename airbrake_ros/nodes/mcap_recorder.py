@@ -7,7 +7,13 @@ Subscriptions are ``raw``: the CDR bytes go to the bag unchanged, with the QoS t
 publishers offer (recorded in the bag so that a player can offer it again).
 
 Diagnostics list each recorded topic with the number of publishers matched and messages
-written, which is how ``airbrake bench`` knows that recording has really begun.
+written, which is how ``airbrake bench`` knows that recording has really begun, and the
+messages DDS reports lost on the way (``lost:<topic>``: a publisher's history overwrote
+them before this recorder acknowledged them). Subscriptions keep every message until it is
+taken (keep-all), so a busy recorder holds its publishers' histories back rather than
+dropping; whatever is lost is counted, reported at once (WARN), and written into the
+bag's ``metadata.yaml`` at the close (``custom_data``: ``recorder.lost_messages``, the
+total, and ``recorder.lost_by_topic``), where ``airbrake bench`` checks it.
 
 Files: zstd chunks of ``chunk_size_bytes``, closed at least every ``flush_period_s`` (so a
 SIGKILL loses at most that much: the rest is in the kernel), split into ``<dir>_1.mcap``,
@@ -27,7 +33,9 @@ import sys
 import time
 from dataclasses import dataclass
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
 
 from airbrake_ros.bag.msgdef import import_message_type
 from airbrake_ros.bag.writer import BagStorageError, BagWriter
@@ -129,6 +137,7 @@ class McapRecorderNode(Node):
         self.scheduling = set_realtime_priority(s.realtime_priority)
         self._recorded: dict[str, object] = {}
         self._counts: dict[str, int] = {}
+        self._lost: dict[str, int] = {}       # topic -> messages DDS reported lost
         self._dropped = 0
         self._write_error = ""
         self._failures = 0
@@ -182,11 +191,14 @@ class McapRecorderNode(Node):
                                         throttle_duration_sec=10.0)
                 continue
             self._counts[topic] = 0
+            self._lost[topic] = 0
             holder: list = []
+            qos = subscription_qos_for_offers(offered, depth=self.settings.queue_depth)
+            qos.history = HistoryPolicy.KEEP_ALL   # never drop a message that arrived
             subscription = self.create_subscription(
-                msg_type, topic, self._make_callback(topic, holder),
-                subscription_qos_for_offers(offered, depth=self.settings.queue_depth),
-                raw=True)
+                msg_type, topic, self._make_callback(topic, holder), qos, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=self._make_lost_callback(topic)))
             holder.append(subscription)
             self._recorded[topic] = subscription
 
@@ -232,6 +244,21 @@ class McapRecorderNode(Node):
             counts[topic] += taken
         return on_message
 
+    def _make_lost_callback(self, topic: str):
+        def on_lost(info) -> None:
+            first = self._lost[topic] == 0
+            self._lost[topic] = info.total_count
+            self.get_logger().warning(
+                f"{info.total_count_change} messages of {topic} lost before they reached "
+                f"the recorder ({info.total_count} so far)", throttle_duration_sec=1.0)
+            if first:
+                self._publish_diagnostics()   # a change of level at once
+        return on_lost
+
+    @property
+    def lost_total(self) -> int:
+        return sum(self._lost.values())
+
     # --- storage failures -------------------------------------------------------------
     def _storage_failed(self, exc: BagStorageError) -> None:
         message = str(exc)
@@ -268,7 +295,9 @@ class McapRecorderNode(Node):
             values[f"matched_publishers:{topic}"] = sub.get_publisher_count() \
                 if hasattr(sub, "get_publisher_count") else -1
             values[f"messages:{topic}"] = self._counts[topic]
+            values[f"lost:{topic}"] = self._lost.get(topic, 0)
         values["directory"] = self.directory
+        values["lost_messages"] = self.lost_total
         values["messages_total"] = sum(self._counts.values())
         values["dropped_messages"] = self._dropped
         values["storage_failures"] = self._failures
@@ -280,10 +309,15 @@ class McapRecorderNode(Node):
             level, message = diagnostics.ERROR, (
                 f"cannot write the bag ({self._write_error}); {self._dropped} messages "
                 "dropped, everything before is on disk")
-        elif self._dropped:
+        elif self._dropped or self.lost_total:
+            lost = ", ".join(f"{t} {n}" for t, n in sorted(self._lost.items()) if n)
             level, message = diagnostics.WARN, (
-                f"recording {len(self._recorded)} topics; {self._dropped} messages were "
-                "dropped during a storage failure")
+                f"recording {len(self._recorded)} topics; "
+                + "; ".join(part for part in (
+                    f"{self._dropped} messages dropped during a storage failure"
+                    if self._dropped else "",
+                    f"{self.lost_total} messages lost before they reached the recorder "
+                    f"({lost})" if self.lost_total else "") if part))
         else:
             level, message = diagnostics.OK, f"recording {len(self._recorded)} topics"
         self.diagnostics.publish([("recorder", level, message, values)])
@@ -292,6 +326,9 @@ class McapRecorderNode(Node):
         if not self._closed:
             self._closed = True
             # print, not the ROS logger: on SIGINT the context is already shut down here
+            self.writer.set_custom_data("recorder.lost_messages", str(self.lost_total))
+            self.writer.set_custom_data("recorder.lost_by_topic", ",".join(
+                f"{t}={n}" for t, n in sorted(self._lost.items()) if n))
             try:
                 self.writer.close()
             except BagStorageError as exc:
@@ -300,6 +337,8 @@ class McapRecorderNode(Node):
                 return
             dropped = f", {self._dropped} dropped during storage failures" \
                 if self._dropped else ""
+            if self.lost_total:
+                dropped += f", {self.lost_total} lost before they reached the recorder"
             print(f"[mcap_recorder] bag closed: {sum(self._counts.values())} messages in "
                   f"{self.directory}{dropped}", flush=True)
 

@@ -52,7 +52,7 @@ from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
-from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS
+from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS, PeerWatch
 from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 
 
@@ -120,6 +120,8 @@ class PlantSimNode(Node):
             create_valve_side_publishers(self)
         self._sub_command = self.create_subscription(
             ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
+        self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
+                                       on_change=self._on_command_watch)
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
 
@@ -206,6 +208,17 @@ class PlantSimNode(Node):
             f"mode={cmd.mode})", throttle_duration_sec=1.0)
         self._report_if_changed()
 
+    def _on_command_watch(self, event: str) -> None:
+        """DDS says the controllers went silent or one died: in realtime the safe state at
+        once (not after command_timeout_s); a restarted controller counts from 1 again."""
+        if event == "lost":
+            self.gate.forget_sequences()
+        fault = self.command_watch.fault
+        if fault is not None and self.settings.clock_mode == "realtime" \
+                and self.safety.forced_state(self.driver.params.safe_state) is None:
+            self.driver.force(self.driver.params.safe_mode, fault)
+        self._report_if_changed()
+
     def _on_safety_change(self, event: str) -> None:
         """Apply the gate's state to the driver at once (the next integration step)."""
         forced = self.safety.forced_state(self.driver.params.safe_state)
@@ -285,6 +298,11 @@ class PlantSimNode(Node):
         if d.timed_out:
             return diagnostics.ERROR, (f"command timeout ({d.params.command_timeout_s} s): "
                                        f"safe state {mode}")
+        watch = self.command_watch.fault
+        if watch is not None and self.settings.clock_mode == "realtime":
+            return diagnostics.ERROR, f"{watch}: safe state {mode}"
+        if d.forced is not None:
+            return diagnostics.WARN, f"{d.forced}: safe state {mode}"
         if g.foreign_senders:
             names = ", ".join(sorted(g.foreign_senders))
             return diagnostics.WARN, (f"commands of {names} rejected: the owner is "
@@ -315,6 +333,7 @@ class PlantSimNode(Node):
                       f"{self.plant.chamber_pressure_gauge_pa / PA_PER_BAR:.4f}"}
         values.update({f"rejected_{k}": v for k, v in (d.rejected + g.rejected).items()})
         values.update({f"rejected_sender:{k}": v for k, v in g.foreign_senders.items()})
+        values.update(self.command_watch.values())
         level, message = self._status_line()
         self.diagnostics.publish([("valve driver", level, message, values)])
 

@@ -50,7 +50,7 @@ from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
-from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS
+from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS, PeerWatch
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class ControlLoopNode(Node):
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
         self._pub_command = self.create_publisher(
-            ValveCommand, topics.VALVE_COMMAND, CONTROL_QOS)
+            ValveCommand, topics.VALVE_COMMAND, PROMISED_QOS)
         self._pub_status = self.create_publisher(
             ControllerStatus, topics.CONTROLLER_STATUS, CONTROL_QOS)
         self.create_subscription(self.trigger_type, self.trigger_topic, self._on_pressure,
@@ -117,6 +117,11 @@ class ControlLoopNode(Node):
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
+        # the valve side's samples, watched by DDS (realtime: a dead or frozen valve side
+        # is reported within three control periods; in lockstep a pause is no fault)
+        self._realtime = not use_sim_time
+        self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
+                                     on_change=self._on_valve_watch)
         self._reference: FluidPressure | None = None
         self._pending: FluidPressure | None = None
         self._last_stamp_ns = -1
@@ -277,7 +282,16 @@ class ControlLoopNode(Node):
         if self.diagnostics.changed("control loop", self._status_line()[0]):
             self._publish_diagnostics()   # a change of level at once, not a period later
 
+    def _on_valve_watch(self, event: str) -> None:
+        if self._realtime and self.valve_watch.fault is not None:
+            self.get_logger().error(f"valve side: {self.valve_watch.fault}",
+                                    throttle_duration_sec=1.0)
+        if self.diagnostics.changed("control loop", self._status_line()[0]):
+            self._publish_diagnostics()
+
     def _status_line(self) -> tuple[int, str]:
+        if self._realtime and self.valve_watch.fault is not None:
+            return diagnostics.ERROR, f"valve side: {self.valve_watch.fault}"
         if self._steps == 0:
             return diagnostics.WARN, "no pressure sample yet"
         if self._refusing:
@@ -291,5 +305,6 @@ class ControlLoopNode(Node):
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
                   "valve_owner": self._owner, "handovers": self._handovers}
+        values.update(self.valve_watch.values())
         level, message = self._status_line()
         self.diagnostics.publish([("control loop", level, message, values)])

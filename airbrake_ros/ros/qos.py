@@ -1,18 +1,62 @@
-"""The QoS profiles of the bench's topics, defined once for every node.
+"""The QoS profiles of the bench's topics, defined once for every node, and DDS's own
+liveness watch (:class:`PeerWatch`).
 
 Every sample and command matters (the lockstep bench advances on them), so the bench's
-topics are reliable and volatile, with a queue deep enough for a 1 kHz burst while a
-subscriber is busy.
+topics are reliable and volatile, 1000 deep: a writer keeps the last 1000 messages for a
+reliable reader that has not acknowledged them yet (10 s at the control rate; a recorder
+that falls further behind loses messages, and DDS reports them to it as lost), and a
+reader's queue holds a burst while its node is busy.
+
+Liveness (issue 12, doc/safety.md section 7): the chamber pressure and the valve command
+are periodic (one per 10 ms control period), and their publishers *promise* it with DDS's
+deadline and liveliness QoS (:data:`PROMISED_QOS`: a deadline of three control periods,
+automatic liveliness with a lease of three control periods). Whoever depends on such a
+topic watches it with a :class:`PeerWatch`: a second, message-less subscription that
+requests the same deadline and lease, so that DDS itself reports a peer that stopped
+publishing (frozen: the deadline) or died (its lease ran out) within three periods.
+The data subscriptions keep :data:`CONTROL_QOS`, which requests neither: a publisher
+that promises nothing (a test, ``ros2 topic pub``, a bag recorded before) still matches
+them; it is only not watched.
 """
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from typing import Callable
+
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+#: Three control periods of 10 ms: what a silent or dead peer may last before it is one.
+LIVENESS_PERIOD_S = 0.03
 
 #: Pressures, references, commands, controller status, estimates.
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: The publishers of the chamber pressure and the valve command: CONTROL_QOS plus the
+#: promise of a message per :data:`LIVENESS_PERIOD_S` and a liveliness lease as long.
+PROMISED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE,
+                          deadline=Duration(seconds=LIVENESS_PERIOD_S),
+                          liveliness=LivelinessPolicy.AUTOMATIC,
+                          liveliness_lease_duration=Duration(seconds=LIVENESS_PERIOD_S))
+#: A :class:`PeerWatch`'s subscription: requests what PROMISED_QOS offers; best effort and
+#: one deep, it only notes that a message came.
+WATCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE,
+                       deadline=Duration(seconds=LIVENESS_PERIOD_S),
+                       liveliness=LivelinessPolicy.AUTOMATIC,
+                       liveliness_lease_duration=Duration(seconds=LIVENESS_PERIOD_S))
 #: ``/diagnostics``: a status per node and period.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -24,6 +68,77 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: ``/clock``: every tick of the lockstep simulator is a step of every node.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+
+
+class PeerWatch:
+    """DDS's deadline and liveliness events of one topic, as a peer's state.
+
+    ``silent``: a deadline passed without a message (a frozen or overloaded peer) until
+    the next message; ``alive``/``lost``: publishers whose liveliness DDS asserts, and
+    how many leases ran out (a killed peer: its process cannot assert any more).
+    ``on_change(event)`` is called from the executor at every change ("silent",
+    "resumed", "lost", "alive"), and ``changed_at_ns`` is the node clock then.
+    Publishers that promise nothing are not matched (``unwatched`` counts them).
+    """
+
+    def __init__(self, node: Node, topic: str, msg_type, *,
+                 on_change: Callable[[str], None] = lambda event: None):
+        self.topic = topic
+        self._node = node
+        self._on_change = on_change
+        self.silent = False
+        self.deadlines_missed = 0
+        self.alive = 0
+        self.lost = 0
+        self.unwatched = 0
+        self.changed_at_ns = 0
+        callbacks = SubscriptionEventCallbacks(
+            deadline=self._on_deadline, liveliness=self._on_liveliness,
+            incompatible_qos=self._on_incompatible, use_default_callbacks=False)
+        node.create_subscription(msg_type, topic, self._on_message, WATCH_QOS, raw=True,
+                                 event_callbacks=callbacks)
+
+    @property
+    def fault(self) -> str | None:
+        """What is wrong with the peer now, or None."""
+        if self.lost and self.alive == 0:
+            return f"no publisher of {self.topic} alive ({self.lost} lost)"
+        if self.silent:
+            return f"nothing on {self.topic} for {LIVENESS_PERIOD_S * 1e3:.0f} ms"
+        return None
+
+    def _changed(self, event: str) -> None:
+        self.changed_at_ns = self._node.get_clock().now().nanoseconds
+        self._on_change(event)
+
+    def _on_message(self, _data: bytes) -> None:
+        if self.silent:
+            self.silent = False
+            self._changed("resumed")
+
+    def _on_deadline(self, info) -> None:
+        self.deadlines_missed = info.total_count
+        if not self.silent:
+            self.silent = True
+            self._changed("silent")
+
+    def _on_liveliness(self, info) -> None:
+        self.alive = info.alive_count
+        if info.not_alive_count_change > 0 or info.alive_count_change < 0:
+            self.lost += max(info.not_alive_count_change, -info.alive_count_change, 1)
+            self._changed("lost")
+        elif info.alive_count_change > 0:
+            self._changed("alive")
+
+    def _on_incompatible(self, info) -> None:
+        self.unwatched = info.total_count
+
+    def values(self) -> dict:
+        """Diagnostic key-values of this watch."""
+        name = self.topic.rsplit("/", 1)[-1]
+        return {f"{name}_publishers_alive": self.alive, f"{name}_publishers_lost": self.lost,
+                f"{name}_deadlines_missed": self.deadlines_missed,
+                f"{name}_publishers_unwatched": self.unwatched}

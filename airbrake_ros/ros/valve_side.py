@@ -26,12 +26,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.core.safety import BEST_EFFORT, STRICT, CommandGate, GatedCommand
 from airbrake_ros.interface import topics
-from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS
+from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS
 
 
 def create_valve_side_publishers(node: Node) -> tuple[Publisher, Publisher, Publisher]:
-    """(chamber pressure, supply pressure, valve state) publishers of a valve side."""
-    return (node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, CONTROL_QOS),
+    """(chamber pressure, supply pressure, valve state) publishers of a valve side; the
+    chamber pressure promises its period (deadline and liveliness: ros/qos.py)."""
+    return (node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, PROMISED_QOS),
             node.create_publisher(FluidPressure, topics.SUPPLY_PRESSURE, CONTROL_QOS),
             node.create_publisher(ValveState, topics.VALVE_STATE, CONTROL_QOS))
 

@@ -13,7 +13,10 @@ on loopback in a private domain. The session
    clock; in realtime the scenario's own start service);
 5. waits until the simulated time (``/clock``) or the wall time reaches the duration;
 6. stops the producers (SIGINT), lets the recorder drain, stops the recorder, and writes
-   ``logs/processes.json``; on Ctrl-C or any failure every process is stopped all the same.
+   ``logs/processes.json``; on Ctrl-C or any failure every process is stopped all the same;
+7. refuses to call the experiment complete when the recorder died (a process that ends
+   unasked fails the session) or its bag lost messages on the way (the recorder writes
+   DDS's count into the bag's ``custom_data``: ``recorder.lost_messages``).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from airbrake_ros.bag.reader import BagReadError, load_metadata
 from airbrake_ros.runner.processes import ProcessGroup
 
 if TYPE_CHECKING:
@@ -130,6 +134,8 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     bad = {k: v for k, v in codes.items() if v not in STOPPED_CLEANLY}
     if bad and not interrupted:
         raise BenchError(f"processes ended with errors: {bad} (logs in {out / 'logs'})")
+    if not interrupted:
+        check_recording(bag_dir)
     return SessionResult(wall_s=wall_s, exit_codes=codes, domain_id=domain_id,
                          interrupted=interrupted)
 
@@ -146,6 +152,20 @@ def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
     for spec in nodes:
         uses_clock = [] if spec.executable == "plant_sim" else sim_time
         group.start(spec.name, spec.executable, files_args + uses_clock + spec.ros_args)
+
+
+def check_recording(bag_dir: Path) -> None:
+    """A closed bag that lost nothing on the way, or a :class:`BenchError` that says so."""
+    try:
+        custom = load_metadata(bag_dir).get("custom_data") or {}
+    except BagReadError as exc:
+        raise BenchError(f"the recording is not complete: {exc}") from None
+    lost = int(custom.get("recorder.lost_messages", "0") or 0)
+    if lost:
+        raise BenchError(
+            f"the bag lost {lost} messages on the way to the recorder "
+            f"({custom.get('recorder.lost_by_topic', '')}): the experiment is not complete "
+            f"(the bag stays in {bag_dir})")
 
 
 def _call(monitor: BenchMonitor, group: ProcessGroup, service: str, request, srv_type,

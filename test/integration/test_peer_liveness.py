@@ -1,0 +1,164 @@
+"""DDS's own liveness watch over the bench (issue 12, section 2; doc/safety.md section 7):
+realtime plant_sim and pid_controller in their own processes, this test the reference
+generator and the observer. A frozen controller (SIGSTOP) is caught by the valve side's
+deadline on the commands and a killed valve side (SIGKILL) by the controller's liveliness
+and deadline on the samples, each within a few control periods, far sooner than the
+100 ms command watchdog."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from airbrake_ros.interface import topics
+
+BIN = Path(sys.executable).parent
+ATM = 101325.0
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    """This file's ROS domains: 131..132."""
+    domain = 131 + int(time.monotonic_ns() // 1000) % 2
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return domain
+
+
+def _start(*argv):
+    return subprocess.Popen([str(BIN / argv[0]), "--ros-args", *argv[1:]],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            process_group=0)
+
+
+class Bench:
+    def __init__(self):
+        import rclpy
+        from airbrake_msgs.msg import ValveCommand, ValveState
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import FluidPressure
+
+        from airbrake_ros.ros.qos import CONTROL_QOS
+        self.plant = _start("plant_sim", "-p", "clock_mode:=realtime", "-p",
+                            "arm_at_start:=true", "-p", "command_owner:=pid", "-p",
+                            "initial_chamber_pressure_gauge_pa:=300000.0")
+        self.pid = _start("pid_controller", "-p", "use_sim_time:=false")
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        self.node = rclpy.create_node("liveness_observer", context=self.context)
+        self.lock = threading.Lock()
+        self.commands, self.states, self.diags = [], [], []
+        self.node.create_subscription(
+            ValveCommand, topics.VALVE_COMMAND,
+            lambda m: self._add(self.commands, (time.time(), m)), CONTROL_QOS)
+        self.node.create_subscription(
+            ValveState, topics.VALVE_STATE, lambda m: self._add(self.states, m), CONTROL_QOS)
+        self.node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS,
+            lambda m: [self._add(self.diags, (time.time(), s)) for s in m.status], 100)
+        self.reference = self.node.create_publisher(FluidPressure, topics.REFERENCE_PRESSURE,
+                                                    CONTROL_QOS)
+        self.FluidPressure = FluidPressure
+        self.node.create_timer(0.01, self._publish_reference)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _add(self, where, item):
+        with self.lock:
+            where.append(item)
+
+    def _publish_reference(self):
+        msg = self.FluidPressure(fluid_pressure=ATM + 3.0e5)
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.reference.publish(msg)
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # noqa: BLE001 - shutdown races
+                return
+
+    def wait(self, cond, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        while True:
+            with self.lock:
+                if cond():
+                    return
+            assert time.monotonic() < deadline, "timed out"
+            time.sleep(0.01)
+
+    def close(self):
+        self.context.try_shutdown()
+        self.thread.join(timeout=2)
+        for proc in (self.pid, self.plant):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGCONT)
+                os.killpg(proc.pid, signal.SIGINT)
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+
+
+def _stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+@pytest.fixture
+def bench(domain):
+    b = Bench()
+    try:
+        b.wait(lambda: len(b.commands) > 200 and b.states and b.states[-1].mode == 0)
+        yield b
+    finally:
+        b.close()
+
+
+def test_a_frozen_controller_is_caught_by_the_valve_sides_deadline(bench):
+    os.killpg(bench.pid.pid, signal.SIGSTOP)
+    t_stop = time.time()
+    bench.wait(lambda: any(_stamp_s(s.header.stamp) > t_stop and s.mode == 1
+                           for s in bench.states), 5)
+    with bench.lock:
+        last_command = max(t for t, _m in bench.commands)
+        held = next(s for s in bench.states if _stamp_s(s.header.stamp) > t_stop
+                    and s.mode == 1)
+    safe_after = _stamp_s(held.header.stamp) - last_command
+    print(f"frozen controller: hold {safe_after * 1e3:.0f} ms after its last command")
+    # three control periods of deadline plus at most one sample period until the state
+    # shows it; on a loaded machine the executor may add a little: far below the 100 ms
+    # watchdog either way
+    assert safe_after < 0.08, safe_after
+    bench.wait(lambda: any(d.name.startswith("plant_sim") and d.level == b"\x02"
+                           and "valve_command" in d.message for _t, d in bench.diags), 2)
+    os.killpg(bench.pid.pid, signal.SIGCONT)
+    # its queue of old samples is answered with stale commands, which are rejected, and
+    # the loop resumes by itself
+    n = len(bench.states)
+    bench.wait(lambda: any(s.mode == 0 for s in bench.states[n:]), 10)
+
+
+def test_a_killed_valve_side_is_caught_by_the_controllers_watch(bench):
+    os.killpg(bench.plant.pid, signal.SIGKILL)
+    t_kill = time.time()
+    def reported():
+        return [(t, d) for t, d in bench.diags if d.name.startswith("pid_controller")
+                and d.level == b"\x02" and "valve side" in d.message]
+    bench.wait(lambda: reported(), 5)
+    with bench.lock:
+        t_report, report = reported()[0]
+    after = t_report - t_kill      # as it reached this observer
+    print(f"killed valve side: the controller reported '{report.message}' "
+          f"{after * 1e3:.0f} ms after the kill")
+    assert "chamber_pressure" in report.message
+    assert after < 0.1, after

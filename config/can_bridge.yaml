@@ -27,7 +27,7 @@ can_bridge:
     # --- the valve side's protection (doc/safety.md), as plant_sim's
     arm_at_start: false         # forward nothing (hold frames) until /brake/valve/arm
     command_owner: ""           # none until /brake/valve/switch_owner (airbrake bench names its controller)
-    max_command_age_s: 0.05     # a command answering a sample older than 5 periods is stale
+    max_command_age_s: 0.1      # a command answering a sample older than 10 periods (the watchdog) is stale
     emergency_stop_state: vent  # vent frames at once and every 10 ms until /brake/valve/reset
     max_chamber_pressure_gauge_pa: 6.0e+05  # envelope, judged on every pressure frame, latched here
     max_supply_fraction: 1.0

@@ -59,5 +59,5 @@ plant_sim:
     over_pressure_latch: true
     arm_at_start: false                        # apply nothing until /brake/valve/arm (airbrake bench arms it)
     command_owner: ""                          # none until /brake/valve/switch_owner (airbrake bench names its controller)
-    max_command_age_s: 0.05                    # a command answering a sample older than 5 periods is stale
+    max_command_age_s: 0.1                     # a command answering a sample older than 10 periods (the watchdog) is stale
     emergency_stop_state: vent                 # /brake/emergency_stop or /brake/valve/emergency_stop: the brake releases

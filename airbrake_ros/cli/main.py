@@ -156,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     identify_cli.add_arguments(ident)
     from airbrake_ros.cli import bag as bag_cli
     bag_cli.add_subcommands(sub)
+    from airbrake_ros.cli import status as status_cli
+    status_cli.add_arguments(sub.add_parser(
+        "status", help="the running bench: every node's health, the valve's owner and "
+        "arming, faults, the recorder (doc/safety.md)"))
     args = parser.parse_args(argv)
     try:
         code = bag_cli.dispatch(args)
@@ -169,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_robustness(args)
         if args.command == "identify":
             return identify_cli.run(args)
+        if args.command == "status":
+            return status_cli.run(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:
         print(f"airbrake: error: {exc}", file=sys.stderr)
         return 1

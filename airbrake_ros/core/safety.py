@@ -212,9 +212,10 @@ class CommandGateParameters(ParameterSet):
         "", "the controller (ValveCommand.controller) whose commands are applied from the "
         "start; empty: none until the switch_owner service names one")
     max_command_age_s: float = param(
-        0.05, "a command whose stamp (the sample it answers) is older than the valve "
-        "side's latest sample by more than this is stale and rejected (5 control "
-        "periods: a controller that stood still answers its queue with old samples)",
+        0.1, "a command whose stamp (the sample it answers) is older than the valve "
+        "side's latest sample by more than this is stale and rejected (10 control "
+        "periods, the command watchdog's time: a controller that stood still answers its "
+        "queue with old samples; a loaded machine may delay a good one by tens of ms)",
         low=0.0, low_open=True, high=60.0)
     emergency_stop_state: str = param(
         "vent", "state applied on an emergency stop: vent (the brake releases) or hold",

@@ -64,12 +64,15 @@ def package_executables() -> list[str]:
 
 
 def default_params_files(executable: str) -> list[str]:
-    """The package's ``config/*.yaml`` files with a section for node ``executable``."""
+    """The files ``airbrake bench`` starts node ``executable`` with (its base parameter
+    files) that have a section for it; the shipped alternatives (``pid_paper.yaml``,
+    ``gs_mpc_paper.yaml``, ...) are given with ``--params-file``."""
     from airbrake_ros.core.parameters import yaml_load_ros
+    from airbrake_ros.runner.experiment import BASE_FILES
     from airbrake_ros.system.config import config_dir
 
     out = []
-    for path in sorted(config_dir().glob("*.yaml")):
+    for path in (config_dir() / name for name in BASE_FILES):
         try:
             with open(path, encoding="utf-8") as stream:
                 doc = yaml_load_ros(stream)

@@ -50,7 +50,9 @@ def test_defaults_build_and_validate():
 def test_yaml_has_every_field_with_a_comment_and_loads_like_the_node():
     values = read_params_files([YAML], "plant_sim")
     names = {s.name for s in specs(PlantParameters)}
-    assert set(values) == names, (set(values) ^ names)
+    # every plant parameter is in the file (the node's other sets -- protection, timing --
+    # are there too: plant_sim itself refuses a name that none of its sets declares)
+    assert names <= set(values), names - set(values)
     p = build(PlantParameters, dict(values, clock_mode="sim", some_topic="/x"),
               ignore_unknown=True)
     assert p.supply_pressure_gauge_pa == 5.8e5

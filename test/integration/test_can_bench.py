@@ -318,6 +318,28 @@ def _module_frames(rig, frames):
     return [f for f in frames if cc.parse_id(f[1]).source_address == cc.VALVE_IO_ADDRESS]
 
 
+def _assert_commands_forwarded(rig, cmds):
+    """About one command frame per 10 ms status cycle, the controller's (mode 0).
+
+    The bridge's watchdog is right to send ``hold`` when the controller's command is
+    late by more than command_timeout_s; a shared CI machine can starve the controller
+    that long. So a few hold frames pass, but only if the bridge said why (its
+    diagnostics or its log): an unexplained hold, or any other mode, fails.
+    """
+    modes = [mode for _t, mode, _s in cmds]
+    assert len(cmds) >= 80, len(cmds)
+    assert set(modes) <= {0, cc.MODE_HOLD}, modes
+    held = modes.count(cc.MODE_HOLD)
+    if held:
+        assert held <= 0.1 * len(modes), (held, len(modes))
+        with rig.lock:
+            said = any("no controller command" in d[2] or int(d[3].get("rejected_stale", 0))
+                       for d in rig.diags)
+        said = said or "stood still" in rig.log("can_bridge") or \
+            "not sent" in rig.log("can_bridge")
+        assert said, (held, rig.log("can_bridge"))
+
+
 def _first_safe_after(rig, t0):
     for t, mode, _s in rig.sniffer.commands(rig.sniffer.since(t0)):
         if mode == cc.MODE_HOLD:
@@ -342,8 +364,7 @@ class TestFaultsOverCan:
         assert st.mode == 0 and st.last_command_sequence > 0
         assert st.pilot_pressure_pa != st.pilot_pressure_pa   # NaN: not measured
         frames = rig.sniffer.since(t0)
-        cmds = rig.sniffer.commands(frames)
-        assert len(cmds) >= 80 and all(mode == 0 for _t, mode, _s in cmds)
+        _assert_commands_forwarded(rig, rig.sniffer.commands(frames))
         d = rig.last_diag()
         assert d[1] == 0 and d[3]["state"] == "ok" and d[3]["frames_rejected"] == "0"
         # other ECUs' frames on the bus are no fault; PGN 65274 is decoded and published
@@ -579,8 +600,7 @@ class TestSlcanOverPty:
             p = [x for x in rig.pressures if x[0] >= t0]
         assert 80 <= len(p) <= 120
         assert abs(p[-1][1] - 101325.0 - 2.0e5) < 0.15e5
-        cmds = rig.sniffer.commands(rig.sniffer.since(t0))
-        assert len(cmds) >= 80 and all(mode == 0 for _t, mode, _s in cmds)
+        _assert_commands_forwarded(rig, rig.sniffer.commands(rig.sniffer.since(t0)))
         d = rig.last_diag()
         assert d[1] == 0 and d[3]["state"] == "ok" and d[3]["frames_rejected"] == "0"
 

@@ -27,6 +27,8 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the launch files and the module of launch actions they share
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.py'))),
     ] + config_data_files(),
     install_requires=['setuptools'],
     zip_safe=True,

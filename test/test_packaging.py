@@ -1,25 +1,36 @@
-"""Packaging check: both packages build with colcon the way a ROS 2 workspace would.
+"""Packaging check: the workspace builds and runs the ROS way, with the plain commands.
 
-`colcon build` (colcon-core + colcon-ros from the venv) builds msg_defs/ (ament_cmake,
-airbrake_msgs) and the repository root (ament_python, airbrake_ros) into a temporary
-build/install base, against the ROS 2 Jazzy wheels in the venv. It then checks that
-every console script declared in setup.py landed in install/airbrake_ros/lib/airbrake_ros/
-(where `ros2 run airbrake_ros <exe>` looks) and that the generated Python module of
-airbrake_msgs was installed.
+In a copy of the sources and a fresh ``bash -c`` (no variable of this process leaks in):
+``source .venv/setup.bash`` (the venv as the ROS 2 underlay, what
+``/opt/ros/jazzy/setup.bash`` is on a full installation), then ``colcon build`` with no
+option: ``colcon_defaults.yaml`` names both packages, msg_defs/ (ament_cmake,
+airbrake_msgs) and the root (ament_python, airbrake_ros). Every console script of
+setup.py must land in install/airbrake_ros/lib/airbrake_ros/ (where ``ros2 run`` looks),
+the launch files and config in share/, the generated module of airbrake_msgs in its
+prefix. Then, in another fresh shell, ``source install/setup.bash`` alone must give
+``ros2 interface show``, ``ros2 pkg executables``, ``ros2 launch --show-args`` and
+``ros2 run airbrake_ros plant_sim`` (the real ros2 CLI of ../shared/ros2-tools; skipped
+when it is not installed).
 """
 import ast
 import configparser
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-FIX_CMAKE = REPO / 'msg_defs' / 'cmake' / 'fix_wheel_include_dirs.cmake'
+VENV = Path(sys.prefix)
 PY_DIR = f'python{sys.version_info.major}.{sys.version_info.minor}'
+# What a checkout holds besides the packages' sources: not copied.
+NOT_SOURCES = ('.venv', 'build', 'install', 'log', 'out', '.git', '__pycache__',
+               '.pytest_cache', '.ruff_cache', '.import_linter_cache', '*.egg-info')
+DOMAIN_ID = '141'
 
 
 def declared_console_scripts():
@@ -45,53 +56,33 @@ def installed_console_scripts(install_base):
     return sorted(parser['console_scripts'])
 
 
-def colcon_executable():
-    colcon = Path(sys.prefix) / 'bin' / 'colcon'
-    if colcon.exists():
-        return str(colcon)
-    found = shutil.which('colcon')
-    if not found:
-        pytest.skip('colcon is not installed (run `make env`)')
-    return found
+def fresh_shell(script: str, cwd: Path, **kwargs) -> list[str]:
+    """``bash -c script`` with nothing of this process's environment but HOME."""
+    env = {'HOME': os.environ.get('HOME', '/root'), 'PATH': '/usr/bin:/bin',
+           'LANG': 'C.UTF-8', 'ROS_DOMAIN_ID': DOMAIN_ID,
+           'COLCON_HOME': str(cwd / '.colcon_home'),  # no user defaults
+           'PYTHONDONTWRITEBYTECODE': '1'}
+    return dict(args=['bash', '-c', f'set -eo pipefail\n{script}'], cwd=cwd, env=env,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
 
 
-def test_colcon_build_installs_executables_and_messages(tmp_path):
-    build_base = tmp_path / 'build'
-    install_base = tmp_path / 'install'
-    log_base = tmp_path / 'log'
-    prefix = sys.prefix
-
-    env = dict(os.environ)
-    env.update({
-        'AMENT_PREFIX_PATH': prefix,
-        'CMAKE_PREFIX_PATH': prefix,
-        'VIRTUAL_ENV': prefix,
-        'PATH': os.path.join(prefix, 'bin') + os.pathsep + env.get('PATH', ''),
-        'COLCON_HOME': str(tmp_path / 'colcon_home'),  # no user defaults
-        'PYTHONDONTWRITEBYTECODE': '1',
-        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-    })
-    for var in ('COLCON_DEFAULTS_FILE', 'COLCON_PREFIX_PATH', 'PYTHONPATH'):
-        env.pop(var, None)
-
-    cmd = [
-        colcon_executable(), '--log-base', str(log_base), 'build',
-        # Explicit package paths: nothing is crawled (.venv/, build/ stay out).
-        '--paths', str(REPO), str(REPO / 'msg_defs'),
-        '--build-base', str(build_base),
-        '--install-base', str(install_base),
-        '--event-handlers', 'console_direct+',
-        '--cmake-args',
-        f'-DCMAKE_PROJECT_INCLUDE={FIX_CMAKE}',
-        f'-DPython3_EXECUTABLE={sys.executable}',
-        '-DPython3_FIND_VIRTUALENV=ONLY',
-        '-DBUILD_TESTING=OFF',
-    ]
-    egg_info_before = set(REPO.glob('*.egg-info'))
-    proc = subprocess.run(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True, timeout=900)
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory):
+    """A copy of the sources, built by ``colcon build`` as the README says."""
+    if not (VENV / 'setup.bash').is_file() or not (VENV / 'bin' / 'colcon').exists():
+        pytest.skip(f'{VENV}/setup.bash or colcon missing: run `make env`')
+    ws = tmp_path_factory.mktemp('ws')
+    shutil.copytree(REPO, ws, dirs_exist_ok=True, symlinks=True,
+                    ignore=shutil.ignore_patterns(*NOT_SOURCES))
+    proc = subprocess.run(**fresh_shell(
+        f'source {VENV}/setup.bash\ncolcon build --event-handlers console_direct+', ws),
+        timeout=900)
     assert proc.returncode == 0, f'colcon build failed:\n{proc.stdout[-8000:]}'
+    return ws
 
+
+def test_colcon_build_installs_executables_and_messages(workspace):
+    install_base = workspace / 'install'
     # Every console script of setup.py is an executable in lib/airbrake_ros/.
     declared = declared_console_scripts()
     assert declared, 'setup.py declares no console scripts'
@@ -113,6 +104,10 @@ def test_colcon_build_installs_executables_and_messages(tmp_path):
         for src in config_src.rglob(pattern):
             dest = share / 'airbrake_ros' / 'config' / src.relative_to(config_src)
             assert dest.is_file(), f'{src} not installed as {dest}'
+    launch_files = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
+    assert launch_files, 'no launch files in launch/'
+    assert sorted(p.name for p in (share / 'airbrake_ros' / 'launch').glob('*.launch.py')) \
+        == launch_files
 
     # Generated interfaces of airbrake_msgs, Python module and C extension included.
     msgs_py = (install_base / 'airbrake_msgs' / 'lib' / PY_DIR / 'site-packages'
@@ -125,23 +120,61 @@ def test_colcon_build_installs_executables_and_messages(tmp_path):
     assert (install_base / 'airbrake_msgs' / 'share' / 'airbrake_msgs' / 'msg'
             / 'ValveCommand.msg').is_file()
 
-    # The generated module from the colcon prefix imports and serializes
-    # (a separate prefix needs PYTHONPATH and LD_LIBRARY_PATH: no RPATH).
-    run_env = dict(env)
-    run_env['PYTHONPATH'] = str(msgs_py.parent)
-    run_env['LD_LIBRARY_PATH'] = os.pathsep.join(
-        [str(install_base / 'airbrake_msgs' / 'lib'), env.get('LD_LIBRARY_PATH', '')])
+    # The generated module of the colcon prefix imports and serializes in a shell that
+    # sourced the workspace (PYTHONPATH and LD_LIBRARY_PATH come from setup.bash).
     probe = (
-        'import airbrake_msgs.msg as m, sys\n'
+        'import airbrake_msgs.msg as m\n'
         'from rclpy.serialization import serialize_message, deserialize_message\n'
         f'assert m.__file__.startswith({str(install_base)!r}), m.__file__\n'
         's = m.ControllerStatus(weights=[0.25, 0.75], solver_iterations=-1)\n'
         'assert deserialize_message(serialize_message(s), m.ControllerStatus) == s\n'
     )
-    check = subprocess.run([sys.executable, '-c', probe], env=run_env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           timeout=120)
+    check = subprocess.run(**fresh_shell(
+        f"source install/setup.bash\npython3 - <<'PY'\n{probe}PY", workspace), timeout=120)
     assert check.returncode == 0, check.stdout
 
-    # colcon wrote its egg-info into the build base, not into the source tree.
-    assert set(REPO.glob('*.egg-info')) == egg_info_before
+    # colcon wrote nothing into the source tree but build/, install/ and log/.
+    assert not list(workspace.glob('*.egg-info'))
+
+
+def test_sourced_workspace_runs_the_ros2_tools(workspace):
+    if not (VENV / 'bin' / 'ros2').exists():
+        pytest.skip('the ros2 CLI is not installed (make env installs it from '
+                    '../shared/ros2-tools when that folder is there)')
+    proc = subprocess.run(**fresh_shell(
+        'source install/setup.bash\n'
+        'ros2 interface show airbrake_msgs/msg/ValveCommand\n'
+        'echo "--- executables"\n'
+        'ros2 pkg executables airbrake_ros\n'
+        'echo "--- launch"\n'
+        'ros2 launch airbrake_ros sim_bench.launch.py --show-args\n', workspace),
+        timeout=120)
+    assert proc.returncode == 0, proc.stdout
+    interface, rest = proc.stdout.split('--- executables', 1)
+    executables, launch_args = rest.split('--- launch', 1)
+    assert 'float64 u' in interface and 'std_msgs/Header header' in interface, interface
+    assert 'builtin_interfaces/Time stamp' in interface, interface  # std_msgs resolved
+    assert sorted(line.split()[1] for line in executables.split('\n') if line.strip()) \
+        == declared_console_scripts()
+    for argument in ('controller', 'scenario', 'params_file', 'namespace', 'domain_id'):
+        assert f"'{argument}'" in launch_args, launch_args
+
+    # ros2 run starts the node of the workspace; Ctrl-C ends it cleanly.
+    node = subprocess.Popen(**fresh_shell(
+        'source install/setup.bash\n'
+        'exec ros2 run airbrake_ros plant_sim --ros-args -p clock_mode:=lockstep',
+        workspace), start_new_session=True)
+    try:
+        lines, deadline = [], time.monotonic() + 60
+        for line in node.stdout:
+            lines.append(line)
+            if 'plant_sim ready' in line or time.monotonic() > deadline:
+                break
+        assert any('plant_sim ready: lockstep' in line for line in lines), ''.join(lines)
+        os.killpg(node.pid, signal.SIGINT)
+        rest, _ = node.communicate(timeout=30)
+    finally:
+        if node.poll() is None:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    assert node.returncode in (0, -signal.SIGINT, 130), ''.join(lines) + rest

@@ -246,10 +246,16 @@ mkdir -p "$VENV/share/ament_index/resource_index/packages" "$VENV/share/airbrake
 [[ -f "$VENV/share/ament_index/resource_index/packages/airbrake_ros" ]] \
     || : > "$VENV/share/ament_index/resource_index/packages/airbrake_ros"
 ln -sfn "$ROOT/package.xml" "$VENV/share/airbrake_ros/package.xml"
-for dir in config launch; do
-    if [[ -d "$ROOT/$dir" ]]; then
-        ln -sfn "$ROOT/$dir" "$VENV/share/airbrake_ros/$dir"
-    fi
+if [[ -d "$ROOT/config" ]]; then
+    ln -sfn "$ROOT/config" "$VENV/share/airbrake_ros/config"
+fi
+# the launch files one by one: `ros2 launch` looks for them without following a linked
+# directory
+[[ -L "$VENV/share/airbrake_ros/launch" ]] && rm -f "$VENV/share/airbrake_ros/launch"
+mkdir -p "$VENV/share/airbrake_ros/launch"
+find "$VENV/share/airbrake_ros/launch" -maxdepth 1 -type l -delete
+for f in "$ROOT"/launch/*.py; do
+    [[ -f "$f" ]] && ln -sfn "$f" "$VENV/share/airbrake_ros/launch/"
 done
 # ... and its executables where `ros2 run airbrake_ros <exe>` and launch_ros's
 # Node(package='airbrake_ros') look: <prefix>/lib/airbrake_ros/ (links to .venv/bin/).

@@ -123,7 +123,7 @@ def load_point_record(bag_dir: Path) -> PointRecord:
     n = exp.excitation_periods * PrbsSignal(exp.prbs).period_samples
     rows: dict[int, tuple[float, float, float]] = {}
     for _topic, _type, _t, msg in read_messages(str(bag_dir),
-                                                 topics=[topics.CONTROLLER_STATUS]):
+                                                 topics=[topics.resolve(topics.CONTROLLER_STATUS)]):
         if msg.controller != "prbs":
             continue
         k = msg.sequence - 1 - first

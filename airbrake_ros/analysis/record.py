@@ -68,19 +68,23 @@ def _stamp_s(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def load_record(bag_dir: str | Path, atmospheric_pressure_pa: float) -> ExperimentRecord:
-    """Read the pressure, reference, command and valve-state topics of a bench bag."""
+def load_record(bag_dir: str | Path, atmospheric_pressure_pa: float,
+                namespace: str = "/") -> ExperimentRecord:
+    """Read the pressure, reference, command and valve-state topics of a bench bag (of the
+    bench in ``namespace``: a bag holds resolved names)."""
     series: dict[str, list] = {k: [] for k in (
         "p", "r", "cmd", "state")}
     controller = ""
-    wanted = [topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE, topics.VALVE_COMMAND,
-              topics.VALVE_STATE]
-    for topic, _type, _log_ns, msg in read_messages(str(bag_dir), topics=wanted):
-        if topic == topics.CHAMBER_PRESSURE:
+    pressure, reference, command, state = (topics.resolve(t, namespace) for t in (
+        topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE, topics.VALVE_COMMAND,
+        topics.VALVE_STATE))
+    for topic, _type, _log_ns, msg in read_messages(
+            str(bag_dir), topics=[pressure, reference, command, state]):
+        if topic == pressure:
             series["p"].append((_stamp_s(msg), msg.fluid_pressure))
-        elif topic == topics.REFERENCE_PRESSURE:
+        elif topic == reference:
             series["r"].append((_stamp_s(msg), msg.fluid_pressure))
-        elif topic == topics.VALVE_COMMAND:
+        elif topic == command:
             series["cmd"].append((_stamp_s(msg), msg.u, msg.supply_duty, msg.exhaust_duty))
             controller = msg.controller
         else:

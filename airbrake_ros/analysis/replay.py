@@ -41,9 +41,11 @@ from airbrake_ros.interface import topics
 
 MODES = ("lockstep", "ordered")
 #: Topics of the graph itself, never inputs or outputs of a replay.
-NOT_REPLAYED = (topics.CLOCK, topics.DIAGNOSTICS, topics.ROSOUT, topics.PARAMETER_EVENTS)
+#: (A replay runs in the root namespace: a bag's names are those of its bench's nodes.)
+NOT_REPLAYED = tuple(topics.resolve(t) for t in (
+    topics.CLOCK, topics.DIAGNOSTICS, topics.ROSOUT, topics.PARAMETER_EVENTS))
 DEFAULT_IGNORED_FIELDS = ("compute_time_s", "sequence")
-DEFAULT_LATE_INPUTS = (topics.VALVE_COMMAND,)
+DEFAULT_LATE_INPUTS = (topics.resolve(topics.VALVE_COMMAND),)
 
 
 class ReplayError(RuntimeError):
@@ -86,7 +88,7 @@ class ReplayPlan:
 
 
 def build_plan(bag, inputs: Iterable[str], outputs: Iterable[str], *, mode: str,
-               trigger: str = topics.CHAMBER_PRESSURE,
+               trigger: str = topics.resolve(topics.CHAMBER_PRESSURE),
                late_inputs: Iterable[str] = DEFAULT_LATE_INPUTS) -> ReplayPlan:
     """The steps of a replay of ``bag`` (an open :class:`airbrake_ros.bag.reader.Bag`)."""
     inputs, outputs = list(inputs), list(outputs)

@@ -76,11 +76,11 @@ def add_subcommands(subparsers) -> None:
                      help="auto: lockstep when the bag has /clock")
     rep.add_argument("--tolerance", type=float, default=1e-9,
                      help="largest accepted absolute difference (default 1e-9)")
-    rep.add_argument("--trigger", default=topics.CHAMBER_PRESSURE,
+    rep.add_argument("--trigger", default=topics.resolve(topics.CHAMBER_PRESSURE),
                      help="the input whose samples the nodes answer")
     rep.add_argument("--inputs", default="", help="comma-separated (default: from the graph)")
     rep.add_argument("--outputs", default="", help="comma-separated (default: from the graph)")
-    rep.add_argument("--late-inputs", default=topics.VALVE_COMMAND,
+    rep.add_argument("--late-inputs", default=topics.resolve(topics.VALVE_COMMAND),
                      help="inputs of stamp t sent after the trigger of stamp t")
     rep.add_argument("--ignore-fields", default="compute_time_s,sequence",
                      help="comma-separated field names not compared")

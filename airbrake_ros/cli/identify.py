@@ -17,7 +17,7 @@ from airbrake_ros.core.ident.prbs import PrbsParameters
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
-from airbrake_ros.runner.identification import run_experiments
+from airbrake_ros.runner.identification import POINT_DEFAULTS, run_experiments
 from airbrake_ros.runner.session import BenchError
 from airbrake_ros.system import config as config_files
 from airbrake_ros.system import lpv_file
@@ -96,12 +96,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params-file", action="append", default=[])
     parser.add_argument("--config-out", default=None,
                         help="also write the LPV model here (e.g. config/lpv_identified.yaml)")
-    parser.add_argument("--kp-per-bar", type=float, default=0.3,
+    parser.add_argument("--kp-per-bar", type=float, default=POINT_DEFAULTS["kp_per_bar"],
                         help="P gain holding the point (0.3: the best-fitting with the "
                              "paper's 0.8 PRBS on this plant, see doc/identification.md)")
-    parser.add_argument("--settling-s", type=float, default=2.0)
-    parser.add_argument("--preroll-s", type=float, default=3.0)
-    parser.add_argument("--periods", type=int, default=1)
+    parser.add_argument("--settling-s", type=float, default=POINT_DEFAULTS["settling_s"],
+                        help="time to settle at the point before anything is recorded")
+    parser.add_argument("--preroll-s", type=float, default=POINT_DEFAULTS["preroll_s"],
+                        help="PRBS run before the identified part (its transient)")
+    parser.add_argument("--periods", type=int, default=POINT_DEFAULTS["excitation_periods"],
+                        help="PRBS periods identified")
     parser.add_argument("--prbs-order", type=int, default=d.prbs_order)
     parser.add_argument("--prbs-magnitude", type=float, default=d.prbs_magnitude)
     parser.add_argument("--prbs-period-s", type=float, default=d.prbs_period_s)

@@ -25,7 +25,7 @@ def _experiment(args: argparse.Namespace, controller: str, out: Path,
         params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
         domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
-        log=lambda m: print(m, flush=True))
+        namespace=args.namespace, log=lambda m: print(m, flush=True))
 
 
 def run_bench(args: argparse.Namespace) -> int:
@@ -114,15 +114,24 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
                        help="extra ROS 2 parameter file overriding any node's parameters "
                             "(repeatable, later files win)")
     bench.add_argument("--out", required=True, help="directory for bag, metrics, plot")
-    bench.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    bench.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                       help="lockstep: the plant advances when every node has answered "
+                            "(exact, as fast as the machine); realtime: wall-clock timers")
     bench.add_argument("--bench", default="sim",
                        help="valve side: sim (plant_sim, config/bench_sim.yaml), can "
                             "(can_bridge + valve_emulator on a loopback CAN bus, "
                             "config/bench_can.yaml; realtime) or a bench parameter file")
-    bench.add_argument("--domain-id", type=int, default=None)
+    bench.add_argument("--domain-id", type=int, default=None,
+                       help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID, else a "
+                            "random one in 1..101)")
+    bench.add_argument("--namespace", default="/",
+                       help="run every node, topic and service under this namespace (two "
+                            "benches in one domain), e.g. /bench2")
     bench.add_argument("--overwrite", action="store_true",
                        help="replace a bag already in --out")
-    bench.add_argument("--startup-timeout-s", type=float, default=60.0)
+    bench.add_argument("--startup-timeout-s", type=float, default=60.0,
+                       help="give up when the nodes have not started and matched after "
+                            "this long (default 60 s)")
     bench.add_argument("--timeout-factor", type=float, default=20.0,
                        help="lockstep: give up after this many times the scenario "
                             "duration of wall time (plus 60 s)")

@@ -259,14 +259,15 @@ def read_params_files(paths, node_name: str) -> dict[str, Any]:
     """Parameter values for ``node_name`` from ROS 2 parameter files, later files winning.
 
     Reads the standard layout (``<node>: {ros__parameters: {...}}``, with ``/**`` as a
-    wildcard node name, nested keys joined by dots), the same files a node is given with
+    wildcard node name and ``/**/<node>`` for the node in any namespace, nested keys
+    joined by dots), the same files a node is given with
     ``--ros-args --params-file``, so offline tools and benchmarks see the same values.
     """
     merged: dict[str, Any] = {}
     for path in paths:
         with open(path, encoding="utf-8") as stream:
             doc = yaml_load_ros(stream) or {}
-        for key in ("/**", node_name, "/" + node_name):
+        for key in ("/**", "/**/" + node_name, node_name, "/" + node_name):
             section = doc.get(key)
             if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"),
                                                            Mapping):

@@ -50,7 +50,8 @@ from airbrake_ros.ros.executor import run
 class RecorderSettings(ParameterSet):
     output_directory: str = param("", "bag directory to create; empty = "
                                   "bags/rosbag2_<date>_<time> in the working directory")
-    topics: list = param([], "topics to record (absolute names)", item=str)
+    topics: list = param([], "topics to record (relative names resolve in the "
+                         "recorder's namespace)", item=str)
     topic_regex: str = param("", "also record every topic matching this regular "
                              "expression")
     exclude_regex: str = param("^/parameter_events$", "never record topics matching this")
@@ -110,6 +111,8 @@ class McapRecorderNode(Node):
         super().__init__("mcap_recorder")
         s = self.settings = ros_params.declare(self, RecorderSettings)
         ros_params.reject_unknown_overrides(self)
+        # the graph's names are resolved: so are the wanted ones (``-r __ns:=`` moves both)
+        self._topics = {self.resolve_topic_name(t) for t in s.topics}
         try:
             self._include = re.compile(s.topic_regex) if s.topic_regex else None
             self._exclude = re.compile(s.exclude_regex) if s.exclude_regex else None
@@ -158,12 +161,11 @@ class McapRecorderNode(Node):
         self.get_logger().info(f"recording into {directory} ({self.scheduling})")
 
     def _wanted(self, topic: str) -> bool:
-        s = self.settings
         if self._exclude is not None and self._exclude.search(topic):
-            return topic in s.topics
-        if not s.topics and self._include is None:
+            return topic in self._topics
+        if not self._topics and self._include is None:
             return True
-        return topic in s.topics or (self._include is not None
+        return topic in self._topics or (self._include is not None
                                      and bool(self._include.search(topic)))
 
     def _discover(self) -> None:

@@ -24,12 +24,15 @@ RECORDER = "mcap_recorder"
 
 
 class BenchMonitor:
-    """A node of its own context named ``name``; :meth:`close` ends both."""
+    """A node of its own context named ``name`` in the bench's ``namespace`` (the relative
+    names it is given resolve there); :meth:`close` ends both."""
 
-    def __init__(self, name: str = "airbrake_bench"):
+    def __init__(self, name: str = "airbrake_bench", namespace: str = "/"):
         self._context = Context()
         rclpy.init(args=[], context=self._context)
-        self.node = rclpy.create_node(name, context=self._context)
+        self.node = rclpy.create_node(name, namespace=topics.normalize_namespace(namespace),
+                                      context=self._context,
+                                      cli_args=["--ros-args", *topics.clock_remap(namespace)])
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self.clock_s = -1.0
@@ -48,9 +51,11 @@ class BenchMonitor:
                 self._recorder = {kv.key: kv.value for kv in status.values}
 
     def recorder_matched(self, recorded_topics) -> bool:
-        """The recorder reports a matched publisher on every one of ``recorded_topics``."""
-        return all(int(self._recorder.get(f"matched_publishers:{t}", "0")) >= 1
-                   for t in recorded_topics)
+        """The recorder reports a matched publisher on every one of ``recorded_topics``
+        (relative names: in this node's namespace, as the recorder's are)."""
+        return all(int(self._recorder.get(
+            f"matched_publishers:{self.node.resolve_topic_name(t)}", "0")) >= 1
+            for t in recorded_topics)
 
     def service_ready(self, service: str, srv_type=None) -> bool:
         """Whether the service ``service`` (of ``srv_type``, default ``std_srvs/Trigger``)

@@ -8,6 +8,7 @@ parameter ends the process with exit code 2 and one line, not a traceback.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from typing import Callable
@@ -60,6 +61,9 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if not _shut_down_meanwhile():
             raise
     finally:
+        # Ctrl-C in a terminal reaches every process of its group, and ros2 launch then
+        # sends SIGINT again: a second one must not break the clean-up (closing a bag)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):

@@ -26,21 +26,10 @@ from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
-from airbrake_ros.runner.session import BenchError, NodeSpec, choose_domain_id, run_session
+from airbrake_ros.runner.bench_nodes import CONTROLLER_TOPICS, CONTROLLERS, bench_nodes
+from airbrake_ros.runner.session import BenchError, choose_domain_id, run_session
 from airbrake_ros.runner.valve_side import ValveSide
 from airbrake_ros.system import config as config_files
-
-#: The node processes of each controller option: (process name, executable). The option
-#: is also the controller's name in its commands (``ValveCommand.controller``): the bench
-#: makes it the valve side's command owner.
-CONTROLLERS = {
-    "pid": [("pid_controller", "pid_controller")],
-    "gs_mpc": [("kalman_estimator", "kalman_estimator"), ("gs_mpc", "gs_mpc")],
-}
-
-#: Topics a controller option publishes besides the bench's (``topics.RECORDED``): the
-#: recorder must have matched them too before the clock starts, or it misses the first.
-CONTROLLER_TOPICS = {"pid": (), "gs_mpc": (topics.STATE_ESTIMATE,)}
 
 #: Parameter files every experiment starts from, before scenario, bench and the user's.
 BASE_FILES = ("plant.yaml", "pid.yaml", "gs_mpc.yaml")
@@ -91,12 +80,13 @@ def experiment_files(scenario: str, valve: ValveSide, extra_files=()) -> list[st
 def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = "sim",
                    clock: str = "lockstep", params_files=(), domain_id: int | None = None,
                    overwrite: bool = False, startup_timeout_s: float = 60.0,
-                   timeout_factor: float = 20.0,
+                   timeout_factor: float = 20.0, namespace: str = "/",
                    log: Callable[[str], None] = print) -> ExperimentResult:
     """Run ``scenario`` with ``controller`` on the ``bench`` valve side and analyse it.
 
     ``clock``: ``lockstep`` (the plant advances when every node has answered) or
-    ``realtime``; the CAN bench is always realtime. Raises :class:`BenchError` when the
+    ``realtime``; the CAN bench is always realtime. ``namespace``: the bench's nodes and
+    names under it (two benches in one domain). Raises :class:`BenchError` when the
     bench cannot be brought up or the run does not complete.
     """
     if controller not in CONTROLLERS:
@@ -112,31 +102,26 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
     clock = valve.clock_mode(clock)
     lockstep = clock == "lockstep"
     domain = choose_domain_id(domain_id)
-    plant_args = ["-p", f"clock_mode:={clock}"]
-    if lockstep:
-        plant_args += ["-p", "autostart:=false", "-p", "start_min_subscribers:=2"]
+    namespace = topics.normalize_namespace(namespace)
     log(f"bench: domain {domain}, {clock} clock, scenario {scenario} "
         f"({duration_s:.1f} s), controller {controller}")
     with valve.running(out / "logs"):        # starts/stops the CAN bench's loopback hub
-        nodes = valve.nodes(plant_args)      # [plant_sim] or [can_bridge, valve_emulator]
-        nodes += [NodeSpec(name, exe) for name, exe in CONTROLLERS[controller]]
-        nodes.append(NodeSpec("reference_generator", "reference_generator",
-                              [] if lockstep else ["-p", "autostart:=false"]))
+        nodes = bench_nodes(controller, valve, clock)
         session = run_session(
             nodes, out=out, bag_dir=bag_dir, params_files=files, lockstep=lockstep,
             duration_s=duration_s,
             recorded_topics=[t for t in topics.RECORDED if lockstep or t != topics.CLOCK]
             + list(CONTROLLER_TOPICS[controller]),
-            start_service="/plant_sim/start" if lockstep else "/reference_generator/start",
+            start_service="plant_sim/start" if lockstep else "reference_generator/start",
             domain_id=domain, valve_owner=controller, startup_timeout_s=startup_timeout_s,
-            timeout_factor=timeout_factor, log=log)
+            timeout_factor=timeout_factor, namespace=namespace, log=log)
     info = {"scenario": scenario, "controller": controller, "bench": valve.name,
-            "clock_mode": clock, "domain_id": domain,
+            "clock_mode": clock, "domain_id": domain, "namespace": namespace,
             "supply_pressure_gauge_bar": plant_params.supply_pressure_gauge_pa / PA_PER_BAR,
             "params_files": files}
     if session.interrupted:
         return ExperimentResult(out, info, interrupted=True)
-    record = records.load_record(bag_dir, plant_params.atmospheric_pressure_pa)
+    record = records.load_record(bag_dir, plant_params.atmospheric_pressure_pa, namespace)
     rows = records.analyse(record, plant_params)
     sim_s = float(record.t_s[-1] - record.t_s[0])
     info.update({"samples": int(record.t_s.size), "simulated_s": sim_s,

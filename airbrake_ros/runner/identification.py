@@ -17,9 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from airbrake_ros.analysis.identification import PointExperiment
+from airbrake_ros.core.ident.prbs import PrbsParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
-from airbrake_ros.runner.session import NodeSpec, choose_domain_id, run_session
+from airbrake_ros.runner.bench_nodes import NodeSpec
+from airbrake_ros.runner.session import choose_domain_id, run_session
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,51 @@ class PointJob:
     out: Path
     plant_files: tuple[str, ...]
     domain_id: int
+
+
+#: The exciter's name in its commands: the valve side's owner in an identification.
+EXCITER_OWNER = "prbs"
+
+#: One point's experiment besides the PRBS (whose defaults are ``PrbsParameters``'): the
+#: P gain holding the point (0.3: the best-fitting with the paper's 0.8 PRBS on this
+#: plant, doc/identification.md), the settling and preroll before it, its periods.
+POINT_DEFAULTS = {"kp_per_bar": 0.3, "settling_s": 2.0, "preroll_s": 3.0,
+                  "excitation_periods": 1}
+
+
+def point_experiment(point_bar: float, **overrides) -> PointExperiment:
+    """The experiment at ``point_bar`` with the defaults, but ``overrides`` (not None)."""
+    prbs = PrbsParameters()
+    values = dict(POINT_DEFAULTS, **{k: getattr(prbs, k) for k in (
+        "prbs_order", "prbs_magnitude", "prbs_period_s", "output_period_s", "prbs_variant",
+        "prbs_seed")})
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return PointExperiment(operating_point_gauge_bar=point_bar, **values)
+
+
+def point_nodes(exp: PointExperiment) -> list[NodeSpec]:
+    """The nodes of one operating point's experiment besides the recorder (the
+    identification launch file starts the same)."""
+    return [
+        NodeSpec("plant_sim", "plant_sim", [
+            "-p", "clock_mode:=lockstep", "-p", "autostart:=false",
+            "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
+            "-p", f"initial_chamber_pressure_gauge_pa:="
+            f"{exp.operating_point_gauge_bar * PA_PER_BAR}",
+            "-p", "state_publish_every:=10"]),
+        # the exciter runs on the samples' stamps alone: without sim time it does not
+        # wake for every /clock message (one per sample), which lockstep waits for
+        NodeSpec("prbs_exciter", "prbs_exciter",
+                 exp.exciter_args() + ["-p", "use_sim_time:=false"])]
+
+
+def point_recorder_args(exp: PointExperiment) -> list[str]:
+    """What the recorder of an identification takes: only what the identification reads
+    (each status carries the sample it answered, the reference, the excitation and the
+    command) and diagnostics -- the recorder shares the two cores with the loop, and
+    lockstep runs at the pace of the slowest process -- and the experiment's description."""
+    return ["-p", f"topics:=[{topics.CONTROLLER_STATUS},{topics.DIAGNOSTICS}]",
+            "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"]
 
 
 def run_point_experiment(job: PointJob) -> tuple[Path, float]:
@@ -44,26 +91,12 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
           f"{job.domain_id})", flush=True)
     t0 = time.monotonic()
     run_session(
-        [NodeSpec("plant_sim", "plant_sim", [
-            "-p", "clock_mode:=lockstep", "-p", "autostart:=false",
-            "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
-            "-p", f"initial_chamber_pressure_gauge_pa:={point * PA_PER_BAR}",
-            "-p", "state_publish_every:=10"]),
-         # the exciter runs on the samples' stamps alone: without sim time it does not
-         # wake for every /clock message (one per sample), which lockstep waits for
-         NodeSpec("prbs_exciter", "prbs_exciter",
-                  exp.exciter_args() + ["-p", "use_sim_time:=false"])],
-        out=job.out / "runs" / name, bag_dir=bag_dir, params_files=list(job.plant_files),
+        point_nodes(exp), out=job.out / "runs" / name, bag_dir=bag_dir,
+        params_files=list(job.plant_files),
         lockstep=True, duration_s=exp.duration_s,
         recorded_topics=[topics.CONTROLLER_STATUS],
-        start_service="/plant_sim/start", domain_id=job.domain_id,
-        valve_owner="prbs",   # the exciter's name in its commands: the valve's owner
-        # only what the identification reads (each status carries the sample it answered,
-        # the reference, the excitation and the command) and diagnostics: the recorder
-        # shares the two cores with the loop, and lockstep runs at the pace of the slowest
-        # process
-        recorder_args=["-p", f"topics:=[{topics.CONTROLLER_STATUS},{topics.DIAGNOSTICS}]",
-                       "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"],
+        start_service="plant_sim/start", domain_id=job.domain_id,
+        valve_owner=EXCITER_OWNER, recorder_args=point_recorder_args(exp),
         log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
     return bag_dir, time.monotonic() - t0
 

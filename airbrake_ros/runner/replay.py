@@ -274,7 +274,8 @@ class _Replay:
 
 def run_replay(bag_dir: str | os.PathLike[str], nodes: list[str], *,
                params_files: list[str] | None = None, mode: str = "auto",
-               tolerance: float = 1e-9, trigger: str = topics.CHAMBER_PRESSURE,
+               tolerance: float = 1e-9,
+               trigger: str = topics.resolve(topics.CHAMBER_PRESSURE),
                inputs: list[str] | None = None, outputs: list[str] | None = None,
                late_inputs: Iterable[str] = DEFAULT_LATE_INPUTS,
                ignore_fields: Iterable[str] = DEFAULT_IGNORED_FIELDS,

@@ -25,12 +25,14 @@ import os
 import random
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from airbrake_ros.bag.reader import BagReadError, load_metadata
+from airbrake_ros.runner.bench_nodes import NodeSpec, node_arguments, recorder_node
 from airbrake_ros.runner.processes import ProcessGroup
+from airbrake_ros.system.ros_args import namespaced_params_files
 
 if TYPE_CHECKING:
     from airbrake_ros.ros.bench_monitor import BenchMonitor
@@ -41,15 +43,6 @@ STOPPED_CLEANLY = (0, -2, 130)
 
 class BenchError(RuntimeError):
     pass
-
-
-@dataclass
-class NodeSpec:
-    """A node process: ``name`` (its log and manifest name), executable, extra --ros-args."""
-
-    name: str
-    executable: str
-    ros_args: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -98,19 +91,25 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 lockstep: bool, duration_s: float, recorded_topics: list[str],
                 start_service: str, domain_id: int, valve_owner: str,
                 startup_timeout_s: float = 60.0, timeout_factor: float = 20.0,
-                recorder_args: list[str] | None = None, log=print) -> SessionResult:
+                recorder_args: list[str] | None = None, namespace: str = "/",
+                log=print) -> SessionResult:
     """Run one experiment with ``valve_owner`` (a ``ValveCommand.controller`` name) in
-    command of the valve; raises BenchError on failure (after stopping everything)."""
+    command of the valve, every node (and this session's own) in ``namespace``, whose
+    services and topics ``start_service`` and ``recorded_topics`` name relative to it;
+    raises BenchError on failure (after stopping everything)."""
     # rclpy only now: the CLI and the offline analysis import this module without ROS
     from airbrake_ros.ros.bench_monitor import BenchMonitor
 
     group = ProcessGroup(out / "logs", join_domain(domain_id))
-    monitor = BenchMonitor()
+    if namespace.strip("/"):
+        params_files = namespaced_params_files(params_files, out / "logs" / "params")
+    monitor = BenchMonitor(namespace=namespace)
     interrupted = False
     error: BenchError | None = None
     wall_s = 0.0
     try:
-        _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args)
+        _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
+                         namespace)
         t_setup = time.monotonic()
         _start_experiment(monitor, group, recorded_topics, start_service, valve_owner,
                           startup_timeout_s)
@@ -142,16 +141,12 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
 
 def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
                      params_files: list[str], lockstep: bool,
-                     recorder_args: list[str] | None) -> None:
-    """The recorder first, then the nodes, each with the parameter files; every node but
-    the simulator (which makes the clock) on sim time in lockstep."""
-    files_args = [a for f in params_files for a in ("--params-file", str(f))]
-    sim_time = ["-p", f"use_sim_time:={'true' if lockstep else 'false'}"]
-    group.start("mcap_recorder", "mcap_recorder", files_args + sim_time + [
-        "-p", f"output_directory:={bag_dir}"] + (recorder_args or []))
-    for spec in nodes:
-        uses_clock = [] if spec.executable == "plant_sim" else sim_time
-        group.start(spec.name, spec.executable, files_args + uses_clock + spec.ros_args)
+                     recorder_args: list[str] | None, namespace: str) -> None:
+    """The recorder first, then the nodes, each with the arguments of
+    :func:`~airbrake_ros.runner.bench_nodes.node_arguments`."""
+    for spec in [recorder_node(bag_dir, recorder_args or (), namespace)] + nodes:
+        group.start(spec.name, spec.executable,
+                    node_arguments(spec, params_files, lockstep, namespace))
 
 
 def check_recording(bag_dir: Path) -> None:

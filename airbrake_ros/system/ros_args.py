@@ -84,3 +84,24 @@ def node_parameters(argv: list[str], node_name: str) -> tuple[list[str], dict]:
     values = read_params_files(files, node_name)
     values.update(overrides)
     return files, {k: v for k, v in values.items() if not k.startswith(ROS_NODE_PARAMETERS)}
+
+
+def namespaced_params_files(files, directory) -> list[str]:
+    """Copies of the ROS 2 parameter files ``files`` in ``directory`` whose node keys match
+    the node in any namespace (``plant_sim:`` becomes ``/**/plant_sim:``), for a bench
+    moved by ``-r __ns:=``: rcl applies a bare node name to the root namespace only.
+    Keys that are already absolute or wildcards stay."""
+    import yaml
+
+    os.makedirs(directory, exist_ok=True)
+    out = []
+    for i, path in enumerate(files):
+        with open(path, encoding="utf-8") as stream:
+            doc = yaml_load_ros(stream) or {}
+        moved = {(k if str(k).startswith("/") else "/**/" + str(k)): v
+                 for k, v in doc.items()}
+        target = os.path.join(directory, f"{i:02d}_{os.path.basename(path)}")
+        with open(target, "w", encoding="utf-8") as stream:
+            yaml.safe_dump(moved, stream, sort_keys=False)
+        out.append(target)
+    return out

@@ -58,8 +58,9 @@ def test_bag_reads_back_with_rosbags_and_is_complete(step_run):
         for topic in (topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE,
                       topics.VALVE_COMMAND, topics.CONTROLLER_STATUS,
                       topics.VALVE_STATE, topics.CLOCK):
-            assert counts.get(topic, 0) > 0, (topic, counts)
-        conns = [c for c in reader.connections if c.topic == topics.VALVE_COMMAND]
+            assert counts.get(topics.resolve(topic), 0) > 0, (topic, counts)
+        conns = [c for c in reader.connections
+                 if c.topic == topics.resolve(topics.VALVE_COMMAND)]
         sequences, stamps = [], []
         for conn, _t, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -124,7 +125,8 @@ def test_params_file_overrides_the_supply_pressure(tmp_path):
     assert metrics["supply_pressure_gauge_bar"] == pytest.approx(7.0)
     from rosbags.highlevel import AnyReader
     with AnyReader([out / "bag"]) as reader:
-        conns = [c for c in reader.connections if c.topic == topics.SUPPLY_PRESSURE]
+        conns = [c for c in reader.connections
+                 if c.topic == topics.resolve(topics.SUPPLY_PRESSURE)]
         _, _, raw = next(reader.messages(connections=conns))
         supply = reader.deserialize(raw, conns[0].msgtype).fluid_pressure
     assert supply == pytest.approx(7.0e5 + 101325.0)
@@ -182,7 +184,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
             "State:\tZ" in Path(f"/proc/{p['pid']}/status").read_text()
     # what was recorded up to the interruption is a closed, readable bag
     from airbrake_ros.bag.reader import bag_summary
-    assert bag_summary(tmp_path / "bag")["counts"][topics.CHAMBER_PRESSURE] > 10
+    assert bag_summary(tmp_path / "bag")["counts"][topics.resolve(topics.CHAMBER_PRESSURE)] > 10
 
 
 def test_realtime_mode_runs_the_same_experiment(tmp_path):

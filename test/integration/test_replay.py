@@ -21,8 +21,12 @@ from airbrake_ros.runner.replay import default_params_files
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE_BAG = REPO / "bags" / "step_4bar_pid"
-INPUTS = [topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE]
-OUTPUTS = [topics.CONTROLLER_STATUS, topics.VALVE_COMMAND]
+# names as the bag has them (the bench ran in the root namespace)
+CHAMBER, REFERENCE, SUPPLY, STATUS, COMMAND = (topics.resolve(t) for t in (
+    topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE, topics.SUPPLY_PRESSURE,
+    topics.CONTROLLER_STATUS, topics.VALVE_COMMAND))
+INPUTS = [CHAMBER, REFERENCE]
+OUTPUTS = [STATUS, COMMAND]
 
 
 def replay(*args, timeout=120):
@@ -34,8 +38,8 @@ def test_reference_bag_is_small_and_complete():
     size = sum(p.stat().st_size for p in REFERENCE_BAG.iterdir())
     assert size < 1_000_000
     with open_bag(REFERENCE_BAG) as bag:
-        assert bag.topics[topics.CHAMBER_PRESSURE]["count"] == 301
-        assert bag.topics[topics.VALVE_COMMAND]["count"] >= 299
+        assert bag.topics[CHAMBER]["count"] == 301
+        assert bag.topics[COMMAND]["count"] >= 299
 
 
 def test_plan_of_the_reference_bag():
@@ -43,13 +47,13 @@ def test_plan_of_the_reference_bag():
         plan = build_plan(bag, INPUTS, OUTPUTS, mode="lockstep")
         assert len(plan.steps) == 301
         first = plan.steps[0]
-        assert first.stamp_ns == 0 and first.trigger.topic == topics.CHAMBER_PRESSURE
-        assert [m.topic for m in first.before] == [topics.REFERENCE_PRESSURE]
+        assert first.stamp_ns == 0 and first.trigger.topic == CHAMBER
+        assert [m.topic for m in first.before] == [REFERENCE]
         assert first.expect == tuple(OUTPUTS)
         assert all(len(s.before) == 1 and not s.after for s in plan.steps)
         assert sum(1 for s in plan.steps if s.expect) >= 299
         with pytest.raises(ReplayError, match="trigger"):
-            build_plan(bag, [topics.REFERENCE_PRESSURE], OUTPUTS, mode="lockstep")
+            build_plan(bag, [REFERENCE], OUTPUTS, mode="lockstep")
         with pytest.raises(ReplayError, match="no topic"):
             build_plan(bag, INPUTS + ["/nope"], OUTPUTS, mode="lockstep")
         ordered = build_plan(bag, INPUTS, OUTPUTS, mode="ordered")
@@ -102,16 +106,16 @@ def test_reference_bag_replays_exactly_into_a_fresh_pid_controller(tmp_path, ros
     assert report["mode"] == "lockstep" and report["passed"]
     # the supply too: a controller refuses references above the envelope, which is
     # relative to the supply pressure (doc/safety.md)
-    assert report["inputs"] == {topics.CHAMBER_PRESSURE: "sensor_msgs/msg/FluidPressure",
-                                topics.REFERENCE_PRESSURE: "sensor_msgs/msg/FluidPressure",
-                                topics.SUPPLY_PRESSURE: "sensor_msgs/msg/FluidPressure"}
+    assert report["inputs"] == {CHAMBER: "sensor_msgs/msg/FluidPressure",
+                                REFERENCE: "sensor_msgs/msg/FluidPressure",
+                                SUPPLY: "sensor_msgs/msg/FluidPressure"}
     assert set(report["outputs"]) == set(OUTPUTS)
     assert report["max_abs_diff"] <= 1e-9
     fields = {(f["topic"], f["field"]): f for f in report["fields"]}
-    u = fields[(topics.VALVE_COMMAND, "u")]
+    u = fields[(COMMAND, "u")]
     assert u["compared"] >= 299 and u["max_abs_diff"] == 0.0
-    assert fields[(topics.CONTROLLER_STATUS, "u_unclamped")]["compared"] >= 299
-    assert fields[(topics.CONTROLLER_STATUS, "status")]["max_abs_diff"] == 0.0
+    assert fields[(STATUS, "u_unclamped")]["compared"] >= 299
+    assert fields[(STATUS, "status")]["max_abs_diff"] == 0.0
     assert not any(report["missing"].values())
 
 

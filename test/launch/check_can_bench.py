@@ -1,0 +1,42 @@
+"""launch_testing: can_bench.launch.py (PID, in a namespace, the loopback CAN hub on the
+port AIRBRAKE_LAUNCH_CAN_PORT) brings up the CAN bench, the chamber pressure follows the
+paper's steps through can_bridge and valve_emulator, and Ctrl-C (the SIGINT launch sends
+at the end) ends every process, the hub included, cleanly."""
+import os
+import sys
+import unittest
+
+import launch
+import launch_testing
+import launch_testing.actions
+import launch_testing.asserts
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from loop_watch import NAMESPACE, assert_tracks  # noqa: E402
+
+
+def generate_test_description():
+    launch_file = os.path.join(get_package_share_directory("airbrake_ros"), "launch",
+                               "can_bench.launch.py")
+    return launch.LaunchDescription([
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
+                                 launch_arguments={"namespace": NAMESPACE,
+                                                   "controller": "pid",
+                                                   "can_port": os.environ.get(
+                                                       "AIRBRAKE_LAUNCH_CAN_PORT",
+                                                       "29536")}.items()),
+        launch_testing.actions.ReadyToTest()])
+
+
+class TestLoop(unittest.TestCase):
+    def test_chamber_pressure_tracks_the_reference(self):
+        assert_tracks(self)
+
+
+@launch_testing.post_shutdown_test()
+class TestShutdown(unittest.TestCase):
+    def test_every_process_ended_cleanly_on_sigint(self, proc_info):
+        launch_testing.asserts.assertExitCodes(proc_info)

@@ -72,10 +72,11 @@ class GsMpcNode(ControlLoopNode):
     def __init__(self):
         super().__init__("gs_mpc")
         self.settings = ros_params.declare(self, GsMpcSettings)
-        self.declared = declare_designs(self)
+        self.declared = declare_designs(self, on_mpc_tuning=self._on_mpc_tuning)
         ros_params.reject_unknown_overrides(self)
         atm = self.loop.atmospheric_pressure_pa
         self._clamp_supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
+        self._model_supply_gauge_pa: float | None = None   # the pilot stage's supply
         if self.declared.pilot_relay:
             self._build_pilot_relay(None)
             self.points_pa = [p * PA_PER_BAR + atm for p in self.chamber.points]
@@ -97,8 +98,17 @@ class GsMpcNode(ControlLoopNode):
             f"{what} on {', '.join(str(f) for f in self.declared.files)}")
 
     def _build_pilot_relay(self, supply_gauge_pa: float | None) -> None:
+        self._model_supply_gauge_pa = supply_gauge_pa
         self.stage, self.chamber = self.declared.pilot_relay_models(supply_gauge_pa)
         self.mpc = PilotMpc(self.stage, self.chamber, self.declared.pilot_mpc)
+
+    def _on_mpc_tuning(self, params) -> None:
+        """A weight or bound changed (``ros2 param set``): the MPC is built anew with it,
+        on the same pilot stage, and takes over at the next sample."""
+        self.declared.pilot_mpc = params
+        if self.declared.pilot_relay:
+            self._build_pilot_relay(self._model_supply_gauge_pa)
+        self.get_logger().info(f"MPC tuning changed: {params}")
 
     def _on_supply(self, msg: FluidPressure) -> None:
         super()._on_supply(msg)

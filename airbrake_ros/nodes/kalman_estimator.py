@@ -52,7 +52,7 @@ class KalmanEstimatorNode(Node):
     def __init__(self):
         super().__init__("kalman_estimator")
         self.loop = ros_params.declare(self, ControlLoopSettings)
-        self.declared = declare_designs(self)
+        self.declared = declare_designs(self, on_filter_tuning=self._on_filter_tuning)
         ros_params.reject_unknown_overrides(self)
         self.pilot_relay = self.declared.pilot_relay
         if self.pilot_relay:
@@ -96,6 +96,14 @@ class KalmanEstimatorNode(Node):
         self._last_estimate: StateEstimate | None = None   # published for _last_stamp_ns
         self.get_logger().info(
             f"{what} on {', '.join(str(f) for f in self.declared.files)}")
+
+    def _on_filter_tuning(self, params) -> None:
+        """A covariance changed (``ros2 param set``): the filter keeps its estimate and
+        uses the new noise from the next step."""
+        self.declared.pilot_kalman = params
+        if self.pilot_relay:
+            self.estimator.params = params
+        self.get_logger().info(f"filter tuning changed: {params}")
 
     def _on_reference(self, msg: FluidPressure) -> None:
         self._reference = msg

@@ -93,10 +93,15 @@ class PlantSimNode(Node):
         super().__init__("plant_sim")
         self.settings: SimulatorSettings = ros_params.declare(self, SimulatorSettings)
         self.plant_params: PlantParameters = ros_params.declare(self, PlantParameters)
-        self.driver = ValveDriver(ros_params.declare(self, ValveDriverParameters),
+        # the safe state and the command timeout are tuned while it runs (post-set)
+        self.driver = ValveDriver(ros_params.declare(self, ValveDriverParameters,
+                                                     dynamic=True,
+                                                     on_change=self._on_driver_params),
                                   ros_params.declare(self, EnvelopeParameters))
         self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
         ros_params.reject_unknown_overrides(self)
+        ros_params.keep_time_source(self, "it keeps the bench's time: /clock in lockstep, "
+                                    "wall-clock timers in realtime")
         s = self.settings
         if s.clock_mode == "lockstep":
             steps = s.control_period_s / s.integration_step_s
@@ -152,6 +157,11 @@ class PlantSimNode(Node):
             f"plant_sim ready: {s.clock_mode}, supply "
             f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
             f"safe state {self.driver.params.safe_state}, {self.gate.describe()}")
+
+    def _on_driver_params(self, params: ValveDriverParameters) -> None:
+        self.driver.params = params
+        self.get_logger().info(f"valve driver: safe state {params.safe_state}, command "
+                               f"timeout {params.command_timeout_s} s")
 
     # --- lockstep -----------------------------------------------------------------
     def _on_start(self, request, response):

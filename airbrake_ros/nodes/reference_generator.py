@@ -52,12 +52,16 @@ class ReferenceSettings(AtmosphereParameters):
     preview_period_s: float = param(
         0.01, "spacing of the preview's samples (the controllers' sample time)",
         low=0.0001, high=10.0)
+    scale: float = param(1.0, "factor on the profile's gauge pressures (0.5: the scenario "
+                         "at half its pressures); changeable while running", low=0.0,
+                         high=2.0)
 
 
 class ReferenceGeneratorNode(Node):
     def __init__(self):
         super().__init__("reference_generator")
-        self.settings = ros_params.declare(self, ReferenceSettings)
+        self.settings = ros_params.declare(self, ReferenceSettings, dynamic=("scale",),
+                                           on_change=self._on_settings)
         scenario = ros_params.declare(self, ScenarioParameters)
         ros_params.reject_unknown_overrides(self)
         try:
@@ -79,15 +83,20 @@ class ReferenceGeneratorNode(Node):
         self.get_logger().info(
             f"reference profile of {self.profile.duration_s:.2f} s ready")
 
+    def _on_settings(self, settings: ReferenceSettings) -> None:
+        self.settings = settings
+        self.get_logger().info(f"reference scale {settings.scale}")
+
     def _publish(self, stamp_ns: int, scenario_t_s: float, *, moving: bool = True) -> None:
-        atm = self.settings.atmospheric_pressure_pa
-        value = self.profile(scenario_t_s) + atm
+        atm, scale = self.settings.atmospheric_pressure_pa, self.settings.scale
+        value = scale * self.profile(scenario_t_s) + atm
         stamp = stamps.to_time_msg(stamp_ns)
         period = self.settings.preview_period_s
         times = preview_times(scenario_t_s, period, self.settings.preview_samples)
         self._pub_preview.publish(ReferencePreview(
             header=Header(stamp=stamp, frame_id="reference"), period_s=period,
-            pressure_pa=[self.profile(t) + atm if moving else value for t in times]))
+            pressure_pa=[scale * self.profile(t) + atm if moving else value
+                         for t in times]))
         self._pub.publish(FluidPressure(
             header=Header(stamp=stamp, frame_id="reference"),
             fluid_pressure=value, variance=0.0))

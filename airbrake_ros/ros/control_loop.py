@@ -90,7 +90,9 @@ class ControlLoopNode(Node):
 
     def __init__(self, node_name: str):
         super().__init__(node_name)
-        self.loop: ControlLoopSettings = ros_params.declare(self, ControlLoopSettings)
+        self.loop: ControlLoopSettings = ros_params.declare(
+            self, ControlLoopSettings, dynamic=("reference_timeout_s",),
+            on_change=self._on_loop_settings)
         self.envelope: EnvelopeParameters = ros_params.declare(self, EnvelopeParameters)
         sync = self.loop.synchronize_reference
         use_sim_time = self.get_parameter("use_sim_time").value
@@ -165,6 +167,9 @@ class ControlLoopNode(Node):
         self.on_safe_command()
 
     # --- inputs -------------------------------------------------------------------
+    def _on_loop_settings(self, settings: ControlLoopSettings) -> None:
+        self.loop = settings    # the reference timeout, tuned while it runs
+
     def _on_supply(self, msg: FluidPressure) -> None:
         self._supply_gauge_pa = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from airbrake_ros.core.control.designs import GainScheduleSettings, build_designs, build_pilot_relay
 from airbrake_ros.core.control.kalman import KalmanParameters
@@ -28,6 +29,18 @@ from airbrake_ros.system.pilot_relay_files import load_pilot_relay
 #: A measured supply pressure this far (Pa) from the one the pilot stage was built for
 #: rebuilds it (the regulator's ripple does not).
 SUPPLY_TOLERANCE_PA = 2000.0
+
+#: The pilot-relay MPC's tuning knobs, changeable while gs_mpc runs: weights and bounds
+#: (the horizon and move blocks shape the problem: set at start).
+PILOT_MPC_TUNING = ("move_weight_per_bar2", "terminal_weight", "switching_cost",
+                    "overshoot_allowance_bar", "overshoot_guard_bar", "band_margin_bar",
+                    "slack_linear_weight", "slack_quadratic_weight", "hold_band_bar",
+                    "anticipate_hold_end")
+#: The pilot-relay filter's covariances, changeable while kalman_estimator runs (the
+#: estimate keeps its state; the initial covariance and substeps are set at start).
+PILOT_KALMAN_TUNING = ("pilot_process_noise_bar2", "chamber_process_noise_bar2",
+                       "drift_process_noise", "drift_process_noise_moving",
+                       "measurement_noise_bar2")
 
 
 @dataclass
@@ -57,17 +70,22 @@ class DeclaredController:
         return abs(supply_gauge_pa - stage.supply_gauge_bar * PA_PER_BAR) > SUPPLY_TOLERANCE_PA
 
 
-def declare_designs(node) -> DeclaredController:
+def declare_designs(node, *, on_mpc_tuning: Callable | None = None,
+                    on_filter_tuning: Callable | None = None) -> DeclaredController:
     """Declare the shared parameters of both designs (a node's file may set either) and
     load the models of the chosen one; a bad file is a ParameterError naming its
-    parameter."""
+    parameter. ``on_mpc_tuning`` / ``on_filter_tuning``: the node applies changes of the
+    pilot-relay MPC's / filter's tuning knobs while it runs (told the new parameters)."""
     settings = ros_params.declare(node, GainScheduleSettings)
     scheduling = ros_params.declare(node, SchedulingParameters)
     mpc_common = ros_params.declare(node, MpcParameters)
     kalman = ros_params.declare(node, KalmanParameters)
-    declared = DeclaredController(settings, scheduling,
-                                  ros_params.declare(node, PilotMpcParameters),
-                                  ros_params.declare(node, PilotKalmanParameters))
+    declared = DeclaredController(
+        settings, scheduling,
+        ros_params.declare(node, PilotMpcParameters, on_change=on_mpc_tuning,
+                           dynamic=PILOT_MPC_TUNING if on_mpc_tuning else False),
+        ros_params.declare(node, PilotKalmanParameters, on_change=on_filter_tuning,
+                           dynamic=PILOT_KALMAN_TUNING if on_filter_tuning else False))
     if declared.pilot_relay:
         declared.valve, declared.relay, valve_file, relay_file = load_pilot_relay(
             settings.valve_model_path, settings.relay_model_path)

@@ -11,14 +11,18 @@ description into ROS parameters:
   are declared (an integer written for a real-valued parameter is accepted as a float);
 * :func:`reject_unknown_overrides` stops a node whose parameter file names a parameter
   that it does not have, instead of silently ignoring a typo;
-* run-time changes of a ``dynamic`` set follow ROS 2's split: the on-set callback only
-  validates (the same checks, relations between fields included) and may reject; the
-  post-set callback, called once the change is in place, applies it.
+* run-time changes of the ``dynamic`` parameters of a set (the tuning knobs: all of the
+  set, or the names given) follow ROS 2's split: the on-set callback only validates (the
+  same checks, relations between fields included) and may reject; the post-set callback,
+  called once the change is in place, applies it;
+* every other parameter is read at start: a change is refused with a reason that says
+  so and how to set it (restart with ``-p``), and :func:`keep_time_source` refuses
+  ``use_sim_time`` under a node whose clock must not change while it runs.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Collection, TypeVar
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -41,10 +45,13 @@ _FRAMEWORK_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description
 _ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
 
 
-def _descriptor(full_name: str, spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
+def _descriptor(full_name: str, spec: ParamSpec, dynamic: bool) -> ParameterDescriptor:
+    # not read_only even when fixed: rclpy would refuse with its own reason, before the
+    # on-set callback that says what to do instead
+    when = "changeable while running" if dynamic else "read at start (restart with -p)"
     desc = ParameterDescriptor(
-        name=full_name, description=spec.description, read_only=read_only,
-        additional_constraints=f"accepted: {spec.range_text()}")
+        name=full_name, description=spec.description,
+        additional_constraints=f"accepted: {spec.range_text()}; {when}")
     if spec.kind is float and spec.low is not None and spec.high is not None:
         # A FloatingPointRange is closed; open bounds are enforced by the core's check.
         desc.floating_point_range = [FloatingPointRange(
@@ -68,22 +75,30 @@ def _value(parameter: Parameter) -> Any:
 class DeclaredParameters:
     """One core parameter set declared on a node under an optional prefix.
 
-    ``value`` is the validated instance; with ``dynamic`` it follows accepted changes
-    (and ``on_change`` is told of each), and a rejected change leaves it as it was.
+    ``value`` is the validated instance; it follows accepted changes of the ``dynamic``
+    parameters (True: all of the set; or the names of those that may change) and
+    ``on_change`` is told of each; a rejected change leaves it as it was.
     """
 
     def __init__(self, node: Node, cls: type[ParameterSet], prefix: str = "", *,
-                 dynamic: bool = False,
+                 dynamic: bool | Collection[str] = False,
                  on_change: Callable[[Any], None] | None = None):
         self.node = node
         self.cls = cls
         self.prefix = prefix
         self.specs = {prefix + s.name: s for s in core_params.specs(cls)}
+        unknown = set() if isinstance(dynamic, bool) else set(dynamic) - {
+            s.name for s in self.specs.values()}
+        if unknown:
+            raise ValueError(f"{cls.__name__} has no parameters {sorted(unknown)}")
+        self.dynamic = {n for n, s in self.specs.items()
+                        if dynamic is True or (not isinstance(dynamic, bool)
+                                               and s.name in dynamic)}
         self._on_change = on_change
         values = {}
         for full_name, spec in self.specs.items():
             value = self._initial_value(full_name, spec)
-            descriptor = _descriptor(full_name, spec, read_only=not dynamic)
+            descriptor = _descriptor(full_name, spec, full_name in self.dynamic)
             if spec.kind is list and not value:
                 node.declare_parameter(full_name, _ARRAY_TYPES[spec.item], descriptor,
                                        ignore_override=True)
@@ -91,8 +106,8 @@ class DeclaredParameters:
                 node.declare_parameter(full_name, value, descriptor, ignore_override=True)
             values[spec.name] = value
         self.value = self._build(values)
-        if dynamic:
-            node.add_on_set_parameters_callback(self._validate_change)
+        node.add_on_set_parameters_callback(self._validate_change)
+        if self.dynamic:
             node.add_post_set_parameters_callback(self._apply_change)
 
     def _initial_value(self, full_name: str, spec: ParamSpec) -> Any:
@@ -130,6 +145,10 @@ class DeclaredParameters:
     def _validate_change(self, changed: list[Parameter]) -> SetParametersResult:
         """On-set callback: accept or reject, change nothing (ROS 2's rule)."""
         mine = [p for p in changed if p.name in self.specs]
+        fixed = [p for p in mine if p.name not in self.dynamic]
+        if fixed:
+            return SetParametersResult(successful=False, reason=restart_reason(
+                self.node, fixed[0].name, sorted(self.dynamic)))
         if mine:
             try:
                 self._with_changes(mine)
@@ -145,6 +164,25 @@ class DeclaredParameters:
         self.value = self._with_changes(mine)
         if self._on_change is not None:
             self._on_change(self.value)
+
+
+def restart_reason(node: Node, name: str, changeable=()) -> str:
+    """Why ``name`` cannot change now, and what to do instead."""
+    tail = (f"; changeable while running: {', '.join(changeable)}" if changeable else "")
+    return (f"{name} is read when {node.get_name()} starts: restart it with --ros-args "
+            f"-p {name}:=<value> (or set it in its --params-file){tail}")
+
+
+def keep_time_source(node: Node, why: str) -> None:
+    """Refuse any change of ``use_sim_time`` while ``node`` runs (``why``: what it would
+    break, e.g. the plant's wall-clock timers)."""
+    def refuse(changed: list[Parameter]) -> SetParametersResult:
+        if any(p.name == "use_sim_time" for p in changed):
+            return SetParametersResult(successful=False, reason=(
+                f"use_sim_time cannot change while {node.get_name()} runs ({why}): "
+                "restart it with --ros-args -p use_sim_time:=<true|false>"))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(refuse)
 
 
 def declare(node: Node, cls: type[T], prefix: str = "", **kwargs) -> T:

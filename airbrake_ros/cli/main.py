@@ -165,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     identify_cli.add_arguments(ident)
     from airbrake_ros.cli import bag as bag_cli
     bag_cli.add_subcommands(sub)
+    from airbrake_ros.cli import faults as faults_cli
+    faults_cli.add_arguments(sub.add_parser(
+        "faults", help="the fault campaign: each fault on a fresh realtime bench, who "
+        "detected it, the safe state, excursion, recovery (doc/safety.md)"))
     from airbrake_ros.cli import status as status_cli
     status_cli.add_arguments(sub.add_parser(
         "status", help="the running bench: every node's health, the valve's owner and "
@@ -184,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
             return identify_cli.run(args)
         if args.command == "status":
             return status_cli.run(args)
+        if args.command == "faults":
+            return faults_cli.run(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:
         print(f"airbrake: error: {exc}", file=sys.stderr)
         return 1

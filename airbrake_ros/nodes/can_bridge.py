@@ -76,6 +76,8 @@ from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publi
 from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
+#: Commands of another sender within this long make the diagnostics WARN (then counted).
+FOREIGN_RECENT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -174,6 +176,8 @@ class CanBridgeNode(Node):
             blocking_fault=lambda: (self.envelope.describe() if self.envelope.blocking
                                     else None))
         self._commands_fault: str | None = None   # DDS: the controllers silent or dead
+        self._last_foreign_s = -1.0e9               # monotonic time of a foreign command
+        self._recent_foreign: set[str] = set()
         self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
                                        on_change=self._on_command_watch)
         self._apply_override()
@@ -208,6 +212,11 @@ class CanBridgeNode(Node):
         judged = gated(msg)
         reason = self.gate.check(judged)
         if reason is not None:
+            if msg.controller != self.gate.owner:
+                if time.monotonic() - self._last_foreign_s >= FOREIGN_RECENT_S:
+                    self._recent_foreign = set()
+                self._last_foreign_s = time.monotonic()
+                self._recent_foreign.add(msg.controller or "(unnamed)")
             self._not_forwarded += 1
             self.get_logger().warning(
                 f"valve command #{msg.sequence} of '{msg.controller}' not sent: {reason}",
@@ -435,8 +444,8 @@ class CanBridgeNode(Node):
             return level, f"{override[1]}: {MODE_NAMES[override[0]]} commanded"
         if not g.owner:
             return diagnostics.WARN, "no command owner: nothing forwarded"
-        if g.foreign_senders:
-            names = ", ".join(sorted(g.foreign_senders))
+        if time.monotonic() - self._last_foreign_s < FOREIGN_RECENT_S:
+            names = ", ".join(sorted(self._recent_foreign))
             return diagnostics.WARN, f"commands of {names} rejected: the owner is {g.owner}"
         return diagnostics.OK, ""
 

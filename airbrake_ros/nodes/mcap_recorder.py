@@ -9,11 +9,14 @@ publishers offer (recorded in the bag so that a player can offer it again).
 Diagnostics list each recorded topic with the number of publishers matched and messages
 written, which is how ``airbrake bench`` knows that recording has really begun, and the
 messages DDS reports lost on the way (``lost:<topic>``: a publisher's history overwrote
-them before this recorder acknowledged them). Subscriptions keep every message until it is
-taken (keep-all), so a busy recorder holds its publishers' histories back rather than
-dropping; whatever is lost is counted, reported at once (WARN), and written into the
-bag's ``metadata.yaml`` at the close (``custom_data``: ``recorder.lost_messages``, the
-total, and ``recorder.lost_by_topic``), where ``airbrake bench`` checks it.
+them before this recorder acknowledged them). Under ``use_sim_time`` (a lockstep bench)
+the subscriptions keep every message until it is taken (keep-all): a busy recorder holds
+its publishers back rather than lose anything (measured: after a 2 s SIGSTOP, a
+controller's backlog went out at 8 commands/s against the keep-all recorder, 258 against
+a keep-last one, so a realtime bench keeps ``queue_depth``). Whatever is lost is counted,
+reported at once (WARN), and written into the bag's ``metadata.yaml`` at the close
+(``custom_data``: ``recorder.lost_messages``, the total, and ``recorder.lost_by_topic``),
+where ``airbrake bench`` checks it.
 
 Files: zstd chunks of ``chunk_size_bytes``, closed at least every ``flush_period_s`` (so a
 SIGKILL loses at most that much: the rest is in the kernel), split into ``<dir>_1.mcap``,
@@ -196,7 +199,8 @@ class McapRecorderNode(Node):
             self._lost[topic] = 0
             holder: list = []
             qos = subscription_qos_for_offers(offered, depth=self.settings.queue_depth)
-            qos.history = HistoryPolicy.KEEP_ALL   # never drop a message that arrived
+            if self.get_parameter("use_sim_time").value:
+                qos.history = HistoryPolicy.KEEP_ALL   # lockstep: never drop one
             subscription = self.create_subscription(
                 msg_type, topic, self._make_callback(topic, holder), qos, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(

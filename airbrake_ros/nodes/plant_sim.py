@@ -55,6 +55,10 @@ from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS, PeerWatch
 from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 
+#: Rejections within this long (wall time) make the diagnostics WARN; older ones are only
+#: counted, so that one past rejection does not hide the next fault's change of level.
+REJECTIONS_RECENT_S = 1.0
+
 
 @dataclass(frozen=True)
 class SimulatorSettings(ParameterSet):
@@ -137,6 +141,8 @@ class PlantSimNode(Node):
         self._ignored_commands = 0
         self._republished = 0
         self._samples = 0
+        self._last_rejection_ns = -(2**62)      # wall clock of the last rejection
+        self._recent_foreign: set[str] = set()  # foreign senders rejected lately
         self.safety = ValveSideSafety(
             self, self.gate, on_change=self._on_safety_change,
             measured_pressure_pa=lambda: self.plant.chamber_pressure_pa,
@@ -212,6 +218,12 @@ class PlantSimNode(Node):
             self._reject(cmd, reason)
 
     def _reject(self, cmd: ValveCommand, reason: str) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now - self._last_rejection_ns >= REJECTIONS_RECENT_S * 1e9:
+            self._recent_foreign = set()
+        self._last_rejection_ns = now
+        if cmd.controller != self.gate.owner:
+            self._recent_foreign.add(cmd.controller or "(unnamed)")
         self.get_logger().warning(
             f"rejected valve command #{cmd.sequence} of '{cmd.controller}': {reason} "
             f"(u={cmd.u}, supply={cmd.supply_duty}, exhaust={cmd.exhaust_duty}, "
@@ -313,14 +325,18 @@ class PlantSimNode(Node):
             return diagnostics.ERROR, f"{watch}: safe state {mode}"
         if d.forced is not None:
             return diagnostics.WARN, f"{d.forced}: safe state {mode}"
-        if g.foreign_senders:
-            names = ", ".join(sorted(g.foreign_senders))
+        rejected = d.rejected_count + g.rejected_count
+        recent = self.get_clock().now().nanoseconds - self._last_rejection_ns \
+            < REJECTIONS_RECENT_S * 1e9
+        if recent and self._recent_foreign:
+            names = ", ".join(sorted(self._recent_foreign))
             return diagnostics.WARN, (f"commands of {names} rejected: the owner is "
                                       f"{g.owner}")
-        rejected = d.rejected_count + g.rejected_count
-        if rejected:
+        if recent:
             return diagnostics.WARN, f"{rejected} commands rejected"
-        return diagnostics.OK, "commands applied"
+        # rejections long past stay counted in the values, not in the level
+        return diagnostics.OK, "commands applied" + (f" ({rejected} rejected before)"
+                                                     if rejected else "")
 
     def _report_if_changed(self) -> None:
         """A level change is reported at once, not at the next diagnostics period."""

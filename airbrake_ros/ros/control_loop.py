@@ -43,7 +43,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.core.pwm import duties_from_u
 from airbrake_ros.core.safety import EnvelopeParameters, envelope_limit_gauge_pa
 from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
@@ -67,6 +67,18 @@ class ControlLoopSettings(AtmosphereParameters):
         0.5, "a reference older than this (stamp time) is stale: safe command", low=0.0,
         low_open=True, high=60.0)
     diagnostics_period_s: float = param(1.0, "period of /diagnostics", low=0.05, high=60.0)
+
+
+@dataclass(frozen=True)
+class FreshSampleSettings(ParameterSet):
+    """Realtime only (wall-clock stamps): a controller that fell behind skips samples it
+    could only answer with a stale command, which the valve side would reject anyway,
+    and does not integrate them either."""
+
+    max_sample_age_s: float = param(
+        0.1, "realtime: a sample older than this (its stamp against this node's clock) "
+        "when it is taken is skipped (the valve side's max_command_age_s)", low=0.0,
+        low_open=True, high=60.0)
 
 
 @dataclass
@@ -94,6 +106,7 @@ class ControlLoopNode(Node):
             self, ControlLoopSettings, dynamic=("reference_timeout_s",),
             on_change=self._on_loop_settings)
         self.envelope: EnvelopeParameters = ros_params.declare(self, EnvelopeParameters)
+        self.freshness: FreshSampleSettings = ros_params.declare(self, FreshSampleSettings)
         sync = self.loop.synchronize_reference
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
@@ -138,6 +151,7 @@ class ControlLoopNode(Node):
         self._refusing = False
         self._owner = ""
         self._handovers = 0
+        self._skipped_samples = 0
 
     # --- to be implemented by the controller ---------------------------------------
     def control(self, t_s: float, reference_gauge_pa: float,
@@ -234,6 +248,10 @@ class ControlLoopNode(Node):
             return
         if t_ns < self._last_stamp_ns:
             return  # older than what was answered already
+        if self._realtime and self.get_clock().now().nanoseconds - t_ns \
+                > self.freshness.max_sample_age_s * 1e9:
+            self._skipped_samples += 1   # behind: its command would come too late
+            return
         if self._sync and not self._reference_ready(msg):
             self._pending = msg
             return
@@ -309,7 +327,8 @@ class ControlLoopNode(Node):
         values = {"steps": self._steps, "steps_without_reference": self._waiting_steps,
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
-                  "valve_owner": self._owner, "handovers": self._handovers}
+                  "valve_owner": self._owner, "handovers": self._handovers,
+                  "skipped_stale_samples": self._skipped_samples}
         values.update(self.valve_watch.values())
         level, message = self._status_line()
         self.diagnostics.publish([("control loop", level, message, values)])

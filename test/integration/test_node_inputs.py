@@ -153,7 +153,10 @@ class PidHarness:
         from airbrake_msgs.msg import ValveCommand
         from airbrake_ros.ros.qos import CONTROL_QOS
 
-        self.proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", *params],
+        # samples may arrive late on a loaded machine: this harness is about gains, not
+        # about freshness (test_valve_safety.py, test_peer_liveness.py)
+        self.proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", "-p",
+                                      "max_sample_age_s:=10.0", *params],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         rclpy.init(args=[])
         self.rclpy = rclpy

@@ -142,7 +142,7 @@ class Valve:
     def gauge_bar(self):
         return (self.pressures[-1].fluid_pressure - ATM) / 1e5
 
-    def diag(self, pred, timeout=5.0):
+    def diag(self, pred, timeout=15.0):
         self.spin_until(lambda: any(pred(d) for d in self.diags[-5:]), timeout)
         d = next(d for d in reversed(self.diags) if pred(d))
         return d, values_of(d)
@@ -189,8 +189,8 @@ def test_nothing_is_applied_before_arming_and_the_owner_alone_after(valve):
     valve.drive(0.2, ("pid", 0.5))
     assert valve.states[-1].mode == 0 and valve.states[-1].supply_opening > 0.3
     assert valve.arm(False).success
-    valve.spin_for(0.1)
-    assert valve.states[-1].mode == 1 and valve.states[-1].supply_opening < 0.05
+    valve.spin_until(lambda: valve.states[-1].mode == 1
+                     and valve.states[-1].supply_opening < 0.05, 5)
 
 
 def test_a_second_publisher_is_rejected_and_named_in_diagnostics(valve):

@@ -285,14 +285,20 @@ def summarize(rows: list[StepMetrics], rec: LoopRecord) -> dict:
 
 
 def robustness(scenario: str = "paper_steps", controllers: Sequence[str] = ("pid", "gs_mpc"),
-               variants: Sequence[Variant] = VARIANTS) -> list[dict]:
+               variants: Sequence[Variant] = VARIANTS,
+               progress: Callable[[int, int, str], None] | None = None) -> list[dict]:
+    """Every controller on every plant variant (``progress(done, total, what)`` after each
+    run)."""
     base = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     out = []
+    total = len(variants) * len(controllers)
     for v in variants:
         plant = v.plant(base)
         for c in controllers:
             rec, rows = offline_run(c, scenario, plant, noise_std_bar=v.noise_std_bar)
             out.append({"variant": v.name, "controller": c, **summarize(rows, rec)})
+            if progress is not None:
+                progress(len(out), total, f"{v.name}, {c}")
     return out
 
 

@@ -145,7 +145,7 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
                        controllers=labels,
                        supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR)
     began = time.perf_counter()
-    for scenario in params.scenarios:
+    for number, scenario in enumerate(params.scenarios, 1):
         records = {}
         score = None
         for spec, c in zip(controllers, labels):
@@ -167,7 +167,8 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
                 f"{score.scenario}: " + " vs ".join(labels) +
                 f", supply {board.supply_pressure_gauge_bar:.1f} bar (offline twin)")
         if log:
-            log(f"suite {board.suite}: {score.scenario} ({score.duration_s:.1f} s) "
+            log(f"suite {board.suite} [{number}/{len(params.scenarios)}]: "
+                f"{score.scenario} ({score.duration_s:.1f} s) "
                 + ", ".join(f"{c} IAE {score.results[c]['iae_bar_s']:.3f} bar s in "
                             f"{score.wall_s[c]:.1f} s" for c in labels))
     board.wall_s = time.perf_counter() - began

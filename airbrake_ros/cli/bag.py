@@ -49,17 +49,25 @@ def add_subcommands(subparsers) -> None:
     play = bag_sub.add_parser("play", help="publish a bag again (the bag_player node)")
     play.add_argument("directory", help="bag directory")
     play.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
-    play.add_argument("--loop", action="store_true")
+    play.add_argument("--loop", action="store_true", help="start again at the end")
     play.add_argument("--topics", default="", help="comma-separated topics to play")
-    play.add_argument("--topic-regex", default="")
-    play.add_argument("--exclude-regex", default="")
-    play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO")
-    play.add_argument("--start-offset", type=float, default=0.0, metavar="S")
-    play.add_argument("--duration", type=float, default=0.0, metavar="S")
+    play.add_argument("--topic-regex", default="",
+                      help="play only the topics matching this regular expression")
+    play.add_argument("--exclude-regex", default="",
+                      help="never play the topics matching this regular expression")
+    play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                      help="publish topic FROM under the name TO (repeatable)")
+    play.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                      help="skip the first S seconds of the bag")
+    play.add_argument("--duration", type=float, default=0.0, metavar="S",
+                      help="play S seconds (0: to the end)")
     play.add_argument("--clock", action="store_true", help="publish /clock (bag time)")
-    play.add_argument("--clock-period", type=float, default=0.01, metavar="S")
-    play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N")
-    play.add_argument("--domain-id", type=int, default=None)
+    play.add_argument("--clock-period", type=float, default=0.01, metavar="S",
+                      help="period of the /clock it publishes, in bag time")
+    play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                      help="before playing, wait until every played topic has N subscribers")
+    play.add_argument("--domain-id", type=int, default=None,
+                      help="ROS_DOMAIN_ID to play into (default: the environment's)")
 
     rep = subparsers.add_parser(
         "replay", help="replay a recorded experiment into fresh nodes and compare",
@@ -86,9 +94,11 @@ def add_subcommands(subparsers) -> None:
                      help="comma-separated field names not compared")
     rep.add_argument("--report", default="", metavar="FILE.json",
                      help="also write the comparison as JSON")
-    rep.add_argument("--domain-id", type=int, default=None)
+    rep.add_argument("--domain-id", type=int, default=None,
+                     help="ROS_DOMAIN_ID of the replay (default: a private one)")
     rep.add_argument("--log-dir", default="", help="node logs (default: a temp directory)")
-    rep.add_argument("--step-timeout-s", type=float, default=10.0)
+    rep.add_argument("--step-timeout-s", type=float, default=10.0,
+                     help="give up when the nodes have not answered a sample after this")
 
 
 def _split(text: str) -> list[str]:

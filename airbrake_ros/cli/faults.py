@@ -19,8 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true",
                         help="only the fast rows that make test runs")
     parser.add_argument("--situations", nargs="+", choices=("hold", "step"),
-                        default=["hold", "step"])
-    parser.add_argument("--domain-id", type=int, default=None)
+                        default=["hold", "step"],
+                        help="when each fault strikes: while holding a pressure, during "
+                             "a step")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the benches (default: $ROS_DOMAIN_ID, else "
+                             "a random one)")
     parser.add_argument("--list", action="store_true", help="print the faults and exit")
 
 

@@ -87,13 +87,17 @@ def run(args: argparse.Namespace) -> int:
 
 def add_arguments(parser) -> None:
     d = PrbsParameters()
-    parser.add_argument("--bench", choices=("sim", "can"), default="sim")
+    parser.add_argument("--bench", choices=("sim", "can"), default="sim",
+                        help="where the experiments run (only sim so far)")
     parser.add_argument("--pressures", type=float, nargs="+", default=[2.0, 3.0, 4.0],
                         help="operating points, bar gauge")
-    parser.add_argument("--out", required=True)
+    parser.add_argument("--out", required=True,
+                        help="directory for the bags, report.md, validation.png and the "
+                             "LPV model")
     parser.add_argument("--from-bag", nargs="+", default=None,
                         help="identify from these recorded bags instead of running")
-    parser.add_argument("--params-file", action="append", default=[])
+    parser.add_argument("--params-file", action="append", default=[],
+                        help="extra ROS 2 parameter file of plant_sim (repeatable)")
     parser.add_argument("--config-out", default=None,
                         help="also write the LPV model here (e.g. config/lpv_identified.yaml)")
     parser.add_argument("--kp-per-bar", type=float, default=POINT_DEFAULTS["kp_per_bar"],
@@ -105,14 +109,25 @@ def add_arguments(parser) -> None:
                         help="PRBS run before the identified part (its transient)")
     parser.add_argument("--periods", type=int, default=POINT_DEFAULTS["excitation_periods"],
                         help="PRBS periods identified")
-    parser.add_argument("--prbs-order", type=int, default=d.prbs_order)
-    parser.add_argument("--prbs-magnitude", type=float, default=d.prbs_magnitude)
-    parser.add_argument("--prbs-period-s", type=float, default=d.prbs_period_s)
-    parser.add_argument("--output-period-s", type=float, default=d.output_period_s)
-    parser.add_argument("--prbs-variant", default=d.prbs_variant)
-    parser.add_argument("--prbs-seed", type=int, default=d.prbs_seed)
-    parser.add_argument("--order", type=int, default=2)
-    parser.add_argument("--q", type=int, default=None)
-    parser.add_argument("--domain-id", type=int, default=None)
+    parser.add_argument("--prbs-order", type=int, default=d.prbs_order,
+                        help="PRBS shift-register order (period 2^n - 1 bits)")
+    parser.add_argument("--prbs-magnitude", type=float, default=d.prbs_magnitude,
+                        help="PRBS amplitude added to the valve command")
+    parser.add_argument("--prbs-period-s", type=float, default=d.prbs_period_s,
+                        help="how long each PRBS bit is held")
+    parser.add_argument("--output-period-s", type=float, default=d.output_period_s,
+                        help="sample time of the identified model")
+    parser.add_argument("--prbs-variant", default=d.prbs_variant,
+                        help="inverse_repeat (the paper's), negated_repeat or mls (the "
+                             "plain maximum-length sequence)")
+    parser.add_argument("--prbs-seed", type=int, default=d.prbs_seed,
+                        help="initial state of the shift register")
+    parser.add_argument("--order", type=int, default=2,
+                        help="order of the identified model (Eq. 3: 2)")
+    parser.add_argument("--q", type=int, default=None,
+                        help="Markov parameters matched by the q-Markov Cover (default: "
+                             "from the order)")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the first experiment (the others follow)")
     parser.add_argument("--parallel", type=int, default=3,
                         help="experiments run at the same time (each its own domain)")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib import metadata
 from pathlib import Path
 
 from airbrake_ros.bag.reader import BagReadError
@@ -90,7 +91,12 @@ def run_compare_suite(args: argparse.Namespace) -> int:
 def run_robustness(args: argparse.Namespace) -> int:
     """Both controllers on the ROS-free twin of the bench, for plant variants."""
     from airbrake_ros.analysis import comparison
-    results = comparison.robustness(args.scenario, args.controllers)
+    from airbrake_ros.cli.progress import Progress
+    bar = Progress("robustness")
+    try:
+        results = comparison.robustness(args.scenario, args.controllers, progress=bar)
+    finally:
+        bar.close()
     print(f"robustness ({args.scenario}, offline twin of the lockstep bench):")
     print(comparison.format_robustness(results))
     if args.out:
@@ -137,11 +143,16 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
                             "duration of wall time (plus 60 s)")
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """``airbrake`` and its subcommands, every option with its help text."""
     parser = argparse.ArgumentParser(prog="airbrake", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {metadata.version('airbrake_ros')}")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="run one experiment on the bench")
-    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid")
+    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid",
+                       help="the controller's nodes: pid (pid_controller) or gs_mpc "
+                            "(kalman_estimator and gs_mpc)")
     _add_bench_arguments(bench)
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
@@ -156,9 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     _add_bench_arguments(compare)
     robust = sub.add_parser("robustness", help="both controllers on the offline twin "
                             "for supply, chamber volume and sensor noise variants")
-    robust.add_argument("--scenario", default="paper_steps")
+    robust.add_argument("--scenario", default="paper_steps",
+                        help="a name in config/scenarios/ or a scenario parameter file")
     robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                        default=["pid", "gs_mpc"])
+                        default=["pid", "gs_mpc"], help="the controllers compared")
     robust.add_argument("--out", default=None, help="directory for robustness.json")
     from airbrake_ros.cli import identify as identify_cli
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
@@ -173,7 +185,15 @@ def main(argv: list[str] | None = None) -> int:
     status_cli.add_arguments(sub.add_parser(
         "status", help="the running bench: every node's health, the valve's owner and "
         "arming, faults, the recorder (doc/safety.md)"))
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from airbrake_ros.cli import bag as bag_cli
+    from airbrake_ros.cli import faults as faults_cli
+    from airbrake_ros.cli import identify as identify_cli
+    from airbrake_ros.cli import status as status_cli
+    args = build_parser().parse_args(argv)
     try:
         code = bag_cli.dispatch(args)
         if code is not None:

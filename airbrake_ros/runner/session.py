@@ -39,6 +39,8 @@ if TYPE_CHECKING:
 
 #: Exit codes of a node stopped on purpose: 0, SIGINT (-2) or 130 (its shell's SIGINT).
 STOPPED_CLEANLY = (0, -2, 130)
+#: Wall time between two progress lines of a running experiment.
+PROGRESS_PERIOD_S = 5.0
 
 
 class BenchError(RuntimeError):
@@ -115,7 +117,8 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                           startup_timeout_s)
         t_start = time.monotonic()
         log(f"bench: all matched after {t_start - t_setup:.1f} s; running")
-        _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start)
+        _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start,
+                          log)
         wall_s = time.monotonic() - t_start
     except KeyboardInterrupt:
         print("bench: interrupted, stopping every node", file=sys.stderr)
@@ -190,10 +193,24 @@ def _start_experiment(monitor: BenchMonitor, group: ProcessGroup, recorded_topic
 
 
 def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool,
-                      duration_s: float, timeout_factor: float, t_start: float) -> None:
+                      duration_s: float, timeout_factor: float, t_start: float,
+                      log=print) -> None:
+    """Until the scenario's end, logging the progress every PROGRESS_PERIOD_S of wall
+    time."""
+    def elapsed_s() -> float:
+        return monitor.clock_s if lockstep else time.monotonic() - t_start
+    next_report = [time.monotonic() + PROGRESS_PERIOD_S]
+
+    def spin(timeout_s: float) -> None:
+        monitor.spin(timeout_s)
+        if time.monotonic() >= next_report[0] and duration_s > 0:
+            next_report[0] += PROGRESS_PERIOD_S
+            done = min(max(elapsed_s(), 0.0), duration_s)
+            log(f"bench: {100.0 * done / duration_s:3.0f} % ({done:.1f} of "
+                f"{duration_s:.1f} s {'simulated' if lockstep else 'run'})")
     if lockstep:
         _wait_for(lambda: monitor.clock_s >= duration_s, timeout_factor * duration_s + 60.0,
-                  f"simulated time to reach {duration_s:.1f} s", monitor.spin, group)
+                  f"simulated time to reach {duration_s:.1f} s", spin, group)
     else:
         _wait_for(lambda: time.monotonic() - t_start >= duration_s + 0.5,
-                  duration_s + 60.0, "the scenario to end", monitor.spin, group)
+                  duration_s + 60.0, "the scenario to end", spin, group)

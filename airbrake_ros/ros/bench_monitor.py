@@ -12,7 +12,8 @@ import rclpy
 from airbrake_msgs.srv import SwitchValveOwner
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
@@ -29,7 +30,10 @@ class BenchMonitor:
 
     def __init__(self, name: str = "airbrake_bench", namespace: str = "/"):
         self._context = Context()
-        rclpy.init(args=[], context=self._context)
+        # Ctrl-C is the session's to handle (stop every node, keep the bag): no rclpy
+        # handler that would shut this context down under a spin in the meantime
+        rclpy.init(args=[], context=self._context,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, namespace=topics.normalize_namespace(namespace),
                                       context=self._context,
                                       cli_args=["--ros-args", *topics.clock_remap(namespace)])
@@ -83,7 +87,10 @@ class BenchMonitor:
         return topics.VALVE_ARM, SetBool.Request(data=armed), SetBool
 
     def spin(self, timeout_s: float) -> None:
-        self._executor.spin_once(timeout_sec=timeout_s)
+        try:
+            self._executor.spin_once(timeout_sec=timeout_s)
+        except ExternalShutdownException:
+            raise KeyboardInterrupt from None   # shut down from outside: an interruption
 
     def close(self) -> None:
         self._executor.shutdown()

@@ -4,11 +4,11 @@ from glob import glob
 from setuptools import find_packages, setup
 
 package_name = 'airbrake_ros'
-CONFIG_PATTERNS = ('*.yaml', '*.csv', '*.dbc')
+CONFIG_PATTERNS = ('*.yaml', '*.csv', '*.dbc', '*.json')
 
 
 def config_data_files():
-    """config/**/{*.yaml,*.csv,*.dbc} -> share/airbrake_ros/config/..., keeping subdirs."""
+    """config/**/{*.yaml,*.csv,*.dbc,*.json} -> share/airbrake_ros/config/..., keeping subdirs."""
     base = 'share/' + package_name + '/config'
     by_dest = {base: []}
     for pattern in CONFIG_PATTERNS:
@@ -49,6 +49,7 @@ setup(
             'kalman_estimator = airbrake_ros.nodes.kalman_estimator:main',
             'gs_mpc = airbrake_ros.nodes.gs_mpc:main',
             'bag_player = airbrake_ros.nodes.bag_player:main',
+            'live_view = airbrake_ros.nodes.live_view:main',
             'airbrake = airbrake_ros.cli.main:main',
         ],
     },

@@ -100,7 +100,7 @@ def test_colcon_build_installs_executables_and_messages(workspace):
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'airbrake_ros').is_file()
     assert (share / 'airbrake_ros' / 'package.xml').is_file()
     config_src = REPO / 'config'
-    for pattern in ('*.yaml', '*.csv', '*.dbc'):
+    for pattern in ('*.yaml', '*.csv', '*.dbc', '*.json'):
         for src in config_src.rglob(pattern):
             dest = share / 'airbrake_ros' / 'config' / src.relative_to(config_src)
             assert dest.is_file(), f'{src} not installed as {dest}'

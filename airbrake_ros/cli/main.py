@@ -181,6 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
     faults_cli.add_arguments(sub.add_parser(
         "faults", help="the fault campaign: each fault on a fresh realtime bench, who "
         "detected it, the safe state, excursion, recovery (doc/safety.md)"))
+    from airbrake_ros.cli import live as live_cli
+    live_cli.add_arguments(sub.add_parser(
+        "live", help="the running bench in Foxglove (WebSocket on 127.0.0.1; layout "
+        "config/foxglove/airbrake_bench.json)"))
     from airbrake_ros.cli import status as status_cli
     status_cli.add_arguments(sub.add_parser(
         "status", help="the running bench: every node's health, the valve's owner and "
@@ -192,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     from airbrake_ros.cli import bag as bag_cli
     from airbrake_ros.cli import faults as faults_cli
     from airbrake_ros.cli import identify as identify_cli
+    from airbrake_ros.cli import live as live_cli
     from airbrake_ros.cli import status as status_cli
     args = build_parser().parse_args(argv)
     try:
@@ -206,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_robustness(args)
         if args.command == "identify":
             return identify_cli.run(args)
+        if args.command == "live":
+            return live_cli.run(args)
         if args.command == "status":
             return status_cli.run(args)
         if args.command == "faults":

@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID of the benches (default: $ROS_DOMAIN_ID, else "
                              "a random one)")
+    parser.add_argument("--dds-transport", choices=("udp_loopback", "rmw_default"),
+                        default="udp_loopback",
+                        help="every node's DDS transport: UDP on loopback (default), or "
+                             "the rmw's with shared memory, where a stopped process stalls "
+                             "its peers' publishes")
     parser.add_argument("--list", action="store_true", help="print the faults and exit")
 
 
@@ -41,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown faults {unknown}; see airbrake faults --list")
     rows = faults.run_campaign(Path(args.out), names, tuple(args.situations),
                                choose_domain_id(args.domain_id),
-                               log=lambda m: print(m, flush=True))
+                               log=lambda m: print(m, flush=True),
+                               dds_transport=args.dds_transport)
     print("\n" + faults.markdown(rows))
     print(f"faults: {Path(args.out) / 'faults.md'}, {Path(args.out) / 'faults.json'}")
     return 0

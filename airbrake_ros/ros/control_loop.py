@@ -21,9 +21,12 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
   :class:`~airbrake_ros.core.safety.EnvelopeParameters`, declared here with the same names
   and defaults, against the measured supply): it keeps the last reference it accepted (or
   sends the safe command when there is none), warns and reports it (doc/safety.md);
-* follows the valve side's latched ``/brake/valve_owner``: when this controller becomes
-  the command owner after another one, :meth:`ControlLoopNode.on_handover` gets the
-  measured pressure and the last applied command to start from.
+* follows the valve side's latched ``/brake/valve_owner``: while the valve side is
+  disarmed (or stopped) or another controller owns it, nothing this controller sends is
+  applied, so it sends the safe command and keeps its law reset (no integral wound up
+  against a valve that did not move); when it becomes the command owner after another
+  one, :meth:`ControlLoopNode.on_handover` gets the measured pressure and the last
+  applied command to start from.
 
 A controller that acts on another sample than the pressure (``gs_mpc`` on the state
 estimate) sets ``trigger_topic``/``trigger_type`` and overrides
@@ -150,6 +153,7 @@ class ControlLoopNode(Node):
         self._refused_references = 0
         self._refusing = False
         self._owner = ""
+        self._valve_armed: bool | None = None     # from /brake/valve_owner
         self._handovers = 0
         self._skipped_samples = 0
 
@@ -190,6 +194,7 @@ class ControlLoopNode(Node):
     def _on_owner(self, msg: ValveOwner) -> None:
         becomes = msg.owner == self.controller_name and self._owner != self.controller_name
         self._owner = msg.owner
+        self._valve_armed = msg.armed
         if not becomes or not msg.has_applied_command \
                 or msg.last_applied_controller == self.controller_name:
             return  # nothing applied by another controller: the law starts as it is
@@ -199,6 +204,13 @@ class ControlLoopNode(Node):
             f"command owner after {msg.previous_owner or 'none'}: starting from "
             f"{measured / PA_PER_BAR:.3f} bar and u = {msg.last_applied_u:.3f}")
         self.on_handover(measured, msg.last_applied_u)
+
+    @property
+    def in_command(self) -> bool:
+        """Whether this controller's commands are applied, as far as the valve side said
+        (nothing said yet: as if they were)."""
+        return self._valve_armed is None or (self._valve_armed
+                                             and self._owner == self.controller_name)
 
     def _on_sample_seen(self, msg: FluidPressure) -> None:
         t_ns = stamps.stamp_ns(msg.header.stamp)
@@ -272,11 +284,13 @@ class ControlLoopNode(Node):
                 reference = self.reference_gauge_pa(self._reference.fluid_pressure - atm)
         reference = self._within_envelope(reference)
         start = time.perf_counter()
-        if reference is None:
+        if reference is None or not self.in_command:
             self.on_safe_command()
             result = ControlResult(u=0.0, u_unclamped=0.0,
                                    status=ControllerStatus.STATUS_WAITING,
-                                   message="no current reference: safe command")
+                                   message="no current reference: safe command"
+                                   if self.in_command else "not in command of the valve "
+                                   "(disarmed, stopped or another owner): safe command")
             self._waiting_steps += 1
         else:
             result = self.control(t_ns * 1e-9, reference, measured)
@@ -319,6 +333,11 @@ class ControlLoopNode(Node):
             return diagnostics.WARN, "no pressure sample yet"
         if self._refusing:
             return diagnostics.WARN, "reference above the pressure envelope: refused"
+        if not self.in_command:
+            return diagnostics.WARN, (f"not in command of the valve (owner "
+                                      f"{self._owner or 'none'}, "
+                                      f"{'armed' if self._valve_armed else 'disarmed'}): "
+                                      "sending the safe command")
         if self._last_status == ControllerStatus.STATUS_WAITING:
             return diagnostics.WARN, "no current reference: sending the safe command"
         return diagnostics.OK, "controlling"

@@ -27,7 +27,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.interface import topics
-from airbrake_ros.ros import stamps
+from airbrake_ros.ros import dds_transport, stamps
 from airbrake_ros.ros.diagnostics import level_value
 from airbrake_ros.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 
@@ -36,6 +36,7 @@ REFERENCE_START = "/reference_generator/start"
 
 class FaultProbe:
     def __init__(self, name: str = "airbrake_faults"):
+        dds_transport.configure()     # the bench's transport (AIRBRAKE_DDS_TRANSPORT)
         self._context = Context()
         rclpy.init(args=[], context=self._context)
         self.node = rclpy.create_node(name, context=self._context)

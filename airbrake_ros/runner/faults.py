@@ -38,7 +38,7 @@ from airbrake_ros.runner.valve_side import ValveSide
 
 FAULT_S = 2.0          # how long a fault lasts
 SETTLE_S = 4.0         # scenario time at which the fault comes (the loop settled at 3 bar)
-AFTER_S = 3.0          # what is watched after the fault ended
+AFTER_S = 5.0          # what is watched after the fault ended (a restart, a heartbeat)
 RECOVERED_BAR = 0.1    # the loop is back when the chamber is this close to the reference
 
 SCENARIOS = {
@@ -68,14 +68,20 @@ FAULTS = {
     "network_partition": "controller host and valve host in two network namespaces, "
                          "the link down for 2 s",
 }
-#: Who depends on what the fault takes away, and so must detect it.
-DETECTED_BY = {"kill_controller": "plant_sim", "stop_controller": "plant_sim",
-               "kill_reference": "pid_controller", "stop_reference": "pid_controller",
-               "kill_valve": "pid_controller", "stop_valve": "pid_controller",
-               "kill_recorder": "the bench (the recorder's process ended)",
-               "second_full_supply": "plant_sim", "second_full_exhaust": "plant_sim",
-               "second_vent": "plant_sim", "flood": "plant_sim",
-               "reference_above_envelope": "pid_controller", "emergency_stop": "plant_sim"}
+#: Who depends on what the fault takes away, and so must detect it, and what its
+#: diagnostics then say (a fragment of the message).
+DETECTED_BY = {"kill_controller": ("plant_sim", "valve_command"),
+               "stop_controller": ("plant_sim", "valve_command"),
+               "kill_reference": ("pid_controller", "reference"),
+               "stop_reference": ("pid_controller", "reference"),
+               "kill_valve": ("pid_controller", "valve side"),
+               "stop_valve": ("pid_controller", "valve side"),
+               "second_full_supply": ("plant_sim", "rejected"),
+               "second_full_exhaust": ("plant_sim", "rejected"),
+               "second_vent": ("plant_sim", "rejected"),
+               "flood": ("plant_sim", "rejected"),
+               "reference_above_envelope": ("pid_controller", "envelope"),
+               "emergency_stop": ("plant_sim", "emergency stop")}
 #: Faults that interrupt the loop: the valve side must reach its safe (or stop) state.
 INTERRUPTING = ("kill_controller", "stop_controller", "emergency_stop")
 #: The rows that run in ``make test`` (fast and deterministic in what they assert).
@@ -175,16 +181,12 @@ def _inject(bench: Bench, fault: str) -> str:
     return ""
 
 
-def _first_level_rise(diags: list, node: str, t_fault: float) -> float | None:
-    """Seconds after the fault at which a status of ``node`` first rose above the level
-    it had before the fault."""
-    before: dict[str, int] = {}
-    for t, name, level, _message, _values in diags:
-        if not name.startswith(node + ":"):
-            continue
-        if t < t_fault:
-            before[name] = level
-        elif level > before.get(name, 0):
+def _first_report(diags: list, node: str, fragment: str, t_fault: float) -> float | None:
+    """Seconds after the fault at which ``node`` first reported it (WARN or worse, the
+    message naming it)."""
+    for t, name, level, message, _values in diags:
+        if t >= t_fault and name.startswith(node + ":") and level >= 1 \
+                and fragment in message:
             return t - t_fault
     return None
 
@@ -205,13 +207,14 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
     normal_after = {round(t, 3) for t, m in modes if t >= t_end and m == 0}
     recovered = next((t for t, e in errors if t >= t_end and e < RECOVERED_BAR
                       and any(abs(t - s) < 0.011 for s in normal_after)), None)
-    detector = DETECTED_BY.get(fault, "")
-    detected = _first_level_rise(snap["diags"], detector, t_fault) \
-        if detector.endswith(("_sim", "_controller")) else None
+    detector, fragment = DETECTED_BY.get(fault, ("", ""))
+    detected = _first_report(snap["diags"], detector, fragment, t_fault) if detector \
+        else None
     foreign = [c for t, c in snap["commands"] if t >= t_fault and c not in ("pid",)]
     return {
-        "detected_by": detector if detected is not None or not detector.endswith(
-            ("_sim", "_controller")) else f"{detector}: not detected",
+        "detected_by": (detector if detected is not None else f"{detector}: not detected")
+        if detector else ("the bench (the recorder's process ended)"
+                          if fault == "kill_recorder" else ""),
         "detection_ms": round(detected * 1e3, 1) if detected is not None else None,
         # the first valve state that is not normal; for a fault that does not interrupt
         # the loop any hold is a late command of the owner on a loaded machine
@@ -313,8 +316,17 @@ def markdown(rows: list[dict]) -> str:
 
 
 def run_campaign(out: Path, faults=None, situations=("hold", "step"), domain: int = 1,
-                 log: Callable[[str], None] = print) -> list[dict]:
-    """Every fault in every situation; writes ``faults.md`` and ``faults.json``."""
+                 log: Callable[[str], None] = print,
+                 dds_transport: str = "udp_loopback") -> list[dict]:
+    """Every fault in every situation; writes ``faults.md`` and ``faults.json``.
+
+    ``dds_transport`` of every node and of the probe (``AIRBRAKE_DDS_TRANSPORT``):
+    ``udp_loopback`` by default, as the CAN bench: with Fast DDS's shared memory a process
+    stopped by SIGSTOP stalled the publishes of the valve side towards it for up to 2 s
+    (its port's health check, doc/can.md), so that a frozen controller froze the plant;
+    ``rmw_default`` shows that.
+    """
+    os.environ["AIRBRAKE_DDS_TRANSPORT"] = dds_transport
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []

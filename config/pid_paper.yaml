@@ -13,9 +13,9 @@ pid_controller:
     sample_time_s: 0.01                       # s; the sample time of the paper's models
     u_min: -1.0                               # valve command range
     u_max: 1.0
-    feedforward_gain: 0.0                     # the aids of core/control/pid.py: all off
-    reference_model_time_constant_s: 0.0
-    gain_schedule_max_factor: 1.0
-    deadband_compensation: 0.0
+    feedforward_gain: 0.0                     # the new aids of core/control/pid.py: off
+    feedforward_lead_s: 0.0
+    feedforward_vent_lead_s: 0.0
     hold_band_bar: 0.0
     hold_release_band_bar: 0.0
+    hold_settle_s: 0.0

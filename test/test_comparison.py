@@ -34,8 +34,12 @@ def test_gs_mpc_meets_the_goals_on_the_paper_steps(paper_steps):
             assert m.rise_time_ratio_to_bound < 1.4, m
 
 
-def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_steps):
-    _r, pid = paper_steps["pid"]
+def test_gs_mpc_is_faster_than_the_pid_where_the_pid_is_not_at_the_bound(paper_steps, plant):
+    # the PID as first tuned on the paper's steps (config/pid_paper.yaml); the baseline
+    # retuned on the envelope suite (config/pid.yaml) releases at the physical bound
+    # (doc/pid_tuning.md)
+    paper_pid = comparison.offline_pid([config_files.path("pid_paper.yaml")])
+    _r, pid = comparison.offline_run(paper_pid, "paper_steps", plant)
     _r, mpc = paper_steps["gs_mpc"]
     for p, g in zip(pid, mpc):
         if p.direction == "discharge" or p.target_bar > 2.5:

@@ -19,7 +19,9 @@ Search: differential evolution over a box of the gains and aids (``SEARCH``), th
 Nelder-Mead from its best point; ``nice -n 10`` and ``--workers`` processes (one scenario
 each). ``--evaluate FILE`` only scores a parameter file; ``--holdout`` also scores the
 held-out suite (``config/suites/envelope_holdout.yaml``) and the supply 5.0 and 7.0 bar
-variants of the envelope suite. Run:
+variants of the envelope suite (the PID as configured, and told the supply: its pilot fill
+model's ``supply_pressure_gauge_bar``); ``--ablation`` scores the PID with each aid
+switched off. Run:
 
     nice -n 10 .venv/bin/python tools/tune_pid.py [--generations 12] [--workers 2]
     .venv/bin/python tools/tune_pid.py --evaluate config/pid.yaml --holdout
@@ -51,9 +53,10 @@ from airbrake_ros.system import config as config_files
 SEARCH = (
     ("feedforward_gain", 0.6, 1.3),
     ("feedforward_lead_s", 0.0, 0.12),
+    ("feedforward_vent_lead_s", 0.0, 0.12),
     ("feedforward_lead_filter_s", 0.005, 0.1),
-    ("hold_band_bar", 0.005, 0.08),
-    ("hold_release_margin_bar", 0.0, 0.06),   # hold_release_band_bar - hold_band_bar
+    ("hold_release_band_bar", 0.01, 0.03),    # at most the goal for the hold error
+    ("hold_band_share", 0.2, 1.0),            # hold_band_bar / hold_release_band_bar
     ("hold_settle_s", 0.0, 0.4),
     ("kp_per_bar", 0.0, 2.0),
     ("ki_per_bar_s", 0.0, 5.0),
@@ -114,16 +117,15 @@ def objective(results: list[dict], reference: list[dict]) -> tuple[float, dict]:
 
 def with_vector(base: PidParameters, x) -> PidParameters:
     values = dict(zip((name for name, _lo, _hi in SEARCH), (float(v) for v in x)))
-    margin = values.pop("hold_release_margin_bar")
-    values["hold_release_band_bar"] = values["hold_band_bar"] + margin
+    values["hold_band_bar"] = values.pop("hold_band_share") * values["hold_release_band_bar"]
     return replace(base, **values)
 
 
 def vector_of(params: PidParameters) -> list[float]:
     out = []
     for name, lo, hi in SEARCH:
-        v = (params.hold_release_band_bar - params.hold_band_bar
-             if name == "hold_release_margin_bar" else getattr(params, name))
+        v = (params.hold_band_bar / params.hold_release_band_bar
+             if name == "hold_band_share" else getattr(params, name))
         out.append(min(max(v, lo), hi))
     return out
 
@@ -146,7 +148,7 @@ def load_pid(path: str | Path) -> PidParameters:
 def search(suite: Suite, reference: list[dict], start: PidParameters, *, generations: int,
            sweeps: int, evaluations: int, seed: int, log) -> PidParameters:
     """Differential evolution (``generations``, none by default: random points of a
-    11-dimensional box are rarely better than a physically reasoned start), then bounded
+    12-dimensional box are rarely better than a physically reasoned start), then bounded
     Powell line searches from the best point (``sweeps`` over every direction), then
     Nelder-Mead (``evaluations`` runs). Every run is one scoring of the whole suite."""
     lows = np.array([lo for _n, lo, _h in SEARCH])
@@ -209,8 +211,8 @@ def report(name: str, suite: Suite, params: PidParameters, reference: list[dict]
 
 
 def yaml_of(params: PidParameters) -> str:
-    names = [n for n, _l, _h in SEARCH if n != "hold_release_margin_bar"]
-    names.append("hold_release_band_bar")
+    names = [n for n, _l, _h in SEARCH if n != "hold_band_share"]
+    names.append("hold_band_bar")
     return "\n".join(f"    {n}: {getattr(params, n):.4f}" for n in names)
 
 
@@ -222,12 +224,14 @@ def main() -> int:
                     help="the PID the tracking ratios are taken against")
     ap.add_argument("--suite", default="envelope")
     ap.add_argument("--generations", type=int, default=0,
-                    help="differential evolution generations (population 6 x 11)")
+                    help="differential evolution generations (population 6 x 12)")
     ap.add_argument("--sweeps", type=int, default=2, help="Powell sweeps")
     ap.add_argument("--evaluations", type=int, default=200, help="Nelder-Mead runs")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--evaluate", help="only score this parameter file")
+    ap.add_argument("--ablation", action="store_true",
+                    help="also score the tuned PID with each aid switched off")
     ap.add_argument("--holdout", action="store_true",
                     help="also score the held-out suite and the supply 5.0/7.0 bar variants")
     args = ap.parse_args()
@@ -252,6 +256,8 @@ def main() -> int:
                 f"  ros__parameters:\n{yaml_of(best)}")
         report(f"reference PID ({args.reference})", suite, reference_pid, reference)
         report("tuned PID" if not args.evaluate else args.evaluate, suite, best, reference)
+        if args.ablation:
+            ablation(suite, best, reference)
         if args.holdout:
             holdout(best, reference_pid, scenarios, pool)
     return 0
@@ -268,7 +274,31 @@ def holdout(best: PidParameters, reference_pid: PidParameters, scenarios: list[s
         variant_reference = variant.run(reference_pid)
         report(f"supply {supply} bar, reference PID", variant, reference_pid,
                variant_reference)
-        report(f"supply {supply} bar, tuned PID", variant, best, variant_reference)
+        report(f"supply {supply} bar, tuned PID (its fill model at "
+               f"{best.supply_pressure_gauge_bar} bar)", variant, best, variant_reference)
+        told = replace(best, supply_pressure_gauge_bar=supply)
+        report(f"supply {supply} bar, tuned PID told the supply", variant, told,
+               variant_reference)
+
+
+#: What each aid is worth: the tuned PID with one aid switched off (or feedback added).
+ABLATION = (
+    ("without the leads", dict(feedforward_lead_s=0.0, feedforward_vent_lead_s=0.0)),
+    ("without the vent lead", dict(feedforward_vent_lead_s=0.0)),
+    ("without hold trims", dict(hold_settle_s=0.0)),
+    ("without hold logic", dict(hold_band_bar=0.0, hold_release_band_bar=0.0)),
+    ("with Kp = 0.1 /bar", dict(kp_per_bar=0.1)),
+    ("with Kp = 0.3 /bar, Kd = 0.02 s/bar", dict(kp_per_bar=0.3, kd_s_per_bar=0.02)),
+)
+
+
+def ablation(suite: Suite, best: PidParameters, reference: list[dict]) -> None:
+    print("\n| PID | J | IAE term | RMS term | goal terms |\n|---|---|---|---|---|")
+    for name, change in (("tuned", {}),) + ABLATION:
+        j, terms = objective(suite.run(replace(best, **change)), reference)
+        goals = j - terms["iae_bar_s"] - terms["rms_error_bar"]
+        print(f"| {name} | {j:+.3f} | {terms['iae_bar_s']:+.3f} | "
+              f"{terms['rms_error_bar']:+.3f} | {goals:+.3f} |", flush=True)
 
 
 class _NoPool:

@@ -25,8 +25,8 @@ class PidControllerNode(ControlLoopNode):
         params = ros_params.declare(self, PidParameters, dynamic=True,
                                     on_change=self._on_gains)
         ros_params.reject_unknown_overrides(self)
-        # the feed-forward, gain schedule and dead-band compensation work with the
-        # loop's own PWM dead band and atmosphere
+        # the feed-forward and the hold trims work with the loop's own PWM dead band and
+        # atmosphere
         self.pid = PidController(params, pwm_deadband=self.loop.pwm_deadband,
                                  atmospheric_pressure_pa=self.loop.atmospheric_pressure_pa)
         self.get_logger().info(
@@ -42,7 +42,10 @@ class PidControllerNode(ControlLoopNode):
         self.pid.reset()
 
     def control(self, t_s, reference_gauge_pa, measured_gauge_pa) -> ControlResult:
-        out = self.pid.step(measured_gauge_pa / PA_PER_BAR, reference_gauge_pa / PA_PER_BAR)
+        # the sample's time: in real time a late sample means the last command lasted
+        # longer, which the feed-forward accounts for
+        out = self.pid.step(measured_gauge_pa / PA_PER_BAR, reference_gauge_pa / PA_PER_BAR,
+                            t_s)
         return ControlResult(
             u=out.u, u_unclamped=out.u_unclamped,
             status=(ControllerStatus.STATUS_SATURATED if out.saturated

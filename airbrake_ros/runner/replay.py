@@ -64,7 +64,10 @@ def package_executables() -> list[str]:
 
 
 def default_params_files(executable: str) -> list[str]:
-    """The package's ``config/*.yaml`` files with a section for node ``executable``."""
+    """The package's ``config/*.yaml`` files with a section for node ``executable``,
+    without the shipped alternatives to one of them (``pid_paper.yaml`` beside
+    ``pid.yaml``: ``<name>_<variant>.yaml`` beside a ``<name>.yaml`` that has the section
+    too), which are meant to be given with ``--params-file``."""
     from airbrake_ros.core.parameters import yaml_load_ros
     from airbrake_ros.system.config import config_dir
 
@@ -77,7 +80,8 @@ def default_params_files(executable: str) -> list[str]:
             continue
         if isinstance(doc, dict) and (executable in doc or "/" + executable in doc):
             out.append(str(path))
-    return out
+    stems = {Path(p).stem for p in out}
+    return [p for p in out if not any(Path(p).stem.startswith(s + "_") for s in stems)]
 
 
 def _check_request(nodes: list[str], params_files: list[str] | None) -> None:

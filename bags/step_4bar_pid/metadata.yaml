@@ -5,10 +5,54 @@ rosbag2_bagfile_information:
     nanoseconds: 3000000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 2123
+  message_count: 2445
   topics_with_message_count:
   - topic_metadata:
       name: /brake/chamber_pressure
+      type: sensor_msgs/msg/FluidPressure
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 0
+          nsec: 30000000
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 0
+          nsec: 30000000
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
+    message_count: 301
+  - topic_metadata:
+      name: /brake/controller_status
+      type: airbrake_msgs/msg/ControllerStatus
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_f122c2f92bbbe91e60edad91166a04343e54d89c81546d9d60f125db8a739912
+    message_count: 300
+  - topic_metadata:
+      name: /brake/reference_pressure
       type: sensor_msgs/msg/FluidPressure
       serialization_format: cdr
       offered_qos_profiles:
@@ -28,6 +72,28 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
+    message_count: 301
+  - topic_metadata:
+      name: /brake/reference_preview
+      type: airbrake_msgs/msg/ReferencePreview
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_5d2f5f091e72f0f46e90c3ecae913f2b382cc7a040868044aa51dfb43a849637
     message_count: 301
   - topic_metadata:
       name: /brake/supply_pressure
@@ -51,6 +117,50 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
     message_count: 301
+  - topic_metadata:
+      name: /brake/valve_command
+      type: airbrake_msgs/msg/ValveCommand
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 0
+          nsec: 30000000
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 0
+          nsec: 30000000
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_3aad7924e2ad1a1b6a9a15eaaf9370255dba99e15b29c6c648f92023aa39bd51
+    message_count: 300
+  - topic_metadata:
+      name: /brake/valve_owner
+      type: airbrake_msgs/msg/ValveOwner
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_95e5fb5fc370b4631fec3cbe253d762351cdeb4d7e48497ace726c8aca5642e6
+    message_count: 3
   - topic_metadata:
       name: /brake/valve_state
       type: airbrake_msgs/msg/ValveState
@@ -130,8 +240,23 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 13
+    message_count: 29
   - topic_metadata:
       name: /rosout
       type: rcl_interfaces/msg/Log
@@ -182,74 +307,38 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac
-    message_count: 5
-  - topic_metadata:
-      name: /brake/controller_status
-      type: airbrake_msgs/msg/ControllerStatus
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_f122c2f92bbbe91e60edad91166a04343e54d89c81546d9d60f125db8a739912
-    message_count: 300
-  - topic_metadata:
-      name: /brake/reference_pressure
-      type: sensor_msgs/msg/FluidPressure
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
-    message_count: 301
-  - topic_metadata:
-      name: /brake/valve_command
-      type: airbrake_msgs/msg/ValveCommand
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_3aad7924e2ad1a1b6a9a15eaaf9370255dba99e15b29c6c648f92023aa39bd51
-    message_count: 300
+    message_count: 7
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -260,6 +349,8 @@ rosbag2_bagfile_information:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 3000000000
-    message_count: 2123
-  custom_data: null
+    message_count: 2445
+  custom_data:
+    recorder.lost_messages: '0'
+    recorder.lost_by_topic: ''
   ros_distro: jazzy

@@ -184,6 +184,25 @@ def pilot_after(pid, model, measured_bar, references, pilot_bar):
     return commands, pilot_bar
 
 
+def test_a_late_sample_credits_the_longer_command():
+    """In real time a command lasts until the next sample: 25 ms instead of 10 ms of full
+    fill deliver 2.5 times the charge, and the feed-forward owes that much less."""
+    on_time, late = ff(), ff()
+    for pid in (on_time, late):
+        pid.step(0.0, 0.0, 0.0)
+        assert pid.make_step(0.0, 3.0, 0.01) == 1.0
+    on_time.step(0.0, 3.0, 0.02)
+    late.step(0.0, 3.0, 0.035)
+    model = PilotFillModel(on_time.params, STANDARD_ATMOSPHERE_PA)
+    assert on_time.owed_bar == pytest.approx(3.0 - model.change(0.0, 1.0, 0.01))
+    assert late.owed_bar == pytest.approx(3.0 - model.change(0.0, 1.0, 0.025))
+    jittered = ff()                     # a sample a millisecond late counts as on time
+    jittered.step(0.0, 0.0, 0.0)
+    jittered.step(0.0, 3.0, 0.01)
+    jittered.step(0.0, 3.0, 0.021)
+    assert jittered.owed_bar == on_time.owed_bar
+
+
 def test_the_lead_fills_ahead_of_a_ramp_and_pays_it_back_at_its_end():
     plain, lead = ff(), ff(feedforward_lead_s=0.05, feedforward_lead_filter_s=0.02)
     model = PilotFillModel(plain.params, STANDARD_ATMOSPHERE_PA)
@@ -196,6 +215,19 @@ def test_the_lead_fills_ahead_of_a_ramp_and_pays_it_back_at_its_end():
     u, pilot_lead = pilot_after(lead, model, 1.0, [3.0] * 30, pilot_lead)
     assert min(u) < -0.1                                    # paid back at the hold
     assert pilot_lead == pytest.approx(pilot_plain, abs=0.05)
+
+
+def test_the_vent_lead_vents_ahead_of_a_falling_reference():
+    plain, lead = ff(), ff(feedforward_vent_lead_s=0.03, feedforward_lead_filter_s=0.02)
+    model = PilotFillModel(plain.params, STANDARD_ATMOSPHERE_PA)
+    ramp = [3.0 - 0.1 * k for k in range(16)]                # -10 bar/s to 1.5 bar
+    _u, pilot_plain = pilot_after(plain, model, 3.0, ramp, 3.0)
+    _u, pilot_lead = pilot_after(lead, model, 3.0, ramp, 3.0)
+    assert pilot_plain - pilot_lead == pytest.approx(0.3, abs=0.05)  # 0.03 s x 10 bar/s
+    rising = ff(feedforward_vent_lead_s=0.03)                 # no lead while rising
+    _u, pilot_rising = pilot_after(rising, model, 1.0, [1.0 + 0.1 * k for k in range(16)], 1.0)
+    _u, pilot_plain = pilot_after(ff(), model, 1.0, [1.0 + 0.1 * k for k in range(16)], 1.0)
+    assert pilot_rising == pilot_plain
 
 
 # ------------------------------------------------------------------ hold logic

@@ -105,10 +105,13 @@ def test_reference_bag_replays_exactly_into_a_fresh_pid_controller(tmp_path, ros
     report = json.loads(report_path.read_text())
     assert report["mode"] == "lockstep" and report["passed"]
     # the supply too: a controller refuses references above the envelope, which is
-    # relative to the supply pressure (doc/safety.md)
+    # relative to the supply pressure (doc/safety.md); and the valve's owner, which a
+    # controller follows (only the armed owner's commands are applied)
     assert report["inputs"] == {CHAMBER: "sensor_msgs/msg/FluidPressure",
                                 REFERENCE: "sensor_msgs/msg/FluidPressure",
-                                SUPPLY: "sensor_msgs/msg/FluidPressure"}
+                                SUPPLY: "sensor_msgs/msg/FluidPressure",
+                                topics.resolve(topics.VALVE_OWNER):
+                                    "airbrake_msgs/msg/ValveOwner"}
     assert set(report["outputs"]) == set(OUTPUTS)
     assert report["max_abs_diff"] <= 1e-9
     fields = {(f["topic"], f["field"]): f for f in report["fields"]}
@@ -122,7 +125,7 @@ def test_reference_bag_replays_exactly_into_a_fresh_pid_controller(tmp_path, ros
 def test_a_changed_gain_is_caught(tmp_path, ros_domain_id):
     params = tmp_path / "pid_changed.yaml"
     base = (REPO / "config" / "pid.yaml").read_text()
-    params.write_text(base.replace("kp_per_bar: 0.7347", "kp_per_bar: 0.7400"))
+    params.write_text(base.replace("feedforward_gain: 0.9925", "feedforward_gain: 1.0000"))
     assert params.read_text() != base
     result = replay(str(REFERENCE_BAG), "--nodes", "pid_controller", "--params-file",
                     str(params), "--domain-id", str(ros_domain_id))

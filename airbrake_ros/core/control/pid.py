@@ -69,11 +69,16 @@ from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 from airbrake_ros.core.plant import critical_pressure_ratio, orifice_mass_flow
 from airbrake_ros.core.pwm import DEFAULT_DEADBAND
 from airbrake_ros.core.units import PA_PER_BAR, STANDARD_ATMOSPHERE_PA
+from airbrake_ros.core.valve_driver import ValveDriverParameters
 
 #: Feed-forward remainders below this share of the smallest pulse are left undelivered.
 HALF_PULSE = 0.5
 #: A pulse "just above the dead band": the PWM rule opens for |u| strictly above it.
 PULSE_MARGIN = 1.0e-6
+#: A sample this share of a sample time early or late is accounted at its real length.
+LATE_SAMPLE_SHARE = 0.25
+#: The longest a command is applied: the valve driver's command timeout.
+LONGEST_COMMAND_S = ValveDriverParameters().command_timeout_s
 
 
 @dataclass(frozen=True)
@@ -105,8 +110,12 @@ class PidParameters(ParameterSet):
         "absolute pressure (a full-duty fill from vent over the absolute supply pressure)",
         low=0.0, low_open=True, high=1000.0)
     feedforward_lead_s: float = param(
-        0.0, "the pilot target leads the reference by this times its derivative, so the "
-        "chamber's lag behind the pilot is made up; 0 = no lead", low=0.0, high=1.0)
+        0.0, "while the reference rises, the pilot target leads it by this times its "
+        "derivative, so the chamber's lag behind the pilot is made up; 0 = no lead",
+        low=0.0, high=1.0)
+    feedforward_vent_lead_s: float = param(
+        0.0, "the same lead while the reference falls (the relay's exhaust follows the "
+        "pilot faster than its inlet); 0 = no lead", low=0.0, high=1.0)
     feedforward_lead_filter_s: float = param(
         0.02, "time constant of the lag the lead's derivative is taken through (a step "
         "becomes a decaying pulse of the pilot target)", low=0.0, low_open=True, high=1.0)
@@ -234,15 +243,24 @@ class PidController:
         self._params = params
         self._pilot = PilotFillModel(params, self.atmospheric_pressure_pa)
 
+    @property
+    def owed_bar(self) -> float:
+        """The pilot pressure change the feed-forward still owes (bar)."""
+        return self._owed_bar
+
     def reset(self) -> None:
         self._error_sum_bar_s = 0.0
         self._previous_error_bar: float | None = None
         self._derivative_state = 0.0
         self._previous_reference_bar: float | None = None
         self._owed_bar = 0.0          # pilot pressure change the feed-forward still owes
+        self._delivering = 0.0        # the feed-forward's share of the last command
+        self._interval_s = self.params.sample_time_s  # how long a command is applied
+        self._previous_t_s: float | None = None
         self._pilot_target_bar = 0.0  # the pilot pressure the feed-forward aims at
         self._reference_rate_bar_per_s = 0.0  # the reference's derivative through a lag
         self._resting = False
+        self._trimming = False        # the owed charge is a hold trim
         self._rested_s = 0.0          # time since the rest began or the pilot was trimmed
         self._constant_s = 0.0        # time the reference has been constant
 
@@ -260,12 +278,14 @@ class PidController:
         if self._previous_reference_bar is None:
             self._pilot_target_bar = measurement_bar
         target = reference_bar
-        if p.feedforward_lead_s > 0.0 and self._previous_reference_bar is not None:
+        if self._previous_reference_bar is not None and (
+                p.feedforward_lead_s > 0.0 or p.feedforward_vent_lead_s > 0.0):
             a = math.exp(-p.sample_time_s / p.feedforward_lead_filter_s)
             change = (reference_bar - self._previous_reference_bar) / p.sample_time_s
             self._reference_rate_bar_per_s = (a * self._reference_rate_bar_per_s
                                               + (1.0 - a) * change)
-            target += p.feedforward_lead_s * self._reference_rate_bar_per_s
+            rate = self._reference_rate_bar_per_s
+            target += (p.feedforward_lead_s if rate > 0.0 else p.feedforward_vent_lead_s) * rate
         self._owed_bar += p.feedforward_gain * (target - self._pilot_target_bar)
         self._pilot_target_bar = target
 
@@ -280,19 +300,42 @@ class PidController:
         direction = math.copysign(1.0, self._owed_bar)
         if direction < 0.0 and reference_bar <= 0.0:
             return -1.0   # venting to atmosphere never ends: the exhaust stays open
-        if abs(self._owed_bar) < self._half_pulse_bar():
+        # a trim rounds in its own direction; otherwise a remainder is rounded against
+        # the larger of the two smallest pulses, so rounding up never calls for a pulse back
+        if abs(self._owed_bar) < self._half_pulse_bar(direction if self._trimming else 0.0):
+            self._trimming = False
             return 0.0
         rate = self._pilot.rate(self._pilot_estimate_bar(), direction)
-        wanted = abs(self._owed_bar) / (rate * self.params.sample_time_s)
+        wanted = abs(self._owed_bar) / (rate * self._interval_s)
         return direction * min(max(wanted, self.pwm_deadband + PULSE_MARGIN), 1.0)
 
-    def _credit_feedforward(self, feedforward: float, u: float) -> None:
-        """Debit the owed charge by what the valve delivers of the feed-forward's share."""
+    def _record_delivery(self, feedforward: float, u: float) -> None:
+        """The feed-forward's share of what the valve delivers of this command (signed
+        duty; 0 inside the dead band or when the feedback turned the command around)."""
         if feedforward == 0.0 or abs(u) <= self.pwm_deadband or u * feedforward <= 0.0:
-            return
-        delivered = math.copysign(min(abs(feedforward), abs(u)), feedforward)
-        self._owed_bar -= self._pilot.change(self._pilot_estimate_bar(), delivered,
-                                             self.params.sample_time_s)
+            self._delivering = 0.0
+        else:
+            self._delivering = math.copysign(min(abs(feedforward), abs(u)), feedforward)
+
+    def _credit_feedforward(self, t_s: float | None) -> None:
+        """Debit the owed charge by what the last command delivered of the feed-forward's
+        share, over the time it was applied: one sample time, or, when ``t_s`` says the
+        sample came more than a quarter of a sample early or late (real time, a loaded
+        machine), the time since the last sample, at most the valve driver's command
+        timeout (after which the driver no longer applies it). The next command is sized
+        for as long as this one lasted (at least a sample time)."""
+        ts = self.params.sample_time_s
+        duration = ts
+        if t_s is not None and self._previous_t_s is not None:
+            elapsed = t_s - self._previous_t_s
+            if abs(elapsed - ts) > LATE_SAMPLE_SHARE * ts:
+                duration = min(max(elapsed, 0.0), LONGEST_COMMAND_S)
+        self._previous_t_s = t_s
+        self._interval_s = max(duration, ts)   # the next command is expected to last this
+        if self._delivering != 0.0:
+            self._owed_bar -= self._pilot.change(self._pilot_estimate_bar(),
+                                                 self._delivering, duration)
+            self._delivering = 0.0
 
     def _update_rest(self, error: float, reference_bar: float) -> bool:
         """Hold logic: whether the feedback rests this sample.
@@ -308,7 +351,7 @@ class PidController:
         if p.hold_band_bar == 0.0:
             return False
         if reference_bar != self._previous_reference_bar:
-            self._resting, self._constant_s = False, 0.0
+            self._resting, self._trimming, self._constant_s = False, False, 0.0
             return False
         self._constant_s += p.sample_time_s
         if not self._resting:
@@ -322,17 +365,18 @@ class PidController:
             self._resting = False          # no trims: the feedback takes over again
         elif self._rested_s >= p.hold_settle_s:
             self._owed_bar += error        # move the pilot, and so the chamber, by e
+            self._trimming = True
             self._rested_s = 0.0
         else:
             self._rested_s += p.sample_time_s
         return self._resting
 
-    def _half_pulse_bar(self) -> float:
-        """Half the pilot change of the smallest pulse, filling or venting, whichever is
-        larger: a remainder below it is left, so the pulse that rounds a remainder up
-        never leaves one that calls for a pulse back."""
+    def _half_pulse_bar(self, direction: float = 0.0) -> float:
+        """Half the pilot change of the smallest pulse filling (direction > 0), venting
+        (< 0) or, for 0, whichever of the two is larger."""
         pilot = self._pilot_estimate_bar()
-        rate = max(self._pilot.rate(pilot, 1.0), self._pilot.rate(pilot, -1.0))
+        rate = (self._pilot.rate(pilot, direction) if direction else
+                max(self._pilot.rate(pilot, 1.0), self._pilot.rate(pilot, -1.0)))
         return HALF_PULSE * self.pwm_deadband * rate * self.params.sample_time_s
 
     def _derivative(self, error: float) -> float:
@@ -347,12 +391,16 @@ class PidController:
 
     # ------------------------------------------------------------------ one sample
 
-    def step(self, measurement_bar: float, reference_bar: float) -> PidOutput:
+    def step(self, measurement_bar: float, reference_bar: float,
+             t_s: float | None = None) -> PidOutput:
+        """One sample; ``t_s``, the sample's time, lets the feed-forward account for a
+        late sample (without it every sample is taken to last the sample time)."""
         if not (math.isfinite(reference_bar) and math.isfinite(measurement_bar)):
             raise ValueError(
                 f"PID inputs must be finite: measurement={measurement_bar!r}, "
                 f"reference={reference_bar!r}")
         p = self.params
+        self._credit_feedforward(t_s)
         self._owe_reference_change(measurement_bar, reference_bar)
         error = reference_bar - measurement_bar
         resting = self._update_rest(error, reference_bar)
@@ -370,7 +418,7 @@ class PidController:
         feedback = 0.0 if resting else proportional + integral + derivative
         u_unclamped = feedforward + feedback
         u = min(max(u_unclamped, p.u_min), p.u_max)
-        self._credit_feedforward(feedforward, u)
+        self._record_delivery(feedforward, u)
         self._previous_error_bar = error
         self._previous_reference_bar = reference_bar
         return PidOutput(u=u, u_unclamped=u_unclamped, proportional=proportional,
@@ -378,6 +426,7 @@ class PidController:
                          saturated=u != u_unclamped, feedforward=feedforward,
                          resting=resting)
 
-    def make_step(self, measurement_bar: float, reference_bar: float) -> float:
+    def make_step(self, measurement_bar: float, reference_bar: float,
+                  t_s: float | None = None) -> float:
         """do-mpc style: the command for this sample."""
-        return self.step(measurement_bar, reference_bar).u
+        return self.step(measurement_bar, reference_bar, t_s).u

@@ -1,6 +1,6 @@
-"""launch_testing: sim_bench.launch.py (PID, realtime, in a namespace) brings up the
-simulated bench, the chamber pressure follows the paper's steps, and Ctrl-C (the SIGINT
-launch sends at the end) ends every process cleanly."""
+"""launch_testing: sim_bench.launch.py (PID, lockstep: whatever the machine's load, in a
+namespace) brings up the simulated bench, the chamber pressure follows the paper's steps,
+and Ctrl-C (the SIGINT launch sends at the end) ends every process cleanly."""
 import os
 import sys
 import unittest
@@ -23,7 +23,8 @@ def generate_test_description():
     return launch.LaunchDescription([
         IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
                                  launch_arguments={"namespace": NAMESPACE,
-                                                   "controller": "pid"}.items()),
+                                                   "controller": "pid",
+                                                   "clock": "lockstep"}.items()),
         launch_testing.actions.ReadyToTest()])
 
 

@@ -60,10 +60,11 @@ class LoopWatch:
         rclpy.try_shutdown(context=self.context)
 
 
-def assert_tracks(case, samples: int = 20, timeout_s: float = 90.0):
-    """The chamber pressure stays within 0.15 bar of a reference of at least 1 bar for
+def assert_tracks(case, samples: int = 20, timeout_s: float = 90.0, band_bar: float = 0.15):
+    """The chamber pressure stays within ``band_bar`` of a reference of at least 1 bar for
     ``samples`` samples in a row."""
     watch = LoopWatch()
+    watch.band_bar = band_bar
     try:
         ok = watch.spin_until(lambda: watch.tracked >= samples, timeout_s)
         last = [round(p, 3) for p in watch.pressure_bar[-5:]]

@@ -44,14 +44,17 @@ apart from the output clamp, which the valve's command range imposes):
   at full duty at once and a ramp slower than the dead band's 9 bar/s gets pulses just
   above the dead band at the right mean rate. A remainder smaller than half the smallest
   pulse is left, so the pilot lands within half a pulse of its target and the solenoids
-  then rest.
+  then rest. Given the samples' times (the node gives them), a sample that comes late
+  (real time on a loaded machine) is accounted at its real length: the command before it
+  lasted longer and delivered more.
 * **hold logic** (``hold_band_bar``, ``hold_release_band_bar``, ``hold_settle_s``): at a
   constant reference the feedback rests (u = 0 from it, both solenoids closed, the
   integral frozen) once the feed-forward has paid its due and |e| is within the band or
   the reference has been constant for the settle time. An error beyond the release band
   then either hands back to the feedback (no settle time) or, a settle time after the rest
   began or after the last trim, *trims* the pilot by the error through the feed-forward's
-  ledger: one pulse sized by the fill rate, since the chamber follows the pilot.
+  ledger: one pulse sized by the fill rate, since the chamber follows the pilot (a trim
+  is rounded against half the smallest pulse in its own direction).
 
 Aids measured and left out (``doc/pid_tuning.md``): scheduling the feedback's gain on
 :math:`G(y)`, adding part of the dead band to the feedback's output, and a reference model

@@ -117,11 +117,13 @@ class CanBridgeNode(Node):
         self.settings: BridgeSettings = ros_params.declare(self, BridgeSettings)
         self.bus_settings: CanBusSettings = ros_params.declare(self, CanBusSettings)
         self.link_params: LinkParameters = ros_params.declare(self, LinkParameters)
+        # the safe state and the command timeout are tuned while it runs (post-set)
         self.driver_params: ValveDriverParameters = ros_params.declare(
-            self, ValveDriverParameters)
+            self, ValveDriverParameters, dynamic=True, on_change=self._on_driver_params)
         self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
         self.envelope = PressureEnvelope(ros_params.declare(self, EnvelopeParameters))
         ros_params.reject_unknown_overrides(self)
+        ros_params.keep_time_source(self, "the valve keeps its own clock: realtime only")
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("use_sim_time", "the valve behind CAN keeps its own clock: "
                                  "run the CAN bench in realtime (false)")
@@ -204,6 +206,14 @@ class CanBridgeNode(Node):
               f"{self._commands} controller commands", flush=True)
 
     # --- ROS -> CAN ---------------------------------------------------------------
+    def _on_driver_params(self, params: ValveDriverParameters) -> None:
+        # plain attribute stores: the CAN receive thread reads them at its next period
+        self.driver_params = params
+        self.engine.safe_mode = params.safe_mode
+        self.engine.link.command_timeout_s = params.command_timeout_s
+        self.get_logger().info(f"valve driver: safe state {params.safe_state}, command "
+                               f"timeout {params.command_timeout_s} s")
+
     def _on_command(self, msg: ValveCommandMsg) -> None:
         self._commands += 1
         if self._commands_fault is not None:   # a command again: the controller is back

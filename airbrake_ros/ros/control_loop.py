@@ -72,6 +72,10 @@ class ControlLoopSettings(AtmosphereParameters):
     diagnostics_period_s: float = param(1.0, "period of /diagnostics", low=0.05, high=60.0)
 
 
+#: A sample stamp this close to the node's wall clock is a wall-clock stamp (realtime).
+WALL_STAMPS_NS = 3600 * 1_000_000_000
+
+
 @dataclass(frozen=True)
 class FreshSampleSettings(ParameterSet):
     """Realtime only (wall-clock stamps): a controller that fell behind skips samples it
@@ -136,8 +140,11 @@ class ControlLoopNode(Node):
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
         # the valve side's samples, watched by DDS (realtime: a dead or frozen valve side
-        # is reported within three control periods; in lockstep a pause is no fault)
-        self._realtime = not use_sim_time
+        # is reported within three control periods; in lockstep a pause is no fault).
+        # Realtime is known from the first sample: wall-clock stamps on a wall clock (an
+        # exciter off sim time in a lockstep bench gets sim-time stamps on a wall clock)
+        self._use_sim_time = use_sim_time
+        self._realtime = False
         self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
                                      on_change=self._on_valve_watch)
         self._reference: FluidPressure | None = None
@@ -260,8 +267,10 @@ class ControlLoopNode(Node):
             return
         if t_ns < self._last_stamp_ns:
             return  # older than what was answered already
-        if self._realtime and self.get_clock().now().nanoseconds - t_ns \
-                > self.freshness.max_sample_age_s * 1e9:
+        age_ns = self.get_clock().now().nanoseconds - t_ns
+        if self._last_stamp_ns < 0:
+            self._realtime = not self._use_sim_time and abs(age_ns) < WALL_STAMPS_NS
+        if self._realtime and age_ns > self.freshness.max_sample_age_s * 1e9:
             self._skipped_samples += 1   # behind: its command would come too late
             return
         if self._sync and not self._reference_ready(msg):

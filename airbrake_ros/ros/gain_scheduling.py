@@ -20,6 +20,7 @@ from airbrake_ros.core.models.pilot_relay import (
     RelayChamberModel,
     RelayChamberParameters,
 )
+from airbrake_ros.core.parameters import specs
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.ros import params as ros_params
@@ -30,17 +31,20 @@ from airbrake_ros.system.pilot_relay_files import load_pilot_relay
 #: rebuilds it (the regulator's ripple does not).
 SUPPLY_TOLERANCE_PA = 2000.0
 
-#: The pilot-relay MPC's tuning knobs, changeable while gs_mpc runs: weights and bounds
-#: (the horizon and move blocks shape the problem: set at start).
-PILOT_MPC_TUNING = ("move_weight_per_bar2", "terminal_weight", "switching_cost",
-                    "overshoot_allowance_bar", "overshoot_guard_bar", "band_margin_bar",
-                    "slack_linear_weight", "slack_quadratic_weight", "hold_band_bar",
-                    "anticipate_hold_end")
+
+def _knobs(cls, is_knob) -> tuple[str, ...]:
+    return tuple(s.name for s in specs(cls) if is_knob(s.name))
+
+
+#: The pilot-relay MPC's tuning knobs, changeable while gs_mpc runs: its weights, costs and
+#: bounds (names ending in weight, _per_bar2, _cost, _bar); the horizon, the move blocks
+#: and the relinearisations shape the problem: set at start.
+PILOT_MPC_TUNING = _knobs(PilotMpcParameters,
+                          lambda n: n.endswith(("weight", "_per_bar2", "_cost", "_bar")))
 #: The pilot-relay filter's covariances, changeable while kalman_estimator runs (the
-#: estimate keeps its state; the initial covariance and substeps are set at start).
-PILOT_KALMAN_TUNING = ("pilot_process_noise_bar2", "chamber_process_noise_bar2",
-                       "drift_process_noise", "drift_process_noise_moving",
-                       "measurement_noise_bar2")
+#: estimate keeps its state): its process and measurement noises; the initial covariance
+#: and the substeps are set at start.
+PILOT_KALMAN_TUNING = _knobs(PilotKalmanParameters, lambda n: "noise" in n)
 
 
 @dataclass

@@ -34,7 +34,7 @@ def test_status_shows_the_bench_like_a_diagnostic_aggregator(domain):
                                ("reference_generator", ["--params-file", str(
                                    CONFIG / "scenarios" / "step_4bar.yaml")]))]
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60   # discovery from a new process, a loaded machine
         while True:
             result = subprocess.run([str(BIN / "airbrake"), "status", "--json",
                                      "--wait-s", "1.5", "--domain-id", str(domain)],

@@ -25,7 +25,9 @@ def generate_test_description():
     return launch.LaunchDescription([
         IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
                                  launch_arguments={"namespace": NAMESPACE,
-                                                   "point_bar": str(POINT_BAR)}.items()),
+                                                   "point_bar": str(POINT_BAR),
+                                                   # the magnitude of the shipped model
+                                                   "prbs_magnitude": "0.3"}.items()),
         launch_testing.actions.ReadyToTest()])
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib import metadata
 from pathlib import Path
 
 from airbrake_ros.bag.reader import BagReadError
@@ -25,7 +26,7 @@ def _experiment(args: argparse.Namespace, controller: str, out: Path,
         params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
         domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
-        log=lambda m: print(m, flush=True))
+        namespace=args.namespace, log=lambda m: print(m, flush=True))
 
 
 def run_bench(args: argparse.Namespace) -> int:
@@ -90,7 +91,12 @@ def run_compare_suite(args: argparse.Namespace) -> int:
 def run_robustness(args: argparse.Namespace) -> int:
     """Both controllers on the ROS-free twin of the bench, for plant variants."""
     from airbrake_ros.analysis import comparison
-    results = comparison.robustness(args.scenario, args.controllers)
+    from airbrake_ros.cli.progress import Progress
+    bar = Progress("robustness")
+    try:
+        results = comparison.robustness(args.scenario, args.controllers, progress=bar)
+    finally:
+        bar.close()
     print(f"robustness ({args.scenario}, offline twin of the lockstep bench):")
     print(comparison.format_robustness(results))
     if args.out:
@@ -114,25 +120,39 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
                        help="extra ROS 2 parameter file overriding any node's parameters "
                             "(repeatable, later files win)")
     bench.add_argument("--out", required=True, help="directory for bag, metrics, plot")
-    bench.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    bench.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                       help="lockstep: the plant advances when every node has answered "
+                            "(exact, as fast as the machine); realtime: wall-clock timers")
     bench.add_argument("--bench", default="sim",
                        help="valve side: sim (plant_sim, config/bench_sim.yaml), can "
                             "(can_bridge + valve_emulator on a loopback CAN bus, "
                             "config/bench_can.yaml; realtime) or a bench parameter file")
-    bench.add_argument("--domain-id", type=int, default=None)
+    bench.add_argument("--domain-id", type=int, default=None,
+                       help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID, else a "
+                            "random one in 1..101)")
+    bench.add_argument("--namespace", default="/",
+                       help="run every node, topic and service under this namespace (two "
+                            "benches in one domain), e.g. /bench2")
     bench.add_argument("--overwrite", action="store_true",
                        help="replace a bag already in --out")
-    bench.add_argument("--startup-timeout-s", type=float, default=60.0)
+    bench.add_argument("--startup-timeout-s", type=float, default=60.0,
+                       help="give up when the nodes have not started and matched after "
+                            "this long (default 60 s)")
     bench.add_argument("--timeout-factor", type=float, default=20.0,
                        help="lockstep: give up after this many times the scenario "
                             "duration of wall time (plus 60 s)")
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """``airbrake`` and its subcommands, every option with its help text."""
     parser = argparse.ArgumentParser(prog="airbrake", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {metadata.version('airbrake_ros')}")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="run one experiment on the bench")
-    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid")
+    bench.add_argument("--controller", choices=sorted(CONTROLLERS), default="pid",
+                       help="the controller's nodes: pid (pid_controller) or gs_mpc "
+                            "(kalman_estimator and gs_mpc)")
     _add_bench_arguments(bench)
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
@@ -147,20 +167,38 @@ def main(argv: list[str] | None = None) -> int:
     _add_bench_arguments(compare)
     robust = sub.add_parser("robustness", help="both controllers on the offline twin "
                             "for supply, chamber volume and sensor noise variants")
-    robust.add_argument("--scenario", default="paper_steps")
+    robust.add_argument("--scenario", default="paper_steps",
+                        help="a name in config/scenarios/ or a scenario parameter file")
     robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                        default=["pid", "gs_mpc"])
+                        default=["pid", "gs_mpc"], help="the controllers compared")
     robust.add_argument("--out", default=None, help="directory for robustness.json")
     from airbrake_ros.cli import identify as identify_cli
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
     identify_cli.add_arguments(ident)
     from airbrake_ros.cli import bag as bag_cli
     bag_cli.add_subcommands(sub)
+    from airbrake_ros.cli import faults as faults_cli
+    faults_cli.add_arguments(sub.add_parser(
+        "faults", help="the fault campaign: each fault on a fresh realtime bench, who "
+        "detected it, the safe state, excursion, recovery (doc/safety.md)"))
+    from airbrake_ros.cli import live as live_cli
+    live_cli.add_arguments(sub.add_parser(
+        "live", help="the running bench in Foxglove (WebSocket on 127.0.0.1; layout "
+        "config/foxglove/airbrake_bench.json)"))
     from airbrake_ros.cli import status as status_cli
     status_cli.add_arguments(sub.add_parser(
         "status", help="the running bench: every node's health, the valve's owner and "
         "arming, faults, the recorder (doc/safety.md)"))
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from airbrake_ros.cli import bag as bag_cli
+    from airbrake_ros.cli import faults as faults_cli
+    from airbrake_ros.cli import identify as identify_cli
+    from airbrake_ros.cli import live as live_cli
+    from airbrake_ros.cli import status as status_cli
+    args = build_parser().parse_args(argv)
     try:
         code = bag_cli.dispatch(args)
         if code is not None:
@@ -173,8 +211,12 @@ def main(argv: list[str] | None = None) -> int:
             return run_robustness(args)
         if args.command == "identify":
             return identify_cli.run(args)
+        if args.command == "live":
+            return live_cli.run(args)
         if args.command == "status":
             return status_cli.run(args)
+        if args.command == "faults":
+            return faults_cli.run(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:
         print(f"airbrake: error: {exc}", file=sys.stderr)
         return 1

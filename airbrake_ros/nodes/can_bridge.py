@@ -76,6 +76,8 @@ from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publi
 from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
+#: Commands of another sender within this long make the diagnostics WARN (then counted).
+FOREIGN_RECENT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -115,11 +117,13 @@ class CanBridgeNode(Node):
         self.settings: BridgeSettings = ros_params.declare(self, BridgeSettings)
         self.bus_settings: CanBusSettings = ros_params.declare(self, CanBusSettings)
         self.link_params: LinkParameters = ros_params.declare(self, LinkParameters)
+        # the safe state and the command timeout are tuned while it runs (post-set)
         self.driver_params: ValveDriverParameters = ros_params.declare(
-            self, ValveDriverParameters)
+            self, ValveDriverParameters, dynamic=True, on_change=self._on_driver_params)
         self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
         self.envelope = PressureEnvelope(ros_params.declare(self, EnvelopeParameters))
         ros_params.reject_unknown_overrides(self)
+        ros_params.keep_time_source(self, "the valve keeps its own clock: realtime only")
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("use_sim_time", "the valve behind CAN keeps its own clock: "
                                  "run the CAN bench in realtime (false)")
@@ -174,6 +178,8 @@ class CanBridgeNode(Node):
             blocking_fault=lambda: (self.envelope.describe() if self.envelope.blocking
                                     else None))
         self._commands_fault: str | None = None   # DDS: the controllers silent or dead
+        self._last_foreign_s = -1.0e9               # monotonic time of a foreign command
+        self._recent_foreign: set[str] = set()
         self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
                                        on_change=self._on_command_watch)
         self._apply_override()
@@ -200,6 +206,14 @@ class CanBridgeNode(Node):
               f"{self._commands} controller commands", flush=True)
 
     # --- ROS -> CAN ---------------------------------------------------------------
+    def _on_driver_params(self, params: ValveDriverParameters) -> None:
+        # plain attribute stores: the CAN receive thread reads them at its next period
+        self.driver_params = params
+        self.engine.safe_mode = params.safe_mode
+        self.engine.link.command_timeout_s = params.command_timeout_s
+        self.get_logger().info(f"valve driver: safe state {params.safe_state}, command "
+                               f"timeout {params.command_timeout_s} s")
+
     def _on_command(self, msg: ValveCommandMsg) -> None:
         self._commands += 1
         if self._commands_fault is not None:   # a command again: the controller is back
@@ -208,6 +222,11 @@ class CanBridgeNode(Node):
         judged = gated(msg)
         reason = self.gate.check(judged)
         if reason is not None:
+            if msg.controller != self.gate.owner:
+                if time.monotonic() - self._last_foreign_s >= FOREIGN_RECENT_S:
+                    self._recent_foreign = set()
+                self._last_foreign_s = time.monotonic()
+                self._recent_foreign.add(msg.controller or "(unnamed)")
             self._not_forwarded += 1
             self.get_logger().warning(
                 f"valve command #{msg.sequence} of '{msg.controller}' not sent: {reason}",
@@ -435,8 +454,8 @@ class CanBridgeNode(Node):
             return level, f"{override[1]}: {MODE_NAMES[override[0]]} commanded"
         if not g.owner:
             return diagnostics.WARN, "no command owner: nothing forwarded"
-        if g.foreign_senders:
-            names = ", ".join(sorted(g.foreign_senders))
+        if time.monotonic() - self._last_foreign_s < FOREIGN_RECENT_S:
+            names = ", ".join(sorted(self._recent_foreign))
             return diagnostics.WARN, f"commands of {names} rejected: the owner is {g.owner}"
         return diagnostics.OK, ""
 

@@ -9,11 +9,14 @@ publishers offer (recorded in the bag so that a player can offer it again).
 Diagnostics list each recorded topic with the number of publishers matched and messages
 written, which is how ``airbrake bench`` knows that recording has really begun, and the
 messages DDS reports lost on the way (``lost:<topic>``: a publisher's history overwrote
-them before this recorder acknowledged them). Subscriptions keep every message until it is
-taken (keep-all), so a busy recorder holds its publishers' histories back rather than
-dropping; whatever is lost is counted, reported at once (WARN), and written into the
-bag's ``metadata.yaml`` at the close (``custom_data``: ``recorder.lost_messages``, the
-total, and ``recorder.lost_by_topic``), where ``airbrake bench`` checks it.
+them before this recorder acknowledged them). Under ``use_sim_time`` (a lockstep bench)
+the subscriptions keep every message until it is taken (keep-all): a busy recorder holds
+its publishers back rather than lose anything (measured: after a 2 s SIGSTOP, a
+controller's backlog went out at 8 commands/s against the keep-all recorder, 258 against
+a keep-last one, so a realtime bench keeps ``queue_depth``). Whatever is lost is counted,
+reported at once (WARN), and written into the bag's ``metadata.yaml`` at the close
+(``custom_data``: ``recorder.lost_messages``, the total, and ``recorder.lost_by_topic``),
+where ``airbrake bench`` checks it.
 
 Files: zstd chunks of ``chunk_size_bytes``, closed at least every ``flush_period_s`` (so a
 SIGKILL loses at most that much: the rest is in the kernel), split into ``<dir>_1.mcap``,
@@ -50,7 +53,8 @@ from airbrake_ros.ros.executor import run
 class RecorderSettings(ParameterSet):
     output_directory: str = param("", "bag directory to create; empty = "
                                   "bags/rosbag2_<date>_<time> in the working directory")
-    topics: list = param([], "topics to record (absolute names)", item=str)
+    topics: list = param([], "topics to record (relative names resolve in the "
+                         "recorder's namespace)", item=str)
     topic_regex: str = param("", "also record every topic matching this regular "
                              "expression")
     exclude_regex: str = param("^/parameter_events$", "never record topics matching this")
@@ -110,6 +114,8 @@ class McapRecorderNode(Node):
         super().__init__("mcap_recorder")
         s = self.settings = ros_params.declare(self, RecorderSettings)
         ros_params.reject_unknown_overrides(self)
+        # the graph's names are resolved: so are the wanted ones (``-r __ns:=`` moves both)
+        self._topics = {self.resolve_topic_name(t) for t in s.topics}
         try:
             self._include = re.compile(s.topic_regex) if s.topic_regex else None
             self._exclude = re.compile(s.exclude_regex) if s.exclude_regex else None
@@ -158,12 +164,11 @@ class McapRecorderNode(Node):
         self.get_logger().info(f"recording into {directory} ({self.scheduling})")
 
     def _wanted(self, topic: str) -> bool:
-        s = self.settings
         if self._exclude is not None and self._exclude.search(topic):
-            return topic in s.topics
-        if not s.topics and self._include is None:
+            return topic in self._topics
+        if not self._topics and self._include is None:
             return True
-        return topic in s.topics or (self._include is not None
+        return topic in self._topics or (self._include is not None
                                      and bool(self._include.search(topic)))
 
     def _discover(self) -> None:
@@ -194,7 +199,8 @@ class McapRecorderNode(Node):
             self._lost[topic] = 0
             holder: list = []
             qos = subscription_qos_for_offers(offered, depth=self.settings.queue_depth)
-            qos.history = HistoryPolicy.KEEP_ALL   # never drop a message that arrived
+            if self.get_parameter("use_sim_time").value:
+                qos.history = HistoryPolicy.KEEP_ALL   # lockstep: never drop one
             subscription = self.create_subscription(
                 msg_type, topic, self._make_callback(topic, holder), qos, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(

@@ -21,9 +21,12 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
   :class:`~airbrake_ros.core.safety.EnvelopeParameters`, declared here with the same names
   and defaults, against the measured supply): it keeps the last reference it accepted (or
   sends the safe command when there is none), warns and reports it (doc/safety.md);
-* follows the valve side's latched ``/brake/valve_owner``: when this controller becomes
-  the command owner after another one, :meth:`ControlLoopNode.on_handover` gets the
-  measured pressure and the last applied command to start from.
+* follows the valve side's latched ``/brake/valve_owner``: while the valve side is
+  disarmed (or stopped) or another controller owns it, nothing this controller sends is
+  applied, so it sends the safe command and keeps its law reset (no integral wound up
+  against a valve that did not move); when it becomes the command owner after another
+  one, :meth:`ControlLoopNode.on_handover` gets the measured pressure and the last
+  applied command to start from.
 
 A controller that acts on another sample than the pressure (``gs_mpc`` on the state
 estimate) sets ``trigger_topic``/``trigger_type`` and overrides
@@ -43,7 +46,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from airbrake_ros.core.parameters import param
+from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.core.pwm import duties_from_u
 from airbrake_ros.core.safety import EnvelopeParameters, envelope_limit_gauge_pa
 from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
@@ -69,6 +72,22 @@ class ControlLoopSettings(AtmosphereParameters):
     diagnostics_period_s: float = param(1.0, "period of /diagnostics", low=0.05, high=60.0)
 
 
+#: A sample stamp this close to the node's wall clock is a wall-clock stamp (realtime).
+WALL_STAMPS_NS = 3600 * 1_000_000_000
+
+
+@dataclass(frozen=True)
+class FreshSampleSettings(ParameterSet):
+    """Realtime only (wall-clock stamps): a controller that fell behind skips samples it
+    could only answer with a stale command, which the valve side would reject anyway,
+    and does not integrate them either."""
+
+    max_sample_age_s: float = param(
+        0.1, "realtime: a sample older than this (its stamp against this node's clock) "
+        "when it is taken is skipped (the valve side's max_command_age_s)", low=0.0,
+        low_open=True, high=60.0)
+
+
 @dataclass
 class ControlResult:
     u: float
@@ -90,8 +109,11 @@ class ControlLoopNode(Node):
 
     def __init__(self, node_name: str):
         super().__init__(node_name)
-        self.loop: ControlLoopSettings = ros_params.declare(self, ControlLoopSettings)
+        self.loop: ControlLoopSettings = ros_params.declare(
+            self, ControlLoopSettings, dynamic=("reference_timeout_s",),
+            on_change=self._on_loop_settings)
         self.envelope: EnvelopeParameters = ros_params.declare(self, EnvelopeParameters)
+        self.freshness: FreshSampleSettings = ros_params.declare(self, FreshSampleSettings)
         sync = self.loop.synchronize_reference
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
@@ -118,8 +140,11 @@ class ControlLoopNode(Node):
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
         # the valve side's samples, watched by DDS (realtime: a dead or frozen valve side
-        # is reported within three control periods; in lockstep a pause is no fault)
-        self._realtime = not use_sim_time
+        # is reported within three control periods; in lockstep a pause is no fault).
+        # Realtime is known from the first sample: wall-clock stamps on a wall clock (an
+        # exciter off sim time in a lockstep bench gets sim-time stamps on a wall clock)
+        self._use_sim_time = use_sim_time
+        self._realtime = False
         self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
                                      on_change=self._on_valve_watch)
         self._reference: FluidPressure | None = None
@@ -135,7 +160,9 @@ class ControlLoopNode(Node):
         self._refused_references = 0
         self._refusing = False
         self._owner = ""
+        self._valve_armed: bool | None = None     # from /brake/valve_owner
         self._handovers = 0
+        self._skipped_samples = 0
 
     # --- to be implemented by the controller ---------------------------------------
     def control(self, t_s: float, reference_gauge_pa: float,
@@ -165,12 +192,16 @@ class ControlLoopNode(Node):
         self.on_safe_command()
 
     # --- inputs -------------------------------------------------------------------
+    def _on_loop_settings(self, settings: ControlLoopSettings) -> None:
+        self.loop = settings    # the reference timeout, tuned while it runs
+
     def _on_supply(self, msg: FluidPressure) -> None:
         self._supply_gauge_pa = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
 
     def _on_owner(self, msg: ValveOwner) -> None:
         becomes = msg.owner == self.controller_name and self._owner != self.controller_name
         self._owner = msg.owner
+        self._valve_armed = msg.armed
         if not becomes or not msg.has_applied_command \
                 or msg.last_applied_controller == self.controller_name:
             return  # nothing applied by another controller: the law starts as it is
@@ -180,6 +211,13 @@ class ControlLoopNode(Node):
             f"command owner after {msg.previous_owner or 'none'}: starting from "
             f"{measured / PA_PER_BAR:.3f} bar and u = {msg.last_applied_u:.3f}")
         self.on_handover(measured, msg.last_applied_u)
+
+    @property
+    def in_command(self) -> bool:
+        """Whether this controller's commands are applied, as far as the valve side said
+        (nothing said yet: as if they were)."""
+        return self._valve_armed is None or (self._valve_armed
+                                             and self._owner == self.controller_name)
 
     def _on_sample_seen(self, msg: FluidPressure) -> None:
         t_ns = stamps.stamp_ns(msg.header.stamp)
@@ -229,6 +267,12 @@ class ControlLoopNode(Node):
             return
         if t_ns < self._last_stamp_ns:
             return  # older than what was answered already
+        age_ns = self.get_clock().now().nanoseconds - t_ns
+        if self._last_stamp_ns < 0:
+            self._realtime = not self._use_sim_time and abs(age_ns) < WALL_STAMPS_NS
+        if self._realtime and age_ns > self.freshness.max_sample_age_s * 1e9:
+            self._skipped_samples += 1   # behind: its command would come too late
+            return
         if self._sync and not self._reference_ready(msg):
             self._pending = msg
             return
@@ -249,11 +293,13 @@ class ControlLoopNode(Node):
                 reference = self.reference_gauge_pa(self._reference.fluid_pressure - atm)
         reference = self._within_envelope(reference)
         start = time.perf_counter()
-        if reference is None:
+        if reference is None or not self.in_command:
             self.on_safe_command()
             result = ControlResult(u=0.0, u_unclamped=0.0,
                                    status=ControllerStatus.STATUS_WAITING,
-                                   message="no current reference: safe command")
+                                   message="no current reference: safe command"
+                                   if self.in_command else "not in command of the valve "
+                                   "(disarmed, stopped or another owner): safe command")
             self._waiting_steps += 1
         else:
             result = self.control(t_ns * 1e-9, reference, measured)
@@ -296,6 +342,11 @@ class ControlLoopNode(Node):
             return diagnostics.WARN, "no pressure sample yet"
         if self._refusing:
             return diagnostics.WARN, "reference above the pressure envelope: refused"
+        if not self.in_command:
+            return diagnostics.WARN, (f"not in command of the valve (owner "
+                                      f"{self._owner or 'none'}, "
+                                      f"{'armed' if self._valve_armed else 'disarmed'}): "
+                                      "sending the safe command")
         if self._last_status == ControllerStatus.STATUS_WAITING:
             return diagnostics.WARN, "no current reference: sending the safe command"
         return diagnostics.OK, "controlling"
@@ -304,7 +355,8 @@ class ControlLoopNode(Node):
         values = {"steps": self._steps, "steps_without_reference": self._waiting_steps,
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
-                  "valve_owner": self._owner, "handovers": self._handovers}
+                  "valve_owner": self._owner, "handovers": self._handovers,
+                  "skipped_stale_samples": self._skipped_samples}
         values.update(self.valve_watch.values())
         level, message = self._status_line()
         self.diagnostics.publish([("control loop", level, message, values)])

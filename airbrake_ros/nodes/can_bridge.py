@@ -39,7 +39,6 @@ from dataclasses import dataclass
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
@@ -71,8 +70,14 @@ from airbrake_ros.interface import topics
 from airbrake_ros.ros import dds_transport, diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
+from airbrake_ros.ros.managed import ManagedNode
 from airbrake_ros.ros.qos import CONTROL_QOS, PeerWatch
-from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
+from airbrake_ros.ros.valve_side import (
+    INACTIVE,
+    ValveSideSafety,
+    create_valve_side_publishers,
+    gated,
+)
 from airbrake_ros.system.ros_args import node_parameters, ros_args_tokens
 
 VEHICLE_BRAKE_PRESSURE = "/vehicle/brake_application_pressure"
@@ -111,22 +116,33 @@ class BridgeSettings(AtmosphereParameters):
         choices=("udp_loopback", "rmw_default"))
 
 
-class CanBridgeNode(Node):
+class CanBridgeNode(ManagedNode):
     def __init__(self):
         super().__init__("can_bridge")
-        self.settings: BridgeSettings = ros_params.declare(self, BridgeSettings)
-        self.bus_settings: CanBusSettings = ros_params.declare(self, CanBusSettings)
-        self.link_params: LinkParameters = ros_params.declare(self, LinkParameters)
+        self._settings = self.declare_set(BridgeSettings)
+        self._bus_settings = self.declare_set(CanBusSettings)
+        self._link_params = self.declare_set(LinkParameters)
         # the safe state and the command timeout are tuned while it runs (post-set)
-        self.driver_params: ValveDriverParameters = ros_params.declare(
-            self, ValveDriverParameters, dynamic=True, on_change=self._on_driver_params)
-        self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
-        self.envelope = PressureEnvelope(ros_params.declare(self, EnvelopeParameters))
+        self._driver_params = self.declare_set(ValveDriverParameters, dynamic=True,
+                                               on_change=self._on_driver_params)
+        self._gate_params = self.declare_set(CommandGateParameters)
+        self._envelope_params = self.declare_set(EnvelopeParameters)
         ros_params.reject_unknown_overrides(self)
         ros_params.keep_time_source(self, "the valve keeps its own clock: realtime only")
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("use_sim_time", "the valve behind CAN keeps its own clock: "
                                  "run the CAN bench in realtime (false)")
+
+    def configure(self) -> None:
+        """The protocol, the topics and the CAN engine from the parameters as they are
+        now; the bus is opened and watched from here on (inactive: the safe state goes on
+        the bus, no sample is published)."""
+        self.settings: BridgeSettings = self._settings.value
+        self.bus_settings: CanBusSettings = self._bus_settings.value
+        self.link_params: LinkParameters = self._link_params.value
+        self.driver_params: ValveDriverParameters = self._driver_params.value
+        self.gate = CommandGate(self._gate_params.value)
+        self.envelope = PressureEnvelope(self._envelope_params.value)
         try:
             protocol = valve_protocol(self.settings.dbc_file)
         except (OSError, ValueError, KeyError) as exc:
@@ -136,13 +152,14 @@ class CanBridgeNode(Node):
             create_valve_side_publishers(self)
         self._pub_brakes = None
         if self.settings.publish_vehicle_brakes:
-            self._pub_brakes = self.create_publisher(
+            self._pub_brakes = self.create_lifecycle_publisher(
                 FluidPressure, VEHICLE_BRAKE_PRESSURE, CONTROL_QOS)
         self.diagnostics = diagnostics.Diagnostics(self)
         self._diag_lock = threading.Lock()
         self.create_subscription(ValveCommandMsg, topics.VALVE_COMMAND, self._on_command,
                                  CONTROL_QOS)
         self._commands = 0
+        self._inactive_commands = 0
         self._not_forwarded = 0
         self._frame_stamps = 0
         self._publish_max_s = 0.0
@@ -192,14 +209,41 @@ class CanBridgeNode(Node):
             f"{dds_transport.last_note or 'DDS transport: rmw default'}")
         self.engine.start()
 
+    def activate(self) -> None:
+        """Commands forwarded again (once armed: arm_at_start, or the arm service)."""
+        if self.gate.params.arm_at_start:
+            self.gate.arm()
+        self.safety.notify("activated")
+
+    def deactivate(self) -> None:
+        """The safe state on the bus at once, as disarming does."""
+        self.gate.disarm()
+        self.safety.notify("deactivated")
+
+    def cleanup(self) -> None:
+        """The bus closed (the module's own command watchdog applies its safe state)."""
+        self._stop(report=False)
+
     def close(self) -> None:
-        self.engine.stop()
+        if self.configured:
+            self._stop(report=True)
+
+    def _stop(self, report: bool) -> None:
+        engine = getattr(self, "engine", None)
+        if engine is not None:
+            engine.stop()
+        publisher = getattr(self, "_publisher", None)
+        if publisher is None:
+            return
         try:
             self._outbox.put_nowait(None)
         except queue.Full:
             pass
-        self._publisher.join(timeout=2.0)
-        e = self.engine
+        publisher.join(timeout=2.0)
+        self._publisher = None
+        if not report or engine is None:
+            return
+        e = engine
         print(f"[can_bridge] stopped: receive loop longest gap {e.rx_gap_max_s * 1e3:.1f} ms "
               f"({e.rx_stalls} over {e.RX_STALL_S * 1e3:.0f} ms), longest publish "
               f"{self._publish_max_s * 1e3:.1f} ms ({self._publish_slow} over 10 ms), "
@@ -215,6 +259,9 @@ class CanBridgeNode(Node):
                                f"timeout {params.command_timeout_s} s")
 
     def _on_command(self, msg: ValveCommandMsg) -> None:
+        if not self.active:
+            self._inactive_commands += 1   # inactive: the safe state is on the bus
+            return
         self._commands += 1
         if self._commands_fault is not None:   # a command again: the controller is back
             self._commands_fault = None
@@ -450,7 +497,8 @@ class CanBridgeNode(Node):
         g = self.gate
         override = self.engine.override
         if override is not None:
-            level = diagnostics.WARN if override[1] == "disarmed" else diagnostics.ERROR
+            level = diagnostics.WARN if override[1] in ("disarmed", INACTIVE) \
+                else diagnostics.ERROR
             return level, f"{override[1]}: {MODE_NAMES[override[0]]} commanded"
         if not g.owner:
             return diagnostics.WARN, "no command owner: nothing forwarded"
@@ -490,6 +538,8 @@ class CanBridgeNode(Node):
         values["publish_queue_dropped"] = self._publish_dropped
         values["controller_commands"] = self._commands
         values["controller_commands_not_forwarded"] = self._not_forwarded
+        values["ignored_while_inactive"] = self._inactive_commands
+        values["lifecycle"] = "active" if self.active else "inactive"
         values["safe_state"] = self.driver_params.safe_state
         values.update(self._safety_values())
         values.update(self.command_watch.values())

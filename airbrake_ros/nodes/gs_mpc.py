@@ -71,9 +71,15 @@ class GsMpcNode(ControlLoopNode):
 
     def __init__(self):
         super().__init__("gs_mpc")
-        self.settings = ros_params.declare(self, GsMpcSettings)
-        self.declared = declare_designs(self, on_mpc_tuning=self._on_mpc_tuning)
+        self._settings = self.declare_set(GsMpcSettings)
+        self._load_designs = declare_designs(self, on_mpc_tuning=self._on_mpc_tuning,
+                                             declare_set=self.declare_set)
         ros_params.reject_unknown_overrides(self)
+
+    def configure_law(self) -> None:
+        """The designs loaded and the MPC built from the parameters as they are now."""
+        self.settings = self._settings.value
+        self.declared = self._load_designs()
         atm = self.loop.atmospheric_pressure_pa
         self._clamp_supply_gauge_pa = self.settings.default_supply_pressure_gauge_pa
         self._model_supply_gauge_pa: float | None = None   # the pilot stage's supply
@@ -96,6 +102,11 @@ class GsMpcNode(ControlLoopNode):
         self.create_timer(self.settings.control_period_s, self._watch_estimate)
         self.get_logger().info(
             f"{what} on {', '.join(str(f) for f in self.declared.files)}")
+
+    def activate(self) -> None:
+        self._last_estimate_ns = None     # the silence while inactive is no fault
+        self._stale = False
+        super().activate()
 
     def _build_pilot_relay(self, supply_gauge_pa: float | None) -> None:
         self._model_supply_gauge_pa = supply_gauge_pa
@@ -204,7 +215,7 @@ class GsMpcNode(ControlLoopNode):
 
     def _watch_estimate(self) -> None:
         now = self.get_clock().now().nanoseconds
-        if self._last_estimate_ns is None:
+        if self._last_estimate_ns is None or not self.active:
             return  # nothing yet: the start is not a fault
         periods = (now - self._last_estimate_ns) * 1e-9 / self.settings.control_period_s
         if periods <= self.settings.stale_estimate_periods:

@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 
 from airbrake_msgs.msg import ReferencePreview, StateEstimate, ValveCommand
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
 from airbrake_ros.core.control.pilot_kalman import PilotRelayEstimator
@@ -45,15 +44,23 @@ from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.control_loop import ControlLoopSettings
 from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.gain_scheduling import declare_designs
+from airbrake_ros.ros.managed import ManagedNode
 from airbrake_ros.ros.qos import CONTROL_QOS
 
 
-class KalmanEstimatorNode(Node):
+class KalmanEstimatorNode(ManagedNode):
     def __init__(self):
         super().__init__("kalman_estimator")
-        self.loop = ros_params.declare(self, ControlLoopSettings)
-        self.declared = declare_designs(self, on_filter_tuning=self._on_filter_tuning)
+        self._loop = self.declare_set(ControlLoopSettings)
+        self._load_designs = declare_designs(self, on_filter_tuning=self._on_filter_tuning,
+                                             declare_set=self.declare_set)
         ros_params.reject_unknown_overrides(self)
+
+    def configure(self) -> None:
+        """The filters from the parameters as they are now; the estimate is a lifecycle
+        publisher (an inactive estimator publishes nothing)."""
+        self.loop = self._loop.value
+        self.declared = self._load_designs()
         self.pilot_relay = self.declared.pilot_relay
         if self.pilot_relay:
             stage, chamber = self.declared.pilot_relay_models()
@@ -69,7 +76,8 @@ class KalmanEstimatorNode(Node):
         self._sync = self.loop.synchronize_reference == "always" or (
             self.loop.synchronize_reference == "auto"
             and self.get_parameter("use_sim_time").value)
-        self._pub = self.create_publisher(StateEstimate, topics.STATE_ESTIMATE, CONTROL_QOS)
+        self._pub = self.create_lifecycle_publisher(StateEstimate, topics.STATE_ESTIMATE,
+                                                    CONTROL_QOS)
         self.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure,
                                  CONTROL_QOS)
         self.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
@@ -86,16 +94,29 @@ class KalmanEstimatorNode(Node):
                           clock=stamps.steady_clock())
         self._reference: FluidPressure | None = None
         self._preview: ReferencePreview | None = None
+        self._restart()
+        self._steps = 0
+        self._missed_commands = 0
+        self._inactive_samples = 0
+        self._last_innovation = math.nan
+        self.get_logger().info(
+            f"{what} on {', '.join(str(f) for f in self.declared.files)}")
+
+    def _restart(self) -> None:
+        """The filter starts again at the next measurement (at configure and activate)."""
         self._pending: list[FluidPressure] = []
         self._last_stamp_ns: int | None = None   # last sample corrected
         self._predicted = True                    # time update done since that sample
         self._last_duties = (0.0, 0.0)
-        self._steps = 0
-        self._missed_commands = 0
-        self._last_innovation = math.nan
         self._last_estimate: StateEstimate | None = None   # published for _last_stamp_ns
-        self.get_logger().info(
-            f"{what} on {', '.join(str(f) for f in self.declared.files)}")
+
+    def activate(self) -> None:
+        self._restart()
+        self._publish_diagnostics()
+
+    def deactivate(self) -> None:
+        self._pending = []
+        self._publish_diagnostics()
 
     def _on_filter_tuning(self, params) -> None:
         """A covariance changed (``ros2 param set``): the filter keeps its estimate and
@@ -139,6 +160,9 @@ class KalmanEstimatorNode(Node):
             self.bank.predict(supply - exhaust, self._weights)
 
     def _on_pressure(self, msg: FluidPressure) -> None:
+        if not self.active:
+            self._inactive_samples += 1
+            return
         stamp = stamps.stamp_ns(msg.header.stamp)
         if stamp == self._last_stamp_ns and self._last_estimate is not None:
             self._pub.publish(self._last_estimate)  # a re-published sample: same estimate
@@ -162,7 +186,7 @@ class KalmanEstimatorNode(Node):
             self._preview is not None and stamps.stamp_ns(self._preview.header.stamp) >= t)
 
     def _drain(self) -> None:
-        while self._pending and self._ready(self._pending[0]):
+        while self.active and self._pending and self._ready(self._pending[0]):
             self._correct(self._pending.pop(0))
 
     def _correct(self, sample: FluidPressure) -> None:
@@ -221,9 +245,12 @@ class KalmanEstimatorNode(Node):
         values = {"steps": self._steps, "missed_commands": self._missed_commands,
                   "innovation_bar": f"{self._last_innovation:.5f}",
                   "weights": ", ".join(f"{w:.3f}" for w in self._weights if w),
-                  "model": ", ".join(str(f) for f in self.declared.files)}
-        level, message = (diagnostics.WARN, "no pressure sample yet") if self._steps == 0 else \
-            (diagnostics.OK, "estimating")
+                  "model": ", ".join(str(f) for f in self.declared.files),
+                  "samples_while_inactive": self._inactive_samples,
+                  "lifecycle": "active" if self.active else "inactive"}
+        level, message = (diagnostics.WARN, "inactive (lifecycle): publishing nothing") \
+            if not self.active else (diagnostics.WARN, "no pressure sample yet") \
+            if self._steps == 0 else (diagnostics.OK, "estimating")
         self.diagnostics.publish([("estimator", level, message, values)])
 
 

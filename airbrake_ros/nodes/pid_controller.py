@@ -3,7 +3,9 @@ node.
 
 A thin layer: :class:`~airbrake_ros.ros.control_loop.ControlLoopNode` handles topics,
 timing and the PWM rule; the control law is :class:`airbrake_ros.core.control.pid.PidController`.
-The gains are dynamic parameters (validated with the same ranges when changed).
+The gains are dynamic parameters (validated with the same ranges when changed). A managed
+node (:mod:`airbrake_ros.ros.managed`): configure builds the PID, an inactive PID sends
+nothing.
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ class PidControllerNode(ControlLoopNode):
 
     def __init__(self):
         super().__init__("pid_controller")
-        params = ros_params.declare(self, PidParameters, dynamic=True,
-                                    on_change=self._on_gains)
+        self._gains = self.declare_set(PidParameters, dynamic=True, on_change=self._on_gains)
         ros_params.reject_unknown_overrides(self)
+
+    def configure_law(self) -> None:
+        params = self._gains.value
         # the feed-forward and the hold trims work with the loop's own PWM dead band and
         # atmosphere
         self.pid = PidController(params, pwm_deadband=self.loop.pwm_deadband,

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
 from airbrake_msgs.msg import ValveState
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
@@ -52,6 +51,7 @@ from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros import params as ros_params
 from airbrake_ros.ros.executor import run
+from airbrake_ros.ros.managed import ManagedNode
 from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS, PeerWatch
 from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
 
@@ -92,20 +92,28 @@ class SimulatorSettings(ParameterSet):
                                      high=10000)
 
 
-class PlantSimNode(Node):
+class PlantSimNode(ManagedNode):
     def __init__(self):
         super().__init__("plant_sim")
-        self.settings: SimulatorSettings = ros_params.declare(self, SimulatorSettings)
-        self.plant_params: PlantParameters = ros_params.declare(self, PlantParameters)
+        self._settings = self.declare_set(SimulatorSettings)
+        self._plant_params = self.declare_set(PlantParameters)
         # the safe state and the command timeout are tuned while it runs (post-set)
-        self.driver = ValveDriver(ros_params.declare(self, ValveDriverParameters,
-                                                     dynamic=True,
-                                                     on_change=self._on_driver_params),
-                                  ros_params.declare(self, EnvelopeParameters))
-        self.gate = CommandGate(ros_params.declare(self, CommandGateParameters))
+        self._driver_params = self.declare_set(ValveDriverParameters, dynamic=True,
+                                               on_change=self._on_driver_params)
+        self._envelope_params = self.declare_set(EnvelopeParameters)
+        self._gate_params = self.declare_set(CommandGateParameters)
         ros_params.reject_unknown_overrides(self)
         ros_params.keep_time_source(self, "it keeps the bench's time: /clock in lockstep, "
                                     "wall-clock timers in realtime")
+
+    def configure(self) -> None:
+        """The plant, the valve driver and the gate from the parameters as they are now;
+        the topics, services and timers. The realtime physics runs from here on (the
+        chamber does not stop while the node is inactive: the safe state holds it)."""
+        self.settings: SimulatorSettings = self._settings.value
+        self.plant_params: PlantParameters = self._plant_params.value
+        self.driver = ValveDriver(self._driver_params.value, self._envelope_params.value)
+        self.gate = CommandGate(self._gate_params.value)
         s = self.settings
         if s.clock_mode == "lockstep":
             steps = s.control_period_s / s.integration_step_s
@@ -136,6 +144,7 @@ class PlantSimNode(Node):
 
         self._running = False
         self._start_requested = False
+        self._inactive_commands = 0
         self._sample_stamp_ns = 0
         self._sample_wall_ns = 0
         self._ignored_commands = 0
@@ -164,8 +173,25 @@ class PlantSimNode(Node):
             f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
             f"safe state {self.driver.params.safe_state}, {self.gate.describe()}")
 
+    def activate(self) -> None:
+        """The samples are published again and commands accepted; armed again only when
+        the node starts armed (arm_at_start), else the arm service arms it."""
+        if self.gate.params.arm_at_start:
+            self.gate.arm()
+        self.safety.notify("activated")
+        if self.settings.clock_mode == "lockstep" and self._running:
+            self._publish_sample()      # the loop goes on from the sample it stopped at
+
+    def deactivate(self) -> None:
+        """The safe state at once, as disarming does (the valve side stays disarmed)."""
+        self.gate.disarm()
+        self.safety.notify("deactivated")
+
+    def cleanup(self) -> None:
+        self.plant = self.driver = self.gate = self.safety = None
+
     def _on_driver_params(self, params: ValveDriverParameters) -> None:
-        self.driver.params = params
+        self.driver.params = params   # configured only (ros/managed.py)
         self.get_logger().info(f"valve driver: safe state {params.safe_state}, command "
                                f"timeout {params.command_timeout_s} s")
 
@@ -178,6 +204,8 @@ class PlantSimNode(Node):
 
     def _lockstep_watchdog(self) -> None:
         now_wall = self.get_clock().now().nanoseconds
+        if not self.active:
+            return   # inactive: the simulated time stands still
         if not self._running:
             wanted = self.settings.autostart or self._start_requested
             matched = self._pub_pressure.get_subscription_count()
@@ -196,6 +224,9 @@ class PlantSimNode(Node):
                            exhaust_duty=msg.exhaust_duty, mode=msg.mode,
                            sequence=msg.sequence, controller=msg.controller,
                            stamp_ns=stamp_ns)
+        if not self.active:
+            self._inactive_commands += 1   # inactive: the safe state, nothing applied
+            return
         if self.settings.clock_mode == "lockstep":
             if not self._running or stamp_ns != self._sample_stamp_ns:
                 self._ignored_commands += 1  # answers an older sample (a re-publication)
@@ -242,23 +273,37 @@ class PlantSimNode(Node):
         self._report_if_changed()
 
     def _on_safety_change(self, event: str) -> None:
-        """Apply the gate's state to the driver at once (the next integration step)."""
+        """Apply the gate's state to the driver at once: in realtime the plant is first
+        integrated up to now with what was applied until now, and the new state starts at
+        this instant (reported at once: the mode in diagnostics is the one applied)."""
+        realtime = self.settings.clock_mode == "realtime" and self._running
+        if realtime:
+            self._integrate_to_now()
         forced = self.safety.forced_state(self.driver.params.safe_state)
         if forced is not None:
             self.driver.force(MODE_BY_NAME[forced[0]], forced[1])
         elif event in ("armed", "reset"):
             self.driver.force(self.driver.params.safe_mode,
                               f"{event}: waiting for the owner's next command")
+        if realtime:   # the driver's output at this instant (the next step's, unchanged)
+            self.driver.output(self.plant.time_s, self.plant.chamber_pressure_gauge_pa,
+                               self.plant_params.supply_pressure_gauge_pa)
         self._publish_diagnostics()
 
     # --- realtime -----------------------------------------------------------------
-    def _realtime_tick(self) -> None:
+    def _integrate_to_now(self) -> int:
+        """Realtime: advance the plant by the wall time elapsed; the clock now (ns)."""
         now = self.get_clock().now().nanoseconds
         steps = int((now - self._last_wall_ns) / (self.settings.integration_step_s * 1e9))
         if steps > 0:
             self._advance(min(steps, 1000))  # beyond 1 s late, skip rather than stall
             self._last_wall_ns += int(steps * self.settings.integration_step_s * 1e9)
-        self._publish_sample(stamp_ns=now)
+        return now
+
+    def _realtime_tick(self) -> None:
+        now = self._integrate_to_now()
+        if self.active:     # inactive: the physics goes on, the samples are not published
+            self._publish_sample(stamp_ns=now)
         self._report_if_changed()
 
     # --- shared -------------------------------------------------------------------
@@ -307,6 +352,8 @@ class PlantSimNode(Node):
         """The level and message of the valve side now (cheap: judged at every event)."""
         d, g = self.driver, self.gate
         mode = MODE_NAMES[d.mode]
+        if not self.active:
+            return diagnostics.WARN, f"inactive (lifecycle): safe state {mode}"
         if g.emergency_stop is not None:
             return diagnostics.ERROR, f"{g.describe()}: {mode}; reset needed"
         if d.envelope.blocking:
@@ -353,6 +400,8 @@ class PlantSimNode(Node):
                   "accepted_commands": d.accepted_count,
                   "rejected_commands": d.rejected_count + g.rejected_count,
                   "ignored_stale_commands": self._ignored_commands,
+                  "ignored_while_inactive": self._inactive_commands,
+                  "lifecycle": "active" if self.active else "inactive",
                   "republished_samples": self._republished,
                   "sim_time_s": f"{self.plant.time_s:.3f}",
                   "chamber_pressure_gauge_bar":

@@ -3,7 +3,8 @@
 :mod:`airbrake_ros.runner.session` starts the node processes and decides when the
 experiment starts and ends; this node tells it what the graph shows: the recorder's
 matched publishers (from its ``/diagnostics``), the simulated time (``/clock``), and it
-calls the services: the valve side's owner switch and arming (doc/safety.md), the start.
+calls the services: the managed nodes' lifecycle transitions, the valve side's owner
+switch and arming (doc/safety.md), the start.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import rclpy
 from airbrake_msgs.srv import SwitchValveOwner
 from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
@@ -85,6 +88,13 @@ class BenchMonitor:
     def valve_arm_request(self, armed: bool = True):
         """(service, request, type) that arms (or disarms) the valve side."""
         return topics.VALVE_ARM, SetBool.Request(data=armed), SetBool
+
+    def lifecycle_request(self, node_name: str, transition: str):
+        """(service, request, type) of the standard lifecycle transition ``transition``
+        (configure, activate, deactivate, cleanup, shutdown) of the managed node
+        ``node_name`` in this node's namespace (what `ros2 lifecycle set` calls)."""
+        return (f"{node_name}/change_state",
+                ChangeState.Request(transition=Transition(label=transition)), ChangeState)
 
     def spin(self, timeout_s: float) -> None:
         try:

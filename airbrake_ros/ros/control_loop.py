@@ -42,7 +42,6 @@ import time
 from dataclasses import dataclass
 
 from airbrake_msgs.msg import ControllerStatus, ValveCommand, ValveOwner
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
@@ -52,7 +51,7 @@ from airbrake_ros.core.safety import EnvelopeParameters, envelope_limit_gauge_pa
 from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
-from airbrake_ros.ros import params as ros_params
+from airbrake_ros.ros.managed import ManagedNode
 from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS, PeerWatch
 
 
@@ -101,7 +100,7 @@ class ControlResult:
     excitation: float = 0.0
 
 
-class ControlLoopNode(Node):
+class ControlLoopNode(ManagedNode):
     controller_name = "controller"
     uses_reference_topic = True
     trigger_topic = topics.CHAMBER_PRESSURE
@@ -109,17 +108,24 @@ class ControlLoopNode(Node):
 
     def __init__(self, node_name: str):
         super().__init__(node_name)
-        self.loop: ControlLoopSettings = ros_params.declare(
-            self, ControlLoopSettings, dynamic=("reference_timeout_s",),
-            on_change=self._on_loop_settings)
-        self.envelope: EnvelopeParameters = ros_params.declare(self, EnvelopeParameters)
-        self.freshness: FreshSampleSettings = ros_params.declare(self, FreshSampleSettings)
+        self._loop = self.declare_set(ControlLoopSettings, dynamic=("reference_timeout_s",),
+                                      on_change=self._on_loop_settings)
+        self._envelope = self.declare_set(EnvelopeParameters)
+        self._freshness = self.declare_set(FreshSampleSettings)
+
+    def configure(self) -> None:
+        """The loop's topics and timers from the parameters as they are now, then the
+        controller's own core objects (:meth:`configure_law`). The command and the status
+        are lifecycle publishers: an inactive controller sends nothing."""
+        self.loop: ControlLoopSettings = self._loop.value
+        self.envelope: EnvelopeParameters = self._envelope.value
+        self.freshness: FreshSampleSettings = self._freshness.value
         sync = self.loop.synchronize_reference
         use_sim_time = self.get_parameter("use_sim_time").value
         self._sync = sync == "always" or (sync == "auto" and use_sim_time)
-        self._pub_command = self.create_publisher(
+        self._pub_command = self.create_lifecycle_publisher(
             ValveCommand, topics.VALVE_COMMAND, PROMISED_QOS)
-        self._pub_status = self.create_publisher(
+        self._pub_status = self.create_lifecycle_publisher(
             ControllerStatus, topics.CONTROLLER_STATUS, CONTROL_QOS)
         self.create_subscription(self.trigger_type, self.trigger_topic, self._on_pressure,
                                  CONTROL_QOS)
@@ -154,6 +160,7 @@ class ControlLoopNode(Node):
         self._sequence = 0
         self._steps = 0
         self._waiting_steps = 0
+        self._inactive_samples = 0
         self._last_status = ControllerStatus.STATUS_WAITING
         self._supply_gauge_pa: float | None = None
         self._accepted_reference: float | None = None   # last one within the envelope
@@ -163,6 +170,25 @@ class ControlLoopNode(Node):
         self._valve_armed: bool | None = None     # from /brake/valve_owner
         self._handovers = 0
         self._skipped_samples = 0
+        self.configure_law()
+
+    def configure_law(self) -> None:
+        """Build the controller's core objects from its parameters (at configure)."""
+
+    def activate(self) -> None:
+        """In the loop again: the law starts afresh from the next sample (nothing of the
+        time before the deactivation is answered or integrated)."""
+        self.on_safe_command()
+        self._pending = None
+        self._last_command = None
+        self._publish_diagnostics()
+
+    def deactivate(self) -> None:
+        """Out of the loop: nothing is sent (the valve side's watch sees the silence and
+        applies its safe state); the law is reset."""
+        self.on_safe_command()
+        self._pending = None
+        self._publish_diagnostics()
 
     # --- to be implemented by the controller ---------------------------------------
     def control(self, t_s: float, reference_gauge_pa: float,
@@ -248,7 +274,7 @@ class ControlLoopNode(Node):
 
     def _on_reference(self, msg: FluidPressure) -> None:
         self._reference = msg
-        if self._pending is not None and self._reference_ready(self._pending):
+        if self.active and self._pending is not None and self._reference_ready(self._pending):
             pending, self._pending = self._pending, None
             self._step(pending)
 
@@ -261,6 +287,9 @@ class ControlLoopNode(Node):
                 >= stamps.stamp_ns(sample.header.stamp))
 
     def _on_pressure(self, msg: FluidPressure) -> None:
+        if not self.active:
+            self._inactive_samples += 1    # inactive: nothing answered, nothing integrated
+            return
         t_ns = stamps.stamp_ns(msg.header.stamp)
         if t_ns == self._last_stamp_ns and self._last_command is not None:
             self._pub_command.publish(self._last_command)  # re-published sample
@@ -336,6 +365,8 @@ class ControlLoopNode(Node):
             self._publish_diagnostics()
 
     def _status_line(self) -> tuple[int, str]:
+        if not self.active:
+            return diagnostics.WARN, "inactive (lifecycle): sending nothing"
         if self._realtime and self.valve_watch.fault is not None:
             return diagnostics.ERROR, f"valve side: {self.valve_watch.fault}"
         if self._steps == 0:
@@ -356,7 +387,9 @@ class ControlLoopNode(Node):
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
                   "valve_owner": self._owner, "handovers": self._handovers,
-                  "skipped_stale_samples": self._skipped_samples}
+                  "skipped_stale_samples": self._skipped_samples,
+                  "samples_while_inactive": self._inactive_samples,
+                  "lifecycle": "active" if self.active else "inactive"}
         values.update(self.valve_watch.values())
         level, message = self._status_line()
         self.diagnostics.publish([("control loop", level, message, values)])

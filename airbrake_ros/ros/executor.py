@@ -2,7 +2,9 @@
 
 :func:`run` configures the DDS transport, initialises rclpy, spins the node in the
 executor :func:`make_executor` chooses until SIGINT/SIGTERM, and cleans up; a bad
-parameter ends the process with exit code 2 and one line, not a traceback.
+parameter ends the process with exit code 2 and one line, not a traceback. A managed node
+(:mod:`airbrake_ros.ros.managed`) configures and activates itself before the spin unless
+its ``lifecycle_autostart`` is false.
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     try:
         node = node_factory()
+        start = getattr(node, "start_lifecycle", None)   # a managed node (ros/managed.py)
+        if callable(start):
+            start()
         _spin(make_executor(node))
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)

@@ -75,27 +75,38 @@ class DeclaredController:
 
 
 def declare_designs(node, *, on_mpc_tuning: Callable | None = None,
-                    on_filter_tuning: Callable | None = None) -> DeclaredController:
-    """Declare the shared parameters of both designs (a node's file may set either) and
-    load the models of the chosen one; a bad file is a ParameterError naming its
-    parameter. ``on_mpc_tuning`` / ``on_filter_tuning``: the node applies changes of the
-    pilot-relay MPC's / filter's tuning knobs while it runs (told the new parameters)."""
-    settings = ros_params.declare(node, GainScheduleSettings)
-    scheduling = ros_params.declare(node, SchedulingParameters)
-    mpc_common = ros_params.declare(node, MpcParameters)
-    kalman = ros_params.declare(node, KalmanParameters)
-    declared = DeclaredController(
-        settings, scheduling,
-        ros_params.declare(node, PilotMpcParameters, on_change=on_mpc_tuning,
-                           dynamic=PILOT_MPC_TUNING if on_mpc_tuning else False),
-        ros_params.declare(node, PilotKalmanParameters, on_change=on_filter_tuning,
-                           dynamic=PILOT_KALMAN_TUNING if on_filter_tuning else False))
-    if declared.pilot_relay:
-        declared.valve, declared.relay, valve_file, relay_file = load_pilot_relay(
-            settings.valve_model_path, settings.relay_model_path)
-        declared.files = (valve_file, relay_file)
-    else:
-        model, path = load_model_parameter(settings.lpv_model_path)
-        declared.designs = build_designs(settings, model, mpc_common, kalman)
-        declared.files = (path,)
-    return declared
+                    on_filter_tuning: Callable | None = None,
+                    declare_set: Callable | None = None) -> Callable[[], DeclaredController]:
+    """Declare the shared parameters of both designs (a node's file may set either); the
+    loader it returns loads the models of the chosen one from the parameters as they are
+    then (a managed node calls it when it configures); a bad file is a ParameterError
+    naming its parameter. ``on_mpc_tuning`` / ``on_filter_tuning``: the node applies
+    changes of the pilot-relay MPC's / filter's tuning knobs while it runs (told the new
+    parameters). ``declare_set(cls, **kwargs)``: how a set is declared (a managed node's
+    :meth:`~airbrake_ros.ros.managed.ManagedNode.declare_set`)."""
+    if declare_set is None:
+        def declare_set(cls, **kwargs):
+            return ros_params.DeclaredParameters(node, cls, **kwargs)
+    settings = declare_set(GainScheduleSettings)
+    scheduling = declare_set(SchedulingParameters)
+    mpc_common = declare_set(MpcParameters)
+    kalman = declare_set(KalmanParameters)
+    pilot_mpc = declare_set(PilotMpcParameters, on_change=on_mpc_tuning,
+                            dynamic=PILOT_MPC_TUNING if on_mpc_tuning else False)
+    pilot_kalman = declare_set(PilotKalmanParameters, on_change=on_filter_tuning,
+                               dynamic=PILOT_KALMAN_TUNING if on_filter_tuning else False)
+
+    def load() -> DeclaredController:
+        declared = DeclaredController(settings.value, scheduling.value, pilot_mpc.value,
+                                      pilot_kalman.value)
+        if declared.pilot_relay:
+            declared.valve, declared.relay, valve_file, relay_file = load_pilot_relay(
+                settings.value.valve_model_path, settings.value.relay_model_path)
+            declared.files = (valve_file, relay_file)
+        else:
+            model, path = load_model_parameter(settings.value.lpv_model_path)
+            declared.designs = build_designs(settings.value, model, mpc_common.value,
+                                             kalman.value)
+            declared.files = (path,)
+        return declared
+    return load

@@ -82,8 +82,12 @@ class DeclaredParameters:
 
     def __init__(self, node: Node, cls: type[ParameterSet], prefix: str = "", *,
                  dynamic: bool | Collection[str] = False,
-                 on_change: Callable[[Any], None] | None = None):
+                 on_change: Callable[[Any], None] | None = None,
+                 settable_while: Callable[[], bool] | None = None):
         self.node = node
+        # a managed node (ros/managed.py) reads every parameter when it configures: while
+        # unconfigured (settable_while() true) each one may change, validated as at start
+        self._settable_while = settable_while
         self.cls = cls
         self.prefix = prefix
         self.specs = {prefix + s.name: s for s in core_params.specs(cls)}
@@ -107,8 +111,11 @@ class DeclaredParameters:
             values[spec.name] = value
         self.value = self._build(values)
         node.add_on_set_parameters_callback(self._validate_change)
-        if self.dynamic:
+        if self.dynamic or settable_while is not None:
             node.add_post_set_parameters_callback(self._apply_change)
+
+    def _all_settable(self) -> bool:
+        return self._settable_while is not None and self._settable_while()
 
     def _initial_value(self, full_name: str, spec: ParamSpec) -> Any:
         """The ``--params-file``/``-p`` value, checked by the core, else the default.
@@ -145,10 +152,11 @@ class DeclaredParameters:
     def _validate_change(self, changed: list[Parameter]) -> SetParametersResult:
         """On-set callback: accept or reject, change nothing (ROS 2's rule)."""
         mine = [p for p in changed if p.name in self.specs]
-        fixed = [p for p in mine if p.name not in self.dynamic]
+        fixed = [p for p in mine if p.name not in self.dynamic and not self._all_settable()]
         if fixed:
             return SetParametersResult(successful=False, reason=restart_reason(
-                self.node, fixed[0].name, sorted(self.dynamic)))
+                self.node, fixed[0].name, sorted(self.dynamic),
+                managed=self._settable_while is not None))
         if mine:
             try:
                 self._with_changes(mine)
@@ -162,13 +170,21 @@ class DeclaredParameters:
         if not mine:
             return
         self.value = self._with_changes(mine)
-        if self._on_change is not None:
+        # unconfigured: nothing is built from the set yet, configure reads ``value``
+        if self._on_change is not None and not self._all_settable():
             self._on_change(self.value)
 
 
-def restart_reason(node: Node, name: str, changeable=()) -> str:
-    """Why ``name`` cannot change now, and what to do instead."""
+def restart_reason(node: Node, name: str, changeable=(), managed: bool = False) -> str:
+    """Why ``name`` cannot change now, and what to do instead (a managed node: clean it
+    up, set it, configure it again)."""
     tail = (f"; changeable while running: {', '.join(changeable)}" if changeable else "")
+    if managed:
+        lifecycle = node.get_fully_qualified_name()
+        return (f"{name} is read when {node.get_name()} configures: restart it with "
+                f"--ros-args -p {name}:=<value> (or set it in its --params-file), or "
+                f"`ros2 lifecycle set {lifecycle} deactivate`, `... cleanup`, set it, "
+                f"`... configure`, `... activate`{tail}")
     return (f"{name} is read when {node.get_name()} starts: restart it with --ros-args "
             f"-p {name}:=<value> (or set it in its --params-file){tail}")
 

@@ -28,13 +28,19 @@ from airbrake_ros.core.safety import BEST_EFFORT, STRICT, CommandGate, GatedComm
 from airbrake_ros.interface import topics
 from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS
 
+#: Why a valve side applies its safe state while its lifecycle state is not active.
+INACTIVE = "inactive (lifecycle)"
+
 
 def create_valve_side_publishers(node: Node) -> tuple[Publisher, Publisher, Publisher]:
     """(chamber pressure, supply pressure, valve state) publishers of a valve side; the
-    chamber pressure promises its period (deadline and liveliness: ros/qos.py)."""
-    return (node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, PROMISED_QOS),
-            node.create_publisher(FluidPressure, topics.SUPPLY_PRESSURE, CONTROL_QOS),
-            node.create_publisher(ValveState, topics.VALVE_STATE, CONTROL_QOS))
+    chamber pressure promises its period (deadline and liveliness: ros/qos.py). On a
+    managed node they are lifecycle publishers: an inactive valve side publishes no
+    samples (its diagnostics still give the chamber pressure and the safe state)."""
+    create = getattr(node, "create_lifecycle_publisher", node.create_publisher)
+    return (create(FluidPressure, topics.CHAMBER_PRESSURE, PROMISED_QOS),
+            create(FluidPressure, topics.SUPPLY_PRESSURE, CONTROL_QOS),
+            create(ValveState, topics.VALVE_STATE, CONTROL_QOS))
 
 
 def gated(msg) -> GatedCommand:
@@ -79,6 +85,8 @@ class ValveSideSafety:
         g = self.gate
         if g.emergency_stop is not None:
             return g.params.emergency_stop_state, g.describe()
+        if not self.active:
+            return safe_state, INACTIVE
         if not g.armed:
             return safe_state, "disarmed"
         return None
@@ -94,6 +102,15 @@ class ValveSideSafety:
             msg.last_applied_controller = last.controller
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self._owner_pub.publish(msg)
+
+    @property
+    def active(self) -> bool:
+        """Whether the node is in the loop (a managed node's lifecycle state: active)."""
+        return getattr(self.node, "active", True)
+
+    def notify(self, event: str) -> None:
+        """The node changed the gate itself (a lifecycle transition): apply and report."""
+        self._changed(event)
 
     def _changed(self, event: str) -> None:
         self.node.get_logger().info(f"valve side: {event} ({self.gate.describe()})")
@@ -126,7 +143,10 @@ class ValveSideSafety:
         return response
 
     def _on_arm(self, request, response):
-        if request.data:
+        if request.data and not self.active:
+            ok, message = False, (f"{INACTIVE}: activate it first (ros2 lifecycle set "
+                                  f"{self.node.get_fully_qualified_name()} activate)")
+        elif request.data:
             fault = self._blocking_fault()
             ok, message = (False, f"{fault}: reset first") if fault else self.gate.arm()
         else:

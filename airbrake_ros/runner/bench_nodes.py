@@ -36,6 +36,11 @@ CONTROLLER_TOPICS = {"pid": (), "gs_mpc": (topics.STATE_ESTIMATE,)}
 
 #: The executables that make the valve side (they answer the owner and arming services).
 VALVE_SIDE = ("plant_sim", "can_bridge")
+#: The managed (lifecycle) nodes (ros/managed.py), each named as its executable. A launch
+#: file lets them configure and activate themselves (lifecycle_autostart, their default);
+#: ``airbrake bench`` starts them unconfigured and drives the transitions
+#: (:func:`session_arguments`).
+MANAGED = VALVE_SIDE + ("pid_controller", "kalman_estimator", "gs_mpc", "prbs_exciter")
 RECORDER = "mcap_recorder"
 
 
@@ -72,6 +77,12 @@ def node_arguments(spec: NodeSpec, params_files, lockstep: bool,
     if ns != "/":
         args += ["-r", f"__ns:={ns}"] + topics.clock_remap(ns)
     return args + spec.ros_args
+
+
+def session_arguments(spec: NodeSpec) -> list[str]:
+    """What a bench session appends to a managed node's arguments: start unconfigured, the
+    session configures and activates it (and deactivates it at the end)."""
+    return ["-p", "lifecycle_autostart:=false"] if spec.executable in MANAGED else []
 
 
 def recorder_node(bag_dir, extra_args=(), namespace: str = "/") -> NodeSpec:

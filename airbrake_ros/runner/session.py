@@ -5,16 +5,21 @@ with the command line a user would type (see :mod:`airbrake_ros.runner.processes
 on loopback in a private domain. The session
 
 1. starts ``mcap_recorder`` first, then the given nodes;
-2. waits until the recorder reports (in ``/diagnostics``) a matched publisher on every
+2. drives the managed nodes (``plant_sim``, ``can_bridge``, the controllers; started
+   with ``lifecycle_autostart`` false) through their lifecycle: configure every one, then
+   activate every one (a failed transition fails the session with the node's log);
+3. waits until the recorder reports (in ``/diagnostics``) a matched publisher on every
    topic that must be recorded, so that nothing published after the start is lost;
-3. makes the experiment's controller the valve side's command owner and arms the valve
+4. makes the experiment's controller the valve side's command owner and arms the valve
    side (its services, doc/safety.md: until then it applies nothing but its safe state);
-4. calls the start service (``/plant_sim/start`` in lockstep: the simulator starts the
+5. calls the start service (``/plant_sim/start`` in lockstep: the simulator starts the
    clock; in realtime the scenario's own start service);
-5. waits until the simulated time (``/clock``) or the wall time reaches the duration;
-6. stops the producers (SIGINT), lets the recorder drain, stops the recorder, and writes
-   ``logs/processes.json``; on Ctrl-C or any failure every process is stopped all the same;
-7. refuses to call the experiment complete when the recorder died (a process that ends
+6. waits until the simulated time (``/clock``) or the wall time reaches the duration;
+7. deactivates the managed nodes, the valve side first (its safe state, then the
+   controllers go silent), stops the producers (SIGINT), lets the recorder drain, stops
+   the recorder, and writes ``logs/processes.json``; on Ctrl-C or any failure every
+   process is stopped all the same;
+8. refuses to call the experiment complete when the recorder died (a process that ends
    unasked fails the session) or its bag lost messages on the way (the recorder writes
    DDS's count into the bag's ``custom_data``: ``recorder.lost_messages``).
 """
@@ -30,7 +35,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from airbrake_ros.bag.reader import BagReadError, load_metadata
-from airbrake_ros.runner.bench_nodes import NodeSpec, node_arguments, recorder_node
+from airbrake_ros.runner.bench_nodes import (
+    MANAGED,
+    VALVE_SIDE,
+    NodeSpec,
+    node_arguments,
+    recorder_node,
+    session_arguments,
+)
 from airbrake_ros.runner.processes import ProcessGroup
 from airbrake_ros.system.ros_args import namespaced_params_files
 
@@ -113,6 +125,9 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
                          namespace)
         t_setup = time.monotonic()
+        managed = [s for s in nodes if s.executable in MANAGED]
+        for transition in ("configure", "activate"):
+            _transition(monitor, group, managed, transition, startup_timeout_s)
         _start_experiment(monitor, group, recorded_topics, start_service, valve_owner,
                           startup_timeout_s)
         t_start = time.monotonic()
@@ -120,6 +135,9 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
         _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start,
                           log)
         wall_s = time.monotonic() - t_start
+        # the valve side's safe state first, then the controllers fall silent
+        managed.sort(key=lambda s: s.executable not in VALVE_SIDE)
+        _transition(monitor, group, managed, "deactivate", 10.0)
     except KeyboardInterrupt:
         print("bench: interrupted, stopping every node", file=sys.stderr)
         interrupted = True
@@ -149,7 +167,26 @@ def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
     :func:`~airbrake_ros.runner.bench_nodes.node_arguments`."""
     for spec in [recorder_node(bag_dir, recorder_args or (), namespace)] + nodes:
         group.start(spec.name, spec.executable,
-                    node_arguments(spec, params_files, lockstep, namespace))
+                    node_arguments(spec, params_files, lockstep, namespace)
+                    + session_arguments(spec))
+
+
+def _transition(monitor: BenchMonitor, group: ProcessGroup, specs: list[NodeSpec],
+                transition: str, timeout_s: float) -> None:
+    """``transition`` of every managed node in ``specs`` (requested of all, then the
+    answers awaited); a refused or failed one is a BenchError with the node's log."""
+    pending = []
+    for spec in specs:
+        service, request, srv_type = monitor.lifecycle_request(spec.executable, transition)
+        _wait_for(lambda: monitor.service_ready(service, srv_type), timeout_s,
+                  f"the {service} service", monitor.spin, group)
+        pending.append((spec, monitor.call(service, request, srv_type)))
+    for spec, future in pending:
+        _wait_for(future.done, timeout_s, f"{spec.name} to {transition}", monitor.spin,
+                  group)
+        if not future.result().success:
+            node = next(n for n in group.nodes if n.name == spec.name)
+            raise BenchError(f"{spec.name} failed to {transition}:\n{group.tail(node)}")
 
 
 def check_recording(bag_dir: Path) -> None:

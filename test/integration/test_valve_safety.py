@@ -345,8 +345,8 @@ def test_a_controller_refuses_references_above_the_envelope(domain):
         pub = {t: node.create_publisher(FluidPressure, t, CONTROL_QOS)
                for t in (topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE)}
         statuses = []
-        node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS,
-                                 statuses.append, CONTROL_QOS)
+        status_sub = node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS,
+                                              statuses.append, CONTROL_QOS)
 
         def spin_until(cond, timeout=20.0):
             deadline = time.monotonic() + timeout
@@ -354,17 +354,27 @@ def test_a_controller_refuses_references_above_the_envelope(domain):
                 assert time.monotonic() < deadline and proc.poll() is None
                 executor.spin_once(timeout_sec=0.01)
 
-        spin_until(lambda: all(p.get_subscription_count() for p in pub.values()))
+        # both ways matched: the first status is not published before it is heard
+        spin_until(lambda: all(p.get_subscription_count() for p in pub.values())
+                   and status_sub.get_publisher_count())
 
         def step(reference_bar):
-            stamp = node.get_clock().now().to_msg()
-            for topic, value in ((topics.REFERENCE_PRESSURE, ATM + reference_bar * 1e5),
-                                 (topics.CHAMBER_PRESSURE, ATM + 1.0e5)):
-                msg = FluidPressure(fluid_pressure=value)
-                msg.header.stamp = stamp
-                pub[topic].publish(msg)
-            spin_until(lambda: any(s.header.stamp == stamp for s in statuses))
-            return next(s for s in statuses if s.header.stamp == stamp)
+            # a fresh sample again when none was answered: right after matching, one side
+            # of the discovery may not be complete yet and the first messages go unheard
+            for _attempt in range(5):
+                stamp = node.get_clock().now().to_msg()
+                for topic, value in ((topics.REFERENCE_PRESSURE, ATM + reference_bar * 1e5),
+                                     (topics.CHAMBER_PRESSURE, ATM + 1.0e5)):
+                    msg = FluidPressure(fluid_pressure=value)
+                    msg.header.stamp = stamp
+                    pub[topic].publish(msg)
+                try:
+                    spin_until(lambda: any(s.header.stamp == stamp for s in statuses), 4.0)
+                except AssertionError:
+                    assert proc.poll() is None
+                    continue
+                return next(s for s in statuses if s.header.stamp == stamp)
+            raise AssertionError("pid_controller answered none of 5 samples")
 
         refused = step(4.0)
         assert refused.status == ControllerStatus.STATUS_WAITING and math.isnan(

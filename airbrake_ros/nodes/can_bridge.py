@@ -24,6 +24,11 @@ only the armed owner's fresh commands are forwarded; an emergency stop, the disa
 state and the pressure envelope (judged on every pressure frame, latched here: the
 module's own envelope does not latch) replace them on the bus by the stop, safe, vent or
 hold state (the module's holding loop keeps the chamber where the hold began).
+
+A managed node (:mod:`airbrake_ros.ros.managed`, doc/safety.md section 10): configure
+opens the bus and starts the engine; while inactive the safe state goes on the bus
+(disarmed) and no sample is published; cleanup closes the bus (the module's own command
+watchdog then applies its safe state).
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ Safety: a reference outside [0, supply pressure] is clamped, with a warning; if 
 estimate has come for ``stale_estimate_periods`` control periods, the safe command (u = 0,
 both solenoids closed) is published every period and diagnostics report the fault.
 Horizons with M > P or a move weight that is not positive definite stop the node at
-start-up (exit code 2, the parameter named).
+start-up (exit code 2, the parameter named; with ``lifecycle_autostart:=false`` the
+configure transition fails instead).
 """
 
 from __future__ import annotations

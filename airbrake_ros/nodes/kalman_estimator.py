@@ -26,6 +26,10 @@ lockstep run is deterministic; in wall-clock mode a missing command is replaced 
 last one. A sample published again (the lockstep simulator's answer to a lost message) is
 answered again with the estimate already published for it, so that the loop never waits
 for ever.
+
+A managed node (:mod:`airbrake_ros.ros.managed`): configure loads the designs and builds
+the filters; an inactive estimator publishes nothing and starts again at the next
+measurement when activated.
 """
 
 from __future__ import annotations

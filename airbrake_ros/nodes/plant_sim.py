@@ -8,6 +8,11 @@ envelope), behind the valve side's protection (:class:`~airbrake_ros.ros.valve_s
 ValveSideSafety`: arming, the one command owner, fresh commands only, the emergency stop;
 doc/safety.md).
 
+A managed node (:mod:`airbrake_ros.ros.managed`, doc/safety.md section 10): configure
+builds the plant, the driver and the gate from the parameters; while inactive the safe
+state is applied (disarmed), no sample is published and the realtime physics goes on;
+``lifecycle_autostart`` (default true) configures and activates it at start.
+
 Clock modes:
 
 ``realtime``

@@ -3,6 +3,7 @@ rclpy: ``qos`` (the bench topics' QoS profiles), ``stamps`` (header stamps as in
 nanoseconds), ``diagnostics`` (``/diagnostics`` statuses), ``params`` (the core's parameter
 sets declared as typed, range-checked ROS parameters; on-set validates, post-set applies),
 ``executor`` (``run()``: a node process's main, executor choice, exit codes),
+``managed`` (the lifecycle base of the valve sides and the controllers),
 ``dds_transport`` (the Fast DDS profile chosen before ``rclpy.init``), ``control_loop``
 (the base of every controller node), ``gain_scheduling`` (the gain-scheduled controller's
 parameters), ``valve_side`` (what a valve side publishes), ``bag_qos`` (rclpy QoS profiles

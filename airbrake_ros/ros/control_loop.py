@@ -28,6 +28,11 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
   one, :meth:`ControlLoopNode.on_handover` gets the measured pressure and the last
   applied command to start from.
 
+The controllers are managed nodes (:mod:`airbrake_ros.ros.managed`): configure builds the
+loop's topics and the law (:meth:`ControlLoopNode.configure_law`); an inactive controller
+sends nothing (its command and status are lifecycle publishers) and restarts its law
+afresh when activated.
+
 A controller that acts on another sample than the pressure (``gs_mpc`` on the state
 estimate) sets ``trigger_topic``/``trigger_type`` and overrides
 :meth:`ControlLoopNode.measured_pressure_pa`; the message is ``self.trigger_msg`` during

@@ -74,8 +74,19 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
             if callable(close):
                 close()
             node.destroy_node()
-        rclpy.try_shutdown()
+        _shutdown()
     return code
+
+
+def _shutdown() -> None:
+    """``rclpy.try_shutdown`` that tolerates the race it has with the signal handler's own
+    shutdown (rclpy 7.1: "rcl_shutdown already called" raised after a SIGINT, seen once in
+    a CAN bench run: exit code 1 for a clean stop)."""
+    try:
+        rclpy.try_shutdown()
+    except RuntimeError:
+        if rclpy.ok():
+            raise
 
 
 def _spin(executor) -> None:

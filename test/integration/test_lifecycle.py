@@ -25,7 +25,7 @@ from airbrake_ros.system import config as config_files
 BIN = Path(sys.executable).parent
 ROS2 = BIN / "ros2"
 ATM = 101325.0
-CLI = "--no-daemon --spin-time 3"   # discovery of the nodes; a loaded machine needs more than 0.5 s
+CLI = "--no-daemon --spin-time 5"   # discovery: a loaded machine needs more than 0.5 s
 REFERENCE_BAR = 2.0
 
 

@@ -3,6 +3,12 @@
 :func:`run` configures the DDS transport, initialises rclpy, spins the node in the
 executor :func:`make_executor` chooses until SIGINT/SIGTERM, and cleans up; a bad
 parameter ends the process with exit code 2 and one line, not a traceback.
+
+SIGINT and SIGTERM only set a flag that the spin loop reads between its waits: neither
+rclpy's handler (which chains to Python's KeyboardInterrupt) nor Python's own may raise
+in the middle of whatever the executor is doing. A KeyboardInterrupt raised inside
+rclpy's ``Future.__init__`` left a half-built task whose ``__del__`` printed a traceback
+at every such shutdown (seen on a loaded machine in test_valve_safety).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from airbrake_ros.core.parameters import ParameterError
 from airbrake_ros.ros import dds_transport
@@ -46,12 +53,14 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     the accepted range, not a traceback.
     """
     dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
-    rclpy.init(args=sys.argv if args is None else args)
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
     node = None
     code = 0
     try:
         node = node_factory()
-        _spin(make_executor(node))
+        _spin(make_executor(node), stop)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2
@@ -73,14 +82,29 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     return code
 
 
-def _spin(executor) -> None:
-    if isinstance(executor, SingleThreadedExecutor):
-        executor.spin()
-        return
+class _StopRequest:
+    """SIGINT/SIGTERM as a flag (see the module docstring); installed at construction."""
+
+    def __init__(self):
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, _signum, _frame) -> None:
+        self.requested = True
+
+
+#: How long the executor waits for work before it looks at the stop flag: the latency of
+#: a Ctrl-C. ``spin()`` is this same loop with no timeout (it rebuilds its wait set per
+#: call too), so the timeout costs nothing while messages flow.
+_STOP_POLL_S = 0.1
+
+
+def _spin(executor, stop: _StopRequest) -> None:
     # rclpy 7.1's EventsExecutor.spin() keeps a core busy and never returns on SIGINT;
-    # spin_once with a timeout blocks in the events queue and sees the shutdown.
-    while rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
+    # spin_once with a timeout blocks in the events queue and sees the flag as well.
+    while not stop.requested and rclpy.ok():
+        executor.spin_once(timeout_sec=_STOP_POLL_S)
 
 
 def _shut_down_meanwhile() -> bool:

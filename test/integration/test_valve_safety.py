@@ -334,7 +334,10 @@ def test_a_controller_refuses_references_above_the_envelope(domain):
 
     proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", "-p",
                              "max_chamber_pressure_gauge_pa:=300000.0", "-p",
-                             "synchronize_reference:=always"],
+                             "synchronize_reference:=always",
+                             # not about freshness: a loaded machine may take longer
+                             # than 0.1 s to deliver a sample, which is then skipped
+                             "-p", "max_sample_age_s:=60.0"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     context = rclpy.Context()
     rclpy.init(args=[], context=context)
@@ -354,7 +357,8 @@ def test_a_controller_refuses_references_above_the_envelope(domain):
                 assert time.monotonic() < deadline and proc.poll() is None
                 executor.spin_once(timeout_sec=0.01)
 
-        spin_until(lambda: all(p.get_subscription_count() for p in pub.values()))
+        spin_until(lambda: all(p.get_subscription_count() for p in pub.values())
+                   and node.count_publishers(topics.CONTROLLER_STATUS) > 0)
 
         def step(reference_bar):
             stamp = node.get_clock().now().to_msg()

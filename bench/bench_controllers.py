@@ -8,6 +8,9 @@
   target p99 < 1 ms;
 * ``kalman``: one Kalman filter sample (measurement and time update, Eq. 16-18, the
   augmented 3-state model); target p99 < 50 us;
+* ``shipped_gs_mpc``: one controller sample of ``config/gs_mpc.yaml`` (the pilot-relay
+  estimator and MPC with the reference preview) on the nonlinear plant over several
+  scenarios of the envelope suite; target p99 < 1 ms (issue 11);
 * ``gain_scheduled``: one gain-scheduled sample with three MPC + Kalman pairs
   (2/3/4 bar, Table 2 horizons, closed form), reference sweeping across the design points.
 
@@ -53,7 +56,8 @@ from airbrake_ros.core.models.statespace import StateSpaceModel
 from airbrake_ros.core.parameters import build
 from airbrake_ros.core.units import PA_PER_BAR
 
-TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0}
+TARGETS_US = {"eq15": 100.0, "osqp": 1000.0, "active_set": 1000.0, "kalman": 50.0,
+              "shipped_gs_mpc": 1000.0}
 
 # Table 1 of the paper: (theta1, theta2, theta3, theta4) per operating point (bar gauge)
 TABLE1 = {2.0: (0.01497, 0.01529, -1.923, 0.9226), 3.0: (0.01482, 0.01585, -1.912, 0.913),
@@ -129,30 +133,64 @@ def bench_mpc(n: int, warmup: int, solver: str) -> dict:
     return out
 
 
+#: Scenarios the shipped controller is timed on: steps, modulation, a staircase, ramps.
+SHIPPED_SCENARIOS = ("paper_steps", "abs_sine_2bar_5hz", "staircase_0p25bar", "ramps_fast",
+                     "complex_profile")
+
+
 def bench_shipped(n: int, warmup: int) -> dict:
-    """One sample of the controller of config/gs_mpc.yaml (three filters, the active
-    MPCs with the active-set QP, the blend) on the nonlinear plant's paper steps."""
+    """One controller sample of config/gs_mpc.yaml on the nonlinear plant: for the
+    default pilot-relay design the estimator's measurement update, the MPC (with the
+    reference preview) and the estimator's time update
+    (``PilotRelayController.step``); for a second-order design the filters, the active
+    MPCs and the blend. Timed over the scenarios of ``SHIPPED_SCENARIOS`` in turn."""
     from airbrake_ros.analysis import comparison
     from airbrake_ros.analysis.twin import offline_controller
+    from airbrake_ros.core.control.pilot_mpc import PilotRelayController
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.system import config as config_files
 
     plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
-    gs = offline_controller()
-    gs.reset(y_measured=0.0, u_applied=0.0)
     times = []
-
-    def controller(t, r, y):
-        t0 = time.perf_counter_ns()
-        u = gs.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
-        times.append(time.perf_counter_ns() - t0)
-        return u
+    cpu = []          # the thread's CPU time: what the sample costs, without preemption
+    qp_solves = []
+    scenario = 0
     while len(times) < n + warmup:
-        comparison.offline_run(controller, "paper_steps", plant)
-    t = np.array(times[warmup:warmup + n]) / 1e3
-    return {"p50_us": float(np.percentile(t, 50)), "p99_us": float(np.percentile(t, 99)),
-            "max_us": float(t.max()), "n": int(t.size)}
+        gs = offline_controller(supply_gauge_pa=plant.supply_pressure_gauge_pa)
+        if isinstance(gs, PilotRelayController):
+            def controller(t, r, y, preview=(), gs=gs):
+                pv = [v / PA_PER_BAR for v in preview]
+                c0 = time.thread_time_ns()
+                t0 = time.perf_counter_ns()
+                res = gs.step(y / PA_PER_BAR, r / PA_PER_BAR, pv)
+                times.append(time.perf_counter_ns() - t0)
+                cpu.append(time.thread_time_ns() - c0)
+                qp_solves.append(res.qp_solves)
+                return res.u
+            controller.preview_samples = gs.mpc.P
+        else:
+            gs.reset(y_measured=0.0, u_applied=0.0)
+
+            def controller(t, r, y, gs=gs):
+                t0 = time.perf_counter_ns()
+                u = gs.make_step(y / PA_PER_BAR, r / PA_PER_BAR)
+                times.append(time.perf_counter_ns() - t0)
+                return u
+        comparison.offline_run(controller, SHIPPED_SCENARIOS[scenario % len(
+            SHIPPED_SCENARIOS)], plant)
+        scenario += 1
+    t = np.array(times[warmup:]) / 1e3
+    out = {"p50_us": float(np.percentile(t, 50)), "p99_us": float(np.percentile(t, 99)),
+           "max_us": float(t.max()), "n": int(t.size),
+           "scenarios": list(SHIPPED_SCENARIOS[:scenario])}
+    if qp_solves:
+        out["qp_solves_max"] = int(max(qp_solves))
+    if cpu:
+        c = np.array(cpu[warmup:]) / 1e3
+        out.update(cpu_p50_us=float(np.percentile(c, 50)), cpu_p99_us=float(
+            np.percentile(c, 99)), cpu_max_us=float(c.max()))
+    return out
 
 
 def bench_kalman(n: int, warmup: int) -> dict:
@@ -315,6 +353,17 @@ def print_python_control(pc: dict) -> None:
               f"{r['python_control_not_converged']}")
 
 
+BENCHES = {
+    "eq15": lambda n, w: bench_mpc(n, w, "closed_form"),
+    "osqp": lambda n, w: bench_mpc(n, w, "osqp"),
+    # the same constrained QP, solved exactly by the dual active-set method
+    "active_set": lambda n, w: bench_mpc(n, w, "active_set"),
+    "shipped_gs_mpc": bench_shipped,
+    "kalman": bench_kalman,
+    "gain_scheduled": bench_gain_scheduled,
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--iterations", type=int, default=5000)
@@ -324,16 +373,11 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=120.0,
                         help="python-control comparison: at most this many seconds in all")
     parser.add_argument("--no-python-control", action="store_true")
+    parser.add_argument("--only", nargs="+", choices=list(BENCHES),
+                        help="run only these benchmarks")
     args = parser.parse_args()
-    results = {
-        "eq15": bench_mpc(args.iterations, args.warmup, "closed_form"),
-        "osqp": bench_mpc(args.iterations, args.warmup, "osqp"),
-        # the same constrained QP, solved exactly by the dual active-set method
-        "active_set": bench_mpc(args.iterations, args.warmup, "active_set"),
-        "shipped_gs_mpc": bench_shipped(args.iterations, args.warmup),
-        "kalman": bench_kalman(args.iterations, args.warmup),
-        "gain_scheduled": bench_gain_scheduled(args.iterations, args.warmup),
-    }
+    results = {name: bench(args.iterations, args.warmup)
+               for name, bench in BENCHES.items() if not args.only or name in args.only}
     pc = None if args.no_python_control else bench_python_control(args.pc_steps,
                                                                     args.duration)
     print(f"{'step':<16}{'p50 us':>10}{'p99 us':>10}{'max us':>10}{'target p99':>12}  ok")
@@ -346,10 +390,17 @@ def main() -> None:
         print(f"{name:<16}{r['p50_us']:>10.1f}{r['p99_us']:>10.1f}{r['max_us']:>10.1f}"
               f"{tgt:>12}  {ok}")
     for name in ("osqp", "active_set"):
+        if name not in results:
+            continue
         o = results[name]
         print(f"{name}: iterations p50/p99/max {o['iterations_p50']:.0f}/"
               f"{o['iterations_p99']:.0f}/{o['iterations_max']}, statuses {o['statuses']}, "
               f"steps using the pressure slack {o['steps_with_pressure_slack']}")
+    if "cpu_p99_us" in results.get("shipped_gs_mpc", {}):
+        r = results["shipped_gs_mpc"]
+        print(f"shipped_gs_mpc CPU time (no preemption): p50 {r['cpu_p50_us']:.1f} us, "
+              f"p99 {r['cpu_p99_us']:.1f} us, max {r['cpu_max_us']:.1f} us; "
+              f"at most {r['qp_solves_max']} QPs in a sample")
     if pc is not None:
         print_python_control(pc)
     print(json.dumps({"benchmark": "controllers", "python": platform.python_version(),

@@ -26,4 +26,9 @@ gs_mpc:
     switching_cost: 0.02                    # a correction must pay for its switchings
     overshoot_allowance_bar: 0.01
     overshoot_guard_bar: 0.05
+    rest_learning_rate: 0.3                 # offset-free holds: a rest outside the relay's
+                                            # modelled dead band widens it (doc/mpc.md 11)
+    hold_end_preview_samples: 1             # the end of a hold is seen one sample ahead:
+                                            # the solenoid opens 10 ms before the step, the
+                                            # chamber moves only after it (doc/mpc.md 11)
     stale_estimate_periods: 5

@@ -85,6 +85,7 @@ modulations are previewed over the whole horizon.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -145,7 +146,21 @@ class PilotMpcParameters(ParameterSet):
         "reference and no solenoid open, only 'do nothing' and 'land' are scored (no QP)",
         low=0.0, high=10.0)
     anticipate_hold_end: bool = param(
-        False, "preview the end of a hold (start moving before the reference does)")
+        False, "preview the end of a hold over the whole horizon (start moving as early "
+        "as the cost asks, before the reference does)")
+    rest_learning_rate: float = param(
+        0.0, "offset-free holds: the share by which a rest of the chamber outside the "
+        "modelled relay dead band widens the MPC's dead band (its landing goal and "
+        "prediction) towards the rest's lead; 0: the identified band", low=0.0, high=1.0)
+    rest_learning_after_samples: int = param(
+        20, "a rest counts once the reference has held this long and the solenoids "
+        "are closed", low=1, high=1000)
+    rest_deadband_limit_bar: float = param(
+        0.06, "the learnt dead band is kept below this", low=0.0, high=1.0)
+    hold_end_preview_samples: int = param(
+        0, "show the end of a hold this many samples before it comes (the solenoid and "
+        "relay lag: the chamber does not move yet); 0: not before the reference moves",
+        low=0, high=500)
 
     def validate(self) -> None:
         blocks = self.move_blocks
@@ -186,9 +201,12 @@ class PilotMpc:
     def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
                  params: PilotMpcParameters | None = None):
         self.pilot = pilot
-        self.chamber = chamber
         self.params = params if params is not None else PilotMpcParameters()
         prm = self.params
+        # the MPC's own view of the relay (its dead band is learnt at rests; the
+        # estimator keeps the identified one)
+        self.chamber = copy.copy(chamber) if prm.rest_learning_rate > 0.0 else chamber
+        self._identified_deadbands = (chamber.charge_deadband, chamber.exhaust_deadband)
         self.P = prm.horizon_samples
         self.blocks = [int(b) for b in prm.move_blocks]
         self.n_moves = len(self.blocks)
@@ -219,6 +237,10 @@ class PilotMpc:
         self._drift = 0.0
         self._expected_reference: list[float] | None = None
         self._guarded: tuple = (None, 0.0)
+        self._held_samples = 0
+        self._last_chamber: float | None = None
+        self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
+            self._identified_deadbands)
 
     def set_applied_command(self, u: float) -> None:
         """Someone else (a safe command) decided this sample: forget the plan."""
@@ -235,10 +257,12 @@ class PilotMpc:
         r += [last] * (P - len(r))
         history = self._reference_history
         if not self.params.anticipate_hold_end and history and history[-1] == reference_now:
-            # the reference holds: keep it until the sample before it moves
+            # the reference holds: keep it until the preview window before it moves
+            lead = self.params.hold_end_preview_samples
             for i, value in enumerate(r):
                 if value != reference_now:
-                    r[i:] = [reference_now] * (P - i)
+                    if i >= lead:
+                        r[i:] = [reference_now] * (P - i)
                     break
         return r
 
@@ -439,6 +463,10 @@ class PilotMpc:
         s0 = stage.carry_state(pp0, estimate.supply_opening, estimate.exhaust_opening)
         x0 = (pp0, s0, pb0, drift)
         self._smallest_pulses = stage.minimum_pulse(pp0)
+        held = bool(self._reference_history) and self._reference_history[-1] == reference_now
+        self._held_samples = self._held_samples + 1 if held else 0
+        if prm.rest_learning_rate > 0.0:
+            self._learn_rest(pp0, pb0, s0)
         r_list = self.horizon_reference(float(reference_now), preview)
         self._reference_history = [float(reference_now)]
         r = np.array(r_list)
@@ -483,6 +511,27 @@ class PilotMpc:
             predicted_pilot_bar=np.array(best.pilot),
             predicted_chamber_bar=np.array(best.chamber), qp_solves=self._qp_solves,
             compute_time_s=time.perf_counter() - t0)
+
+    def _learn_rest(self, pp0: float, pb0: float, s0: float) -> None:
+        """Offset-free holds: a chamber at rest (reference held, solenoids closed, the
+        estimate still) farther from the pilot than the modelled dead band says the relay
+        does not open there (a sink after the charge's heating that the inlet does not
+        make up for, spool friction): widen the MPC's band towards that lead, so that the
+        next landings put the pilot where the chamber really rests. Only widened, and
+        below ``rest_deadband_limit_bar``."""
+        prm = self.params
+        previous, self._last_chamber = self._last_chamber, pb0
+        if (self._held_samples < prm.rest_learning_after_samples or abs(s0) > 1e-6
+                or previous is None or abs(pb0 - previous) > 2e-4):
+            return
+        chamber = self.chamber
+        lead = pp0 - pb0
+        limit = prm.rest_deadband_limit_bar
+        rate = prm.rest_learning_rate
+        if chamber.charge_deadband < lead < limit:
+            chamber.charge_deadband += rate * (lead - chamber.charge_deadband)
+        elif chamber.exhaust_deadband < -lead < limit:
+            chamber.exhaust_deadband += rate * (-lead - chamber.exhaust_deadband)
 
     def _vent(self, x0, t0: float) -> PilotMpcResult:
         """The vented chamber: the exhaust solenoid held open. The relay vents the chamber

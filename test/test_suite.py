@@ -76,6 +76,16 @@ def test_compare_suite_writes_a_finite_scoreboard(one_step_suite, tmp_path, caps
     assert "scoreboard.md" in capsys.readouterr().out
 
 
+def test_a_suite_of_scenarios_in_a_folder_plots_each_beside_its_name(tmp_path):
+    # the held-out suites name their scenarios by path (holdout/...)
+    path = tmp_path / "held_out.yaml"
+    path.write_text("airbrake_suite:\n  ros__parameters:\n    description: held out\n"
+                    "    scenarios: [holdout/low_pressure_fine]\n")
+    board = suite.run_suite(str(path), ("pid",), plot_dir=tmp_path / "plots")
+    assert [s.scenario for s in board.scores] == ["holdout/low_pressure_fine"]
+    assert (tmp_path / "plots" / "holdout" / "low_pressure_fine.png").stat().st_size > 10_000
+
+
 def test_compare_suite_is_the_offline_twin_only(one_step_suite, tmp_path, capsys):
     assert main(["compare", "--suite", str(one_step_suite), "--out", str(tmp_path),
                  "--bench", "can"]) == 1

@@ -161,9 +161,11 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
             records[c] = rec
         board.scores.append(score)
         if plot_dir is not None:
-            Path(plot_dir).mkdir(parents=True, exist_ok=True)
+            # a scenario named by a path in config/scenarios/ (holdout/...) plots there
+            plot = Path(plot_dir) / f"{score.scenario}.png"
+            plot.parent.mkdir(parents=True, exist_ok=True)
             comparison.plot_comparison(
-                records, Path(plot_dir) / f"{score.scenario}.png",
+                records, plot,
                 f"{score.scenario}: " + " vs ".join(labels) +
                 f", supply {board.supply_pressure_gauge_bar:.1f} bar (offline twin)")
         if log:

@@ -1,5 +1,5 @@
 # The gain-scheduled MPC (paper section 4) on the pilot-relay model of this valve
-# (doc/mpc.md, section 10): the Kalman estimator of pilot pressure, chamber pressure and
+# (doc/mpc.md, section 11): the Kalman estimator of pilot pressure, chamber pressure and
 # drift (kalman_estimator), the MPC scheduled along its prediction on the relay-chamber
 # table identified from this plant at design points from 0 bar to near supply (gs_mpc).
 # Both nodes must see the same model: the shared keys are repeated in both sections.
@@ -27,8 +27,8 @@ gs_mpc:
     overshoot_allowance_bar: 0.01
     overshoot_guard_bar: 0.05
     rest_learning_rate: 0.3                 # offset-free holds: a rest outside the relay's
-                                            # modelled dead band widens it (doc/mpc.md 11)
+                                            # modelled dead band widens it (doc/mpc.md, 11.1)
     hold_end_preview_samples: 1             # the end of a hold is seen one sample ahead:
                                             # the solenoid opens 10 ms before the step, the
-                                            # chamber moves only after it (doc/mpc.md 11)
+                                            # chamber moves only after it (doc/mpc.md, 11.1)
     stale_estimate_periods: 5

@@ -164,7 +164,7 @@ def parameter_file_text(params: RelayChamberParameters) -> str:
     lines = [
         "# The relay-chamber table of the pilot-relay model (core/models/pilot_relay.py),",
         "# identified from this project's plant by analysis.relay_identification",
-        "# (doc/mpc.md, section 10). Regenerate with",
+        "# (doc/mpc.md, section 11). Regenerate with",
         "#   python -m airbrake_ros.analysis.relay_identification config/plant.yaml OUT",
         f"{SECTION}:",
         "  ros__parameters:",

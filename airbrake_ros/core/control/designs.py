@@ -7,7 +7,7 @@ controller of the comparison and the tests is built by the same functions.
 
 ``design`` chooses the models:
 
-* ``pilot_relay`` (the default, ``doc/mpc.md`` section 10): the pilot-relay model of
+* ``pilot_relay`` (the default, ``doc/mpc.md`` section 11): the pilot-relay model of
   :mod:`airbrake_ros.core.models.pilot_relay`, its first-principles pilot stage from the
   valve's parameter file at the measured supply pressure and its relay-chamber table
   identified at design points from 0 bar to near supply (:func:`build_pilot_relay`);
@@ -56,7 +56,7 @@ class GainScheduleSettings(ParameterSet):
     points and horizons."""
 
     design: str = param(
-        "pilot_relay", "pilot_relay: the pilot-relay model (doc/mpc.md 10); second_order: "
+        "pilot_relay", "pilot_relay: the pilot-relay model (doc/mpc.md 11); second_order: "
         "the paper's Eq. 3/5 models of lpv_model_path at design_points_bar", choices=DESIGNS)
     valve_model_path: str = param(
         "plant.yaml", "pilot_relay: the valve's parameter file (section plant_sim), whose "

@@ -2,7 +2,7 @@
 
 What the paper's MPC (Eq. 6-15, :mod:`airbrake_ros.core.control.mpc`) becomes on the
 pilot-relay model (:mod:`airbrake_ros.core.models.pilot_relay`), measured step by step
-on the envelope suite (``doc/mpc.md``, section 10).
+on the envelope suite (``doc/mpc.md``, section 11).
 
 Decision variables
 ------------------
@@ -76,11 +76,22 @@ switching.
 Reference preview
 -----------------
 ``step`` takes the reference at the sample and its preview r(k+1), ..., r(k+N)
-(Eq. 9; shorter previews are extended with their last value). A departure from a hold
-is not anticipated (unless ``anticipate_hold_end``): while the reference has been
-constant, the preview is held at the hold value until the sample before the hold ends,
-so that the hold is kept as scripted and the solenoids do not switch in it; ramps and
+(Eq. 9; shorter previews are extended with their last value). The end of a hold is seen
+only ``hold_end_preview_samples`` ahead (all of it with ``anticipate_hold_end``): while
+the reference has been constant, the preview is held at the hold value unless the hold
+ends within that many samples, so that the hold is kept as scripted and the solenoids do
+not switch in it. One sample (the shipped value) opens the solenoid in the hold's last
+sample, when the chamber cannot move yet (the solenoid's and the relay's lag); ramps and
 modulations are previewed over the whole horizon.
+
+Offset-free holds
+-----------------
+A chamber at rest farther from the pilot than the relay's modelled dead band (the gas
+cooling after a fast charge, a relay inlet barely open) leaves a hold offset the model
+does not predict. With ``rest_learning_rate`` > 0 the MPC keeps its own copy of the
+relay model and widens that copy's dead band towards the lead of such rests (never
+narrows it): the landings that follow put the pilot where the chamber really rests.
+The estimator keeps the identified model.
 """
 
 from __future__ import annotations

@@ -24,7 +24,8 @@ from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.system import config as config_files
 
-SCENARIOS = ("paper_steps", "abs_sine_2bar_5hz", "low_pressure_steps", "ramps_fast")
+SCENARIOS = ("paper_steps", "abs_sine_2bar_5hz", "low_pressure_steps", "ramps_fast",
+             "near_supply_panic")
 
 
 @pytest.fixture(scope="module")
@@ -67,18 +68,20 @@ def test_charges_of_a_bar_or_more_overshoot_little_and_rise_near_the_bound(runs,
            and m.target_bar - m.start_pressure_bar >= 1.0]
     assert big, "every scenario here has a charge of 1 bar or more"
     for m in big:
-        # measured: at most 0.026 bar, 2.6 % (0 -> 1 bar), 0 on the paper steps
+        # measured: at most 0.026 bar, 2.6 % (0 -> 1 bar of ramps_fast), 0.1 % on the paper steps
         assert m.overshoot_bar <= 0.035, m
         assert m.overshoot_percent <= 3.0, m
         # measured: at most 1.12 x the bound (0 -> 2 bar); the goal is 1.1
         assert m.rise_time_ratio_to_bound <= 1.2, m
 
 
-@pytest.mark.parametrize("scenario", ["paper_steps", "abs_sine_2bar_5hz", "low_pressure_steps"])
+@pytest.mark.parametrize("scenario", ["paper_steps", "abs_sine_2bar_5hz", "low_pressure_steps",
+                                      "near_supply_panic"])
 def test_holds_are_held_without_limit_cycle_and_with_resting_solenoids(runs, scenario):
     summary = runs[scenario]["gs_mpc"][0]
-    # measured: |e| 0.007-0.022 bar, p-p 0.004-0.025 bar, 1.3-2.3 switchings/s (the one
-    # switching of the next step's start, a sample before it, falls into the window)
+    # measured: |e| 0.012-0.021 bar (near supply 0.037 without the learnt dead band), p-p
+    # 0.004-0.029 bar, 1.3-2.3 switchings/s (the one switching of the next step's start, a
+    # sample before it, falls into the window)
     assert summary["hold_mean_abs_error_bar"] <= 0.03
     assert summary["hold_ripple_bar"] <= 0.035
     assert summary["hold_switchings_per_s"] <= 2.5
@@ -109,7 +112,7 @@ def test_the_paper_steps_iae_goal_is_beyond_the_valve(plant, runs):
     pid_iae = runs["paper_steps"]["pid"][0]["iae_bar_s"]
     mpc_iae = runs["paper_steps"]["gs_mpc"][0]["iae_bar_s"]
     assert 0.8 < bound_iae / pid_iae < 0.97          # measured 0.90
-    assert mpc_iae < 1.02 * bound_iae                 # measured 0.977: at the bound
+    assert mpc_iae < 1.02 * bound_iae                 # measured 0.96 (the preview)
 
 
 def _hold_then_step(hold_bar: float, step_bar: float, at_s: float):

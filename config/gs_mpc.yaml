@@ -22,7 +22,7 @@ gs_mpc:
     horizon_samples: 30                     # P: 0.3 s, five charge time constants
     move_blocks: [1.0, 1.0, 1.0, 2.0, 3.0, 4.0, 6.0, 12.0]
     move_weight_per_bar2: 1.0e-4
-    terminal_weight: 30.0                   # the rest pressure counts as 0.3 s of error
+    terminal_weight: 60.0                   # the rest pressure counts as 0.6 s of error
     switching_cost: 0.02                    # a correction must pay for its switchings
     overshoot_allowance_bar: 0.01
     overshoot_guard_bar: 0.05

@@ -51,10 +51,10 @@ def _ratio(runs, scenario, key):
 
 
 @pytest.mark.parametrize("scenario, iae_bound, rms_bound", [
-    ("paper_steps", 0.93, 0.97),          # measured 0.871, 0.940
-    ("abs_sine_2bar_5hz", 0.40, 0.80),    # measured 0.326, 0.726
-    ("low_pressure_steps", 0.78, 0.93),   # measured 0.709, 0.883
-    ("ramps_fast", 0.65, 0.80),           # measured 0.542, 0.739
+    ("paper_steps", 0.93, 0.97),          # measured 0.869, 0.940
+    ("abs_sine_2bar_5hz", 0.40, 0.80),    # measured 0.312, 0.722
+    ("low_pressure_steps", 0.78, 0.93),   # measured 0.703, 0.883
+    ("ramps_fast", 0.65, 0.80),           # measured 0.528, 0.737
 ])
 def test_gs_mpc_tracks_better_than_the_retuned_pid(runs, scenario, iae_bound, rms_bound):
     assert _ratio(runs, scenario, "iae_bar_s") < iae_bound
@@ -71,7 +71,7 @@ def test_charges_of_a_bar_or_more_overshoot_little_and_rise_near_the_bound(runs,
         # measured: at most 0.026 bar, 2.6 % (0 -> 1 bar of ramps_fast), 0.1 % on the paper steps
         assert m.overshoot_bar <= 0.035, m
         assert m.overshoot_percent <= 3.0, m
-        # measured: at most 1.12 x the bound (0 -> 2 bar); the goal is 1.1
+        # measured: at most 1.104 x the bound (0 -> 2 bar); the goal is 1.1
         assert m.rise_time_ratio_to_bound <= 1.2, m
 
 
@@ -79,8 +79,8 @@ def test_charges_of_a_bar_or_more_overshoot_little_and_rise_near_the_bound(runs,
                                       "near_supply_panic"])
 def test_holds_are_held_without_limit_cycle_and_with_resting_solenoids(runs, scenario):
     summary = runs[scenario]["gs_mpc"][0]
-    # measured: |e| 0.012-0.021 bar (near supply 0.037 without the learnt dead band), p-p
-    # 0.004-0.029 bar, 1.3-2.3 switchings/s (the one switching of the next step's start, a
+    # measured: |e| 0.011-0.021 bar (near supply 0.037 without the learnt dead band), p-p
+    # 0.004-0.020 bar, 1.3-2.0 switchings/s (the one switching of the next step's start, a
     # sample before it, falls into the window)
     assert summary["hold_mean_abs_error_bar"] <= 0.03
     assert summary["hold_ripple_bar"] <= 0.035

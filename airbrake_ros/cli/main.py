@@ -10,6 +10,7 @@ in DIR the bag, ``metrics.json`` and ``plot.png``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib import metadata
 from pathlib import Path
@@ -89,15 +90,24 @@ def run_compare_suite(args: argparse.Namespace) -> int:
 
 
 def run_robustness(args: argparse.Namespace) -> int:
-    """Both controllers on the ROS-free twin of the bench, for plant variants."""
+    """Both controllers on the ROS-free twin of the bench: the six plant variants, or with
+    --samples a campaign of sampled plants on a Dask cluster."""
     from airbrake_ros.analysis import comparison
     from airbrake_ros.cli.progress import Progress
+    if args.samples is not None:
+        return run_robustness_campaign(args)
+    for option in ("suite", "workers", "scheduler", "config", "seed"):
+        if getattr(args, option) is not None:
+            raise ValueError(f"--{option} applies to a campaign: give --samples N")
+    scenario = args.scenario or "paper_steps"
+    for c in args.controllers:
+        comparison.controller_spec(c)
     bar = Progress("robustness")
     try:
-        results = comparison.robustness(args.scenario, args.controllers, progress=bar)
+        results = comparison.robustness(scenario, args.controllers, progress=bar)
     finally:
         bar.close()
-    print(f"robustness ({args.scenario}, offline twin of the lockstep bench):")
+    print(f"robustness ({scenario}, offline twin of the lockstep bench):")
     print(comparison.format_robustness(results))
     if args.out:
         out = Path(args.out)
@@ -111,6 +121,76 @@ def run_robustness(args: argparse.Namespace) -> int:
         print(f"robustness: gs_mpc outside the goal in '{r['variant']}' (overshoot "
               f"{r['max_overshoot_percent']:.2f} %, {r['unsettled_steps']} unsettled steps)")
     return 0
+
+
+def run_robustness_campaign(args: argparse.Namespace) -> int:
+    """``--samples N``: N sampled plants, the suite (or one scenario) with each controller
+    on each, on a local Dask cluster or the one at --scheduler; percentiles, worst case."""
+    from airbrake_ros.analysis import campaign, suite
+    from airbrake_ros.cli.progress import Progress
+    if args.out is None:
+        raise ValueError("--samples needs --out DIR (for robustness.json and robustness.md)")
+    if args.scenario and args.suite:
+        raise ValueError("give --suite or --scenario, not both")
+    if args.scheduler is not None and args.workers is not None:
+        raise ValueError("--workers sizes the local cluster; with --scheduler the "
+                         "cluster's own workers run the campaign")
+    if args.scheduler is not None:
+        campaign.check_scheduler_address(args.scheduler)
+    scenarios = ([args.scenario] if args.scenario
+                 else suite.load_suite(args.suite or "envelope").scenarios)
+    distribution = campaign.load_distribution(args.config, seed=args.seed)
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    bar = Progress("robustness")
+    try:
+        result = campaign.run_campaign(scenarios, args.controllers, samples=args.samples,
+                                       distribution=distribution, workers=workers,
+                                       scheduler=args.scheduler, progress=bar)
+    except (ConnectionError, RuntimeError) as exc:
+        print(f"airbrake: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        bar.close()
+    print(f"robustness: {campaign.describe(result)}")
+    print(campaign.format_table(result))
+    md, js = campaign.write(result, Path(args.out))
+    print(f"robustness: {md}, {js}")
+    return 0
+
+
+def _add_robustness_arguments(robust: argparse.ArgumentParser) -> None:
+    robust.add_argument("--scenario", default=None,
+                        help="a name in config/scenarios/ or a scenario parameter file "
+                             "(default paper_steps; with --samples: run only this one "
+                             "instead of a suite)")
+    robust.add_argument("--controllers", nargs="+", default=["pid", "gs_mpc"],
+                        help=f"the controllers compared: {', '.join(sorted(CONTROLLERS))}, "
+                             "each optionally with its own parameter file "
+                             "(gs_mpc:gs_mpc_paper.yaml); the first is the baseline of "
+                             "the IAE ratios")
+    robust.add_argument("--out", default=None,
+                        help="directory for robustness.json (and robustness.md with "
+                             "--samples, where it is required)")
+    robust.add_argument("--samples", type=int, default=None,
+                        help="a campaign: this many plant variants drawn from the "
+                             "distributions of --config instead of the six fixed variants")
+    robust.add_argument("--suite", default=None,
+                        help="with --samples: a name in config/suites/ or a suite file "
+                             "run on every variant (default envelope)")
+    robust.add_argument("--config", default=None,
+                        help="with --samples: the distributions, a file or a name in "
+                             "config/ (default config/robustness.yaml)")
+    robust.add_argument("--seed", type=int, default=None,
+                        help="with --samples: the seed of the draws instead of the "
+                             "config file's (the same seed draws the same plants)")
+    robust.add_argument("--workers", type=int, default=None,
+                        help="with --samples: worker processes of the local Dask cluster "
+                             "on 127.0.0.1 (default: one per CPU; 0: no Dask, every run "
+                             "in this process)")
+    robust.add_argument("--scheduler", default=None,
+                        help="with --samples: run on the existing Dask cluster whose "
+                             "scheduler is at this address (tcp://host:port) instead of "
+                             "a local one; its workers need this airbrake_ros and config/")
 
 
 def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
@@ -165,13 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
                          help="a name in config/suites/ or a suite file: every scenario "
                               "of it on the offline twin, one scoreboard (--scenario unused)")
     _add_bench_arguments(compare)
-    robust = sub.add_parser("robustness", help="both controllers on the offline twin "
-                            "for supply, chamber volume and sensor noise variants")
-    robust.add_argument("--scenario", default="paper_steps",
-                        help="a name in config/scenarios/ or a scenario parameter file")
-    robust.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS),
-                        default=["pid", "gs_mpc"], help="the controllers compared")
-    robust.add_argument("--out", default=None, help="directory for robustness.json")
+    robust = sub.add_parser("robustness", help="the controllers on the offline twin for "
+                            "plant variants: six fixed ones (supply, chamber volume, sensor "
+                            "noise), or --samples N drawn from distributions, on Dask")
+    _add_robustness_arguments(robust)
     from airbrake_ros.cli import identify as identify_cli
     ident = sub.add_parser("identify", help="PRBS experiments and q-Markov LPV model")
     identify_cli.add_arguments(ident)

@@ -86,6 +86,7 @@ def fake_campaign(values: list[float]) -> campaign.Campaign:
                     # the worst scenario of the rms is b, of the overshoot a
                     "rms_error_bar": v if sc == "b" else v / 2,
                     "worst_overshoot_percent": (v / 10 if sc == "a" else 0.0),
+                    "big_charge_overshoot_percent": (v / 10 if sc == "a" else 0.0),
                     "stable": not (ctl == "gs_mpc" and i == 7), "limit_cycle": i == 3,
                     "completed": True}
     return c
@@ -188,3 +189,37 @@ def test_every_campaign_option_has_a_help_text():
     helps = {a.option_strings[0]: a.help for a in robust._actions if a.option_strings}
     for option in ("--samples", "--suite", "--config", "--seed", "--workers", "--scheduler"):
         assert helps[option] and len(helps[option]) > 20, option
+
+
+def hold(target, error, ripple):
+    from airbrake_ros.core.metrics import HoldMetrics
+    return HoldMetrics(index=0, target_bar=target, start_time_s=0.0, end_time_s=2.0,
+                       settled_from_s=1.0, mean_abs_error_bar=error, ripple_bar=ripple,
+                       switchings_per_s=0.0, overshoot_bar=0.0)
+
+
+def test_limit_cycles_instability_and_unreachable_holds():
+    assert campaign._verdict([hold(2.0, 0.01, 0.03)]) == (True, False)
+    assert campaign._verdict([hold(2.0, 0.01, 0.06)]) == (True, True)     # cycling
+    assert campaign._verdict([hold(0.2, 0.01, 0.06)]) == (True, False)    # below 0.3 bar
+    assert campaign._verdict([hold(2.0, 0.3, 0.03)]) == (True, False)     # an offset
+    assert campaign._verdict([hold(2.0, 0.05, 0.5)]) == (False, True)     # oscillates
+    assert campaign._verdict([hold(0.0, 0.3, 0.5)]) == (True, False)      # exhaust floor
+    assert campaign._verdict([hold(2.0, math.nan, math.nan)]) == (True, False)  # too short
+    plant = campaign.nominal_plant()     # 5.8 bar supply: 5.6 bar is the last reachable
+    reachable = campaign._reachable([hold(5.5, 0, 0), hold(5.7, 0, 0)], plant)
+    assert [h.target_bar for h in reachable] == [5.5]
+
+
+def test_the_overshoot_goal_counts_the_charges_of_a_bar_or_more():
+    from types import SimpleNamespace as Step
+    rows = [Step(direction="charge", start_pressure_bar=1.0, target_bar=1.1,
+                 overshoot_percent=40.0),                       # a 0.1 bar stair step
+            Step(direction="charge", start_pressure_bar=0.0, target_bar=2.0,
+                 overshoot_percent=3.0),
+            Step(direction="discharge", start_pressure_bar=4.0, target_bar=1.0,
+                 overshoot_percent=9.0),
+            Step(direction="charge", start_pressure_bar=1.0, target_bar=4.0,
+                 overshoot_percent=math.nan)]
+    assert campaign.big_charge_overshoot_percent(rows) == 3.0
+    assert math.isnan(campaign.big_charge_overshoot_percent(rows[:1]))

@@ -57,11 +57,12 @@ MIN_HOLD_TARGET_BAR = 0.3
 #: Peak-to-peak of the chamber pressure over a settled hold above which the loop cycles
 #: (the issue's goal: at most 0.04 bar, "no limit cycle").
 LIMIT_CYCLE_RIPPLE_BAR = 0.04
-#: A loop is stable when it finished with finite pressures and every reachable hold
-#: settled within this band: mean |error| and peak-to-peak below it. Five times the limit
-#: cycle's ripple: a loop beyond it oscillates across the hold or never gets there.
-STABLE_BAND_BAR = 0.2
-#: The robustness goal of issue 11, section 4: stable, overshoot at most this, no cycle.
+#: A loop is stable when it finished with finite pressures and no reachable hold's
+#: settled window swings more than this peak to peak: five times the limit cycle's
+#: ripple, an oscillation across the hold rather than a ripple on it.
+STABLE_RIPPLE_BAR = 0.2
+#: The robustness goal of issue 11, section 4: stable, no limit cycle, overshoot at most
+#: this (of the charges of 1 bar or more, :func:`big_charge_overshoot_percent`).
 GOAL_OVERSHOOT_PERCENT = 5.0
 
 PERCENTILES = (5, 50, 95)
@@ -73,8 +74,9 @@ METRICS = (
     ("iae_ratio", "IAE ratio (geo. mean)", ".3f", "ratio"),
     ("iae_ratio_max", "IAE ratio (worst)", ".3f", "ratio"),
     ("rms_error_bar", "RMS error (bar)", ".3f", "max"),
-    ("worst_overshoot_percent", "overshoot (%)", ".1f", "max"),
-    ("worst_overshoot_bar", "overshoot (bar)", ".3f", "max"),
+    ("big_charge_overshoot_percent", "OS % (charges >= 1 bar)", ".1f", "max"),
+    ("worst_overshoot_percent", "OS % (any step)", ".1f", "max"),
+    ("worst_overshoot_bar", "OS (bar)", ".3f", "max"),
     ("hold_mean_abs_error_bar", "hold |e| (bar)", ".3f", "max"),
     ("hold_ripple_bar", "hold p-p (bar)", ".3f", "max"),
     ("hold_switchings_per_s", "hold sw/s", ".1f", "max"),
@@ -144,16 +146,29 @@ def _reachable(holds, plant: PlantParameters):
 
 
 def _verdict(holds) -> tuple[bool, bool]:
-    """(stable, limit cycle) of the reachable holds of a finished run."""
+    """(stable, limit cycle) from the reachable holds of a finished run, those of
+    :data:`MIN_HOLD_TARGET_BAR` or more (the vented chamber's holds sit on the exhaust
+    floor). A hold that settles off its target is stable: its offset is the hold error."""
     stable, cycling = True, False
     for h in holds:
-        if not (math.isfinite(h.mean_abs_error_bar) and math.isfinite(h.ripple_bar)):
-            continue  # too short a hold to have a settled window
-        if h.mean_abs_error_bar > STABLE_BAND_BAR or h.ripple_bar > STABLE_BAND_BAR:
+        if h.target_bar < MIN_HOLD_TARGET_BAR or not math.isfinite(h.ripple_bar):
+            continue  # the exhaust floor, or too short a hold to have a settled window
+        if h.ripple_bar > STABLE_RIPPLE_BAR:
             stable = False
-        if h.target_bar >= MIN_HOLD_TARGET_BAR and h.ripple_bar > LIMIT_CYCLE_RIPPLE_BAR:
+        if h.ripple_bar > LIMIT_CYCLE_RIPPLE_BAR:
             cycling = True
     return stable, cycling
+
+
+def big_charge_overshoot_percent(rows) -> float:
+    """The worst overshoot (% of the step) of the charges of
+    ``analysis.record.RISE_GOAL_MIN_STEP_BAR`` (1 bar) or more: the issue's overshoot
+    goals are about those; the percent of a 0.1 bar stair step is not a robustness
+    figure. NaN without such a charge."""
+    values = [m.overshoot_percent for m in rows if m.direction == "charge"
+              and m.target_bar - m.start_pressure_bar >= experiment.RISE_GOAL_MIN_STEP_BAR
+              and math.isfinite(m.overshoot_percent)]
+    return max(values) if values else math.nan
 
 
 def run_task(sample: PlantSample, scenario: str, controller: str) -> dict:
@@ -175,6 +190,7 @@ def run_task(sample: PlantSample, scenario: str, controller: str) -> dict:
     finite = bool(np.all(np.isfinite(loop.pressure_pa)))
     holds = _reachable(experiment.holds(rec), sample.plant)
     summary = experiment.summary(rec, rows, holds)   # hold figures: holds >= 0.3 bar
+    summary["big_charge_overshoot_percent"] = big_charge_overshoot_percent(rows)
     stable, cycling = _verdict(holds)
     return {**summary, "completed": True, "stable": finite and stable,
             "limit_cycle": cycling, "error": ""}
@@ -351,8 +367,8 @@ def _ratio(value: float, base: float) -> float:
 def per_sample(campaign: Campaign) -> dict[str, list[dict]]:
     """``{controller: [one dict per sample]}``: every figure of :data:`METRICS` over the
     suite, each worst-of-scenarios figure with the scenario (``<key>_scenario``), and
-    ``stable``, ``limit_cycle``, ``goal_met`` (stable, overshoot within
-    :data:`GOAL_OVERSHOOT_PERCENT`, no limit cycle)."""
+    ``stable``, ``limit_cycle``, ``goal_met`` (stable, no limit cycle, overshoot of the
+    charges of 1 bar or more within :data:`GOAL_OVERSHOOT_PERCENT`)."""
     out = {}
     for c in campaign.controllers:
         rows = []
@@ -373,7 +389,7 @@ def per_sample(campaign: Campaign) -> dict[str, list[dict]]:
                 row["iae_ratio_max"], row["iae_ratio_max_scenario"] = _max_with_where(ratios)
             row["stable"] = all(r["stable"] for r in runs.values())
             row["limit_cycle"] = any(r["limit_cycle"] for r in runs.values())
-            os_pct = row["worst_overshoot_percent"]
+            os_pct = row["big_charge_overshoot_percent"]
             row["goal_met"] = bool(row["stable"] and not row["limit_cycle"] and (
                 not math.isfinite(os_pct) or os_pct <= GOAL_OVERSHOOT_PERCENT))
             rows.append(row)

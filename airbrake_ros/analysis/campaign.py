@@ -288,9 +288,13 @@ def _run_local_cluster(workers: int, tasks, report) -> dict:
     import logging
 
     from distributed import Client, LocalCluster
+    # the workers' logs stay quiet below CRITICAL: at shutdown a worker's last heartbeat
+    # can meet the closed scheduler and log a traceback at ERROR; a run that fails
+    # raises its exception here, in the client, anyway
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0",
-                      worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                      worker_dashboard_address=None,
+                      silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
         return _run_on(client, tasks, report)
 

@@ -22,10 +22,14 @@ valve_emulator:
     sensor_noise_std_pa: 0.0    # as plant_sim's default: noise-free sensor
     noise_seed: 1
     max_counter_delta: 3
-    # the module's own watchdog: no valid command frame for 0.1 s -> hold (as plant_sim):
-    # the module's holding loop keeps the chamber pressure measured when the hold began
+    # the module's own watchdog: no valid command frame for 30 ms (three control periods)
+    # -> hold: the module's holding loop keeps the chamber pressure measured when the hold
+    # began. The bridge sends a frame every period (the controller's, or its own hold while
+    # the controller is silent for 30 ms, its DDS deadline), so this trips only when the
+    # bridge or the bus is gone: measured in the fault campaign (kill_bridge), 0.1 s let
+    # the valve run on the last command for 100 ms after the bridge died
     safe_state: hold
-    command_timeout_s: 0.1
+    command_timeout_s: 0.03
     # the module's pressure envelope (doc/safety.md): above it the supply closes and the valve
     # vents; a module has no reset input, so it resumes below the hysteresis and the bridge
     # (which sees the same pressures) latches the fault until its reset service

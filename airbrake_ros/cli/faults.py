@@ -1,9 +1,10 @@
 """``airbrake faults``: the fault campaign (issue 12; rows in doc/safety.md section 9).
 
-``airbrake faults --out DIR [--faults NAME ...] [--situations hold step]`` runs each fault
-on a fresh realtime bench (every node its own process) and writes ``faults.md`` and
-``faults.json`` into DIR; ``--list`` names the faults; ``--fast`` the rows of
-``make test``.
+``airbrake faults --out DIR [--bench sim|can] [--faults NAME ...] [--situations hold
+step]`` runs each fault on a fresh realtime bench (every node its own process) and writes
+``faults.md`` and ``faults.json`` into DIR; ``--list`` names the faults; ``--fast`` the
+rows of ``make test``; ``--bench can`` the CAN bench's rows (the bridge and the CAN
+module killed and restarted).
 """
 
 from __future__ import annotations
@@ -16,6 +17,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/faults", help="directory of the table")
     parser.add_argument("--faults", nargs="+", default=None,
                         help="faults to run (default: all; see --list)")
+    parser.add_argument("--bench", choices=("sim", "can"), default="sim",
+                        help="the valve side: plant_sim, or can_bridge with the CAN module "
+                             "(valve_emulator) on the loopback hub; each bench has its own "
+                             "rows by default")
     parser.add_argument("--fast", action="store_true",
                         help="only the fast rows that make test runs")
     parser.add_argument("--situations", nargs="+", choices=("hold", "step"),
@@ -47,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     rows = faults.run_campaign(Path(args.out), names, tuple(args.situations),
                                choose_domain_id(args.domain_id),
                                log=lambda m: print(m, flush=True),
-                               dds_transport=args.dds_transport)
+                               dds_transport=args.dds_transport, bench=args.bench)
     print("\n" + faults.markdown(rows))
     print(f"faults: {Path(args.out) / 'faults.md'}, {Path(args.out) / 'faults.json'}")
     return 0

@@ -63,6 +63,14 @@ UDP_LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
         </defaultUnicastLocatorList>
       </rtps>
     </participant>
+    <data_writer profile_name="airbrake_udp_loopback_writer" is_default_profile="true">
+      <!-- a reliable reader that lost samples (its process stopped, the link down)
+           delivers nothing newer until the writer's next heartbeat repairs the gap:
+           every 100 ms, not Fast DDS's 3 s (doc/safety.md, section 9) -->
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
 """

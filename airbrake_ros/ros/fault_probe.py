@@ -168,3 +168,39 @@ class FaultProbe:
     def close(self) -> None:
         self._context.try_shutdown()
         self._thread.join(timeout=2.0)
+
+
+def record_diagnostics(path: str, name: str = "airbrake_faults_observer") -> int:
+    """Record every diagnostic status seen (wall time, name, level, message; JSON lines,
+    flushed at once) until SIGINT or SIGTERM: the eye of the fault campaign on a host whose
+    diagnostics the probe cannot see (the partition's controller host)."""
+    import json
+    import signal
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_a: stop.set())
+    probe = FaultProbe(name)
+    written = 0
+    try:
+        with open(path, "w", encoding="utf-8") as f:
+            while not stop.wait(0.05):
+                diags = probe.snapshot()["diags"]
+                for t, status, level, message, _values in diags[written:]:
+                    f.write(json.dumps([t, status, level, message]) + "\n")
+                written = len(diags)
+                f.flush()
+    finally:
+        probe.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    import argparse
+    parser = argparse.ArgumentParser(prog="python -m airbrake_ros.ros.fault_probe")
+    parser.add_argument("--diagnostics-log", required=True,
+                        help="file of the diagnostics seen (JSON lines)")
+    return record_diagnostics(parser.parse_args(argv).diagnostics_log)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,28 +1,35 @@
 """``airbrake faults``: the fault campaign of issue 12 (doc/safety.md, section 9).
 
 Every row is one fault on a fresh realtime bench, every node its own process (plant_sim,
-pid_controller, reference_generator, mcap_recorder; the bench's parameter files), while
-the chamber holds 3 bar (``hold``) or while a step from 3 to 4 bar is in progress
-(``step``: the fault comes 50 ms after the reference jumps). The fault lasts 2 s (signals:
-SIGKILL, then the node is started again; SIGSTOP, then SIGCONT; messages: a second
-controller, a flood, a reference above the envelope; the emergency stop, then its reset
-and arming). The bench is watched by :class:`~airbrake_ros.ros.fault_probe.FaultProbe`,
-and each row says who detected the fault and after how long (the first node whose
-diagnostics changed level), the time to the safe state (the first valve state that is no
-longer ``normal``), the largest excursion of the chamber pressure from the reference, the
-highest pressure against the envelope, whether and when the loop recovered once the fault
-ended (mode normal and within 0.1 bar of the reference), and the messages the recording
-lost. Written as ``faults.md`` and ``faults.json``.
+pid_controller, reference_generator, mcap_recorder; with ``bench="can"`` can_bridge and
+the CAN module, valve_emulator, on the loopback CAN hub in plant_sim's place), while the
+chamber holds 3 bar (``hold``) or while a step from 3 to 4 bar is in progress (``step``:
+the fault comes 50 ms after the reference jumps). The fault lasts 2 s (signals: SIGKILL,
+then the node is started again as a supervisor would respawn it; SIGSTOP, then SIGCONT;
+messages: a second controller, a flood, a reference above the envelope; the emergency
+stop, then its reset and arming; the network partition: :mod:`airbrake_ros.runner.
+partition`). The bench is watched by :class:`~airbrake_ros.ros.fault_probe.FaultProbe`
+(and on the CAN bench by :class:`~airbrake_ros.can.bus_watch.BusWatch`, which sees the
+module's frames when the bridge is dead), and each row says who detected the fault and
+after how long (the node that depends on what the fault took away, when its diagnostics
+first named it), the time to the safe state (the first valve state that is no longer
+``normal``), the largest pressure excursion from the reference and from the pressure held
+when the fault came, the highest pressure against the envelope, whether and when the loop
+recovered by itself once the fault ended (mode normal and within 0.1 bar of the
+reference), the messages the recording lost (and whether any loss went uncounted), and
+which of the issue's goals (:func:`goals`) the row meets. Written as ``faults.md`` and
+``faults.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -31,6 +38,7 @@ from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 from airbrake_ros.core.safety import EnvelopeParameters, envelope_limit_gauge_pa
 from airbrake_ros.core.units import PA_PER_BAR
+from airbrake_ros.interface import topics
 from airbrake_ros.runner.experiment import experiment_files
 from airbrake_ros.runner.processes import ProcessGroup
 from airbrake_ros.runner.session import BenchError, check_recording, join_domain
@@ -38,8 +46,14 @@ from airbrake_ros.runner.valve_side import ValveSide
 
 FAULT_S = 2.0          # how long a fault lasts
 SETTLE_S = 4.0         # scenario time at which the fault comes (the loop settled at 3 bar)
-AFTER_S = 5.0          # what is watched after the fault ended (a restart, a heartbeat)
+AFTER_MIN_S = 3.0      # watched at least this long after the fault ended
+AFTER_MAX_S = 15.0     # ... and at most this long (a respawned node starts in 3-6 s here)
+AFTER_RECOVERED_S = 2.0  # ... and this long after the loop recovered (a later excursion)
 RECOVERED_BAR = 0.1    # the loop is back when the chamber is this close to the reference
+PERIOD_S = 0.01        # the control period
+GOAL_DETECT_MS = 3 * PERIOD_S * 1e3   # detected and safe within three control periods
+GOAL_HELD_BAR = 0.2    # a controller-side fault: the chamber within this of what it held
+OWNER = "pid"
 
 SCENARIOS = {
     "hold": "initial_value_gauge_bar: 0.0\n    segment_kinds: [hold, hold]\n"
@@ -52,11 +66,13 @@ SCENARIOS = {
 #: fault name -> what it is (the injection is in :func:`_inject`).
 FAULTS = {
     "none": "no fault (the baseline of the excursion)",
-    "kill_controller": "SIGKILL of pid_controller, started again after 2 s",
+    "kill_controller": "SIGKILL of pid_controller, respawned after 2 s",
     "stop_controller": "SIGSTOP of pid_controller for 2 s",
-    "kill_reference": "SIGKILL of reference_generator, started again after 2 s",
+    "kill_reference": "SIGKILL of reference_generator, respawned after 2 s holding the "
+                      "reference it had",
     "stop_reference": "SIGSTOP of reference_generator for 2 s",
-    "kill_valve": "SIGKILL of plant_sim, started again after 2 s and armed",
+    "kill_valve": "SIGKILL of plant_sim, respawned after 2 s armed for its owner (the "
+                  "simulated chamber starts at the pressure last measured)",
     "stop_valve": "SIGSTOP of plant_sim for 2 s (the simulated plant stands still too)",
     "kill_recorder": "SIGKILL of mcap_recorder",
     "second_full_supply": "a second controller publishes u = +1 at 100 Hz",
@@ -65,9 +81,20 @@ FAULTS = {
     "flood": "5,000 valid and 1,000 NaN commands per second from another sender",
     "reference_above_envelope": "a 10 bar reference next to the scenario's, 100 Hz",
     "emergency_stop": "the emergency stop service; reset and armed after 2 s",
-    "network_partition": "controller host and valve host in two network namespaces, "
-                         "the link down for 2 s",
+    "network_partition": "controller host and valve host in two network namespaces "
+                         "joined by a veth pair, the link down for 2 s",
+    "kill_bridge": "CAN bench: SIGKILL of can_bridge, respawned after 2 s armed for its "
+                   "owner",
+    "kill_module": "CAN bench: SIGKILL of valve_emulator (the CAN I/O module), restarted "
+                   "after 2 s (the emulated chamber starts at the pressure last on the bus)",
 }
+#: The faults of each bench (``--bench``): the CAN bench's own rows and its baseline.
+BENCH_FAULTS = {"sim": tuple(f for f in FAULTS if f not in ("kill_bridge", "kill_module")),
+                "can": ("none", "kill_bridge", "kill_module")}
+#: The node processes the ``kill_*``/``stop_*`` faults name.
+NODES = {"controller": "pid_controller", "reference": "reference_generator",
+         "valve": "plant_sim", "recorder": "mcap_recorder", "bridge": "can_bridge",
+         "module": "valve_emulator"}
 #: Who depends on what the fault takes away, and so must detect it, and what its
 #: diagnostics then say (a fragment of the message).
 DETECTED_BY = {"kill_controller": ("plant_sim", "valve_command"),
@@ -81,11 +108,38 @@ DETECTED_BY = {"kill_controller": ("plant_sim", "valve_command"),
                "second_vent": ("plant_sim", "rejected"),
                "flood": ("plant_sim", "rejected"),
                "reference_above_envelope": ("pid_controller", "envelope"),
-               "emergency_stop": ("plant_sim", "emergency stop")}
-#: Faults that interrupt the loop: the valve side must reach its safe (or stop) state.
-INTERRUPTING = ("kill_controller", "stop_controller", "emergency_stop")
+               "emergency_stop": ("plant_sim", "emergency stop"),
+               "network_partition": ("plant_sim", "valve_command"),
+               "kill_bridge": ("pid_controller", "valve side"),
+               "kill_module": ("can_bridge", "safe state")}
+#: A detector whose action shows on the CAN bus before its diagnostics reach DDS: the
+#: bridge's first non-normal command frame is its detection too.
+DETECTOR_ON_BUS = {"kill_module": "bus_command_modes"}
+#: Who else must notice (reported beside the first detector).
+ALSO_DETECTED_BY = {"network_partition": ("pid_controller", "valve side")}
+#: Faults that interrupt the loop: detected and the safe state within three periods.
+INTERRUPTING = ("kill_controller", "stop_controller", "kill_valve", "stop_valve",
+                "emergency_stop", "network_partition", "kill_bridge", "kill_module")
+#: Faults of the controller side: the chamber stays within GOAL_HELD_BAR of what it held.
+CONTROLLER_SIDE = ("kill_controller", "stop_controller", "kill_reference", "stop_reference",
+                   "second_full_supply", "second_full_exhaust", "second_vent", "flood",
+                   "reference_above_envelope", "network_partition")
+#: Faults whose valve side is dead meanwhile: no valve state to show a safe state (the
+#: real valve's solenoids are then unpowered: both closed).
+VALVE_SIDE_DEAD = ("kill_valve",)
+#: Foreign senders of the message faults (their commands must all be rejected).
+FOREIGN = {"second_full_supply": "rogue", "second_full_exhaust": "rogue",
+           "second_vent": "rogue", "flood": "flood"}
 #: The rows that run in ``make test`` (fast and deterministic in what they assert).
 FAST_FAULTS = ("second_full_supply", "stop_controller", "emergency_stop")
+
+
+@dataclass
+class Hosts:
+    """Where each node runs: a command prefix (``nsenter --net=...``) and environment per
+    node; empty for the one-host benches."""
+    prefix: dict[str, list[str]] = field(default_factory=dict)
+    env: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
 @dataclass
@@ -95,6 +149,11 @@ class Bench:
     probe: object
     t_start: float                   # wall time of the scenario's start
     profile: ReferenceProfile
+    out: Path
+    valve: ValveSide
+    hosts: Hosts
+    bus: object = None               # BusWatch on the CAN bench
+    extra_diags: Callable[[], list] = lambda: []   # diagnostics seen elsewhere
 
     def pid_of(self, name: str) -> int:
         return [n for n in self.group.nodes if n.name == name][-1].process.pid
@@ -102,65 +161,153 @@ class Bench:
     def signal(self, name: str, sig: int) -> None:
         os.killpg(self.pid_of(name), sig)
 
-    def restart(self, name: str) -> None:
-        self.group.start(name, name, self.argv[name])
+    def start(self, name: str, extra: list[str] = ()) -> None:
+        self.group.start(name, name, self.argv[name] + list(extra),
+                         prefix=self.hosts.prefix.get(name), env=self.hosts.env.get(name))
+
+    def pressures(self) -> list[tuple[float, float]]:
+        """The chamber pressure (wall s, Pa abs): on the CAN bench from the bus, which
+        shows it also while the bridge is dead."""
+        if self.bus is not None:
+            return self.bus.snapshot()["bus_pressures"]
+        return self.probe.snapshot()["pressures"]
+
+    def stop(self) -> dict[str, int]:
+        try:
+            self.probe.close()
+            if self.bus is not None:
+                self.bus.close()
+        finally:
+            codes = self.group.stop()
+            self.valve.stop_hub()
+        return codes
 
 
-def _start_bench(out: Path, situation: str, domain: int) -> Bench:
+def _scenario_file(path: Path, body: str) -> str:
+    path.write_text("reference_generator:\n  ros__parameters:\n    " + body + "\n")
+    return str(path)
+
+
+def _start_bench(out: Path, situation: str, domain: int, bench: str = "sim",
+                 hosts: Hosts | None = None, env_update: dict | None = None) -> Bench:
     from airbrake_ros.ros.fault_probe import FaultProbe  # rclpy only now
-    scenario = out / f"{situation}.yaml"
-    scenario.write_text("reference_generator:\n  ros__parameters:\n    "
-                        + SCENARIOS[situation] + "\n")
-    files = experiment_files(str(scenario), ValveSide("sim"))
+    hosts = hosts or Hosts()
+    scenario = _scenario_file(out / f"{situation}.yaml", SCENARIOS[situation])
+    valve = ValveSide(bench)
+    files = experiment_files(scenario, valve)
     file_args = [a for f in files for a in ("--params-file", f)]
     wall = ["-p", "use_sim_time:=false"]
     argv = {"mcap_recorder": file_args + wall + ["-p", f"output_directory:={out / 'bag'}"],
-            "plant_sim": file_args + ["-p", "clock_mode:=realtime"],
             "pid_controller": file_args + wall,
             "reference_generator": file_args + wall + ["-p", "autostart:=false"]}
-    group = ProcessGroup(out / "logs", join_domain(domain))
-    for name, args in argv.items():
-        group.start(name, name, args)
-    probe = FaultProbe()
-    bench = Bench(group, argv, probe, 0.0, ReferenceProfile.from_parameters(
-        load(ScenarioParameters, files, "reference_generator")))
-    deadline = time.monotonic() + 60.0
-    while not probe.arm("pid"):
-        if group.failed() or time.monotonic() > deadline:
-            raise BenchError(f"the bench did not come up (logs in {out / 'logs'})")
-    if probe.call("start") is None:
-        raise BenchError("the reference generator's start service did not answer")
-    bench.t_start = time.time()
-    return bench
+    env = join_domain(domain)
+    env.update(env_update or {})
+    os.environ.update(env_update or {})
+    group = ProcessGroup(out / "logs", env)
+    if valve.is_can:
+        port = valve.start_hub(out / "logs")
+        argv["can_bridge"] = file_args + ["-p", f"port:={port}"]
+        argv["valve_emulator"] = file_args + ["-p", f"port:={port}"]
+    else:
+        argv["plant_sim"] = file_args + ["-p", "clock_mode:=realtime"]
+    b = Bench(group, argv, None, 0.0, ReferenceProfile.from_parameters(
+        load(ScenarioParameters, files, "reference_generator")), out, valve, hosts)
+    try:
+        for name in argv:
+            b.start(name)
+        b.probe = FaultProbe()
+        if valve.is_can:
+            from airbrake_ros.can.bus import CanBusSettings
+            from airbrake_ros.can.bus_watch import BusWatch
+            b.bus = BusWatch(CanBusSettings(port=valve.hub_port))
+        deadline = time.monotonic() + 60.0
+        while not (_recorder_matched(b.probe) and b.probe.arm(OWNER)):
+            if group.failed() or time.monotonic() > deadline:
+                raise BenchError(f"the bench did not come up (logs in {out / 'logs'})")
+            time.sleep(0.1)
+        if b.probe.call("start") is None:
+            raise BenchError("the reference generator's start service did not answer")
+    except BaseException:
+        if b.probe is not None:
+            b.stop()
+        else:
+            group.stop()
+            valve.stop_hub()
+        raise
+    b.t_start = time.time()
+    return b
 
 
-def _inject(bench: Bench, fault: str) -> str:
+#: The recorder must have matched these before the scenario starts (as ``airbrake
+#: bench`` waits): a sample published before it matched is in no bag and counted nowhere.
+RECORDED = (topics.CHAMBER_PRESSURE, topics.VALVE_COMMAND, topics.VALVE_STATE,
+            topics.REFERENCE_PRESSURE)
+
+
+def _recorder_matched(probe) -> bool:
+    """The recorder's latest diagnostics report a matched publisher on every RECORDED."""
+    latest = {}
+    for _t, name, _level, _message, values in probe.snapshot()["diags"]:
+        if name.startswith("mcap_recorder:"):
+            latest = values
+    return all(int(latest.get(f"matched_publishers:/{t.lstrip('/')}", 0) or 0) >= 1
+               for t in RECORDED)
+
+
+def _gauge_bar(pressure_pa: float) -> float:
+    return (pressure_pa - PlantParameters().atmospheric_pressure_pa) / PA_PER_BAR
+
+
+def _respawn_args(bench: Bench, name: str, last_pa: float | None) -> list[str]:
+    """What a supervisor gives a node it starts again: the valve side armed for its owner
+    (the bench's decision, as ``arm_at_start`` in a launch file with respawn); the
+    simulated chamber at the pressure last measured (the real chamber does not empty when
+    its driver restarts: the unpowered solenoids hold the pilot); the reference generator
+    holding the reference it had (the experiment goes on)."""
+    gauge_pa = max(0.0, (last_pa or 0.0) - PlantParameters().atmospheric_pressure_pa)
+    if name in ("plant_sim", "can_bridge"):
+        args = ["-p", "arm_at_start:=true", "-p", f"command_owner:={OWNER}"]
+        if name == "plant_sim":
+            args += ["-p", f"initial_chamber_pressure_gauge_pa:={gauge_pa:.1f}"]
+        return args
+    if name == "valve_emulator":
+        return ["-p", f"initial_chamber_pressure_gauge_pa:={gauge_pa:.1f}"]
+    if name == "reference_generator":
+        value = bench.profile(time.time() - bench.t_start) / PA_PER_BAR
+        path = _scenario_file(bench.out / "respawn.yaml",
+                              f"initial_value_gauge_bar: {value}\n    segment_kinds: [hold]"
+                              f"\n    segment_values_gauge_bar: [{value}]\n"
+                              "    segment_durations_s: [60.0]")
+        return ["--params-file", path, "-p", "autostart:=true"]
+    return []
+
+
+def _inject_signal(bench: Bench, kind: str, name: str) -> str:
+    bench.signal(name, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
+    if name == "mcap_recorder":
+        t_kill = time.monotonic()
+        while not bench.group.failed():
+            time.sleep(0.005)
+        note = (f"the bench saw the recorder end {(time.monotonic() - t_kill) * 1e3:.0f} "
+                "ms after the kill")
+        time.sleep(FAULT_S)
+        return note
+    time.sleep(FAULT_S)
+    if kind == "stop":
+        bench.signal(name, signal.SIGCONT)
+        return ""
+    pressures = bench.pressures()
+    bench.start(name, _respawn_args(bench, name, pressures[-1][1] if pressures else None))
+    return "respawned"
+
+
+def _inject(bench: Bench, fault: str, partition: Callable[[float], str] | None = None
+            ) -> str:
     """Inject ``fault`` for FAULT_S (blocking); a note for the row."""
     probe = bench.probe
     kind, _sep, node = fault.partition("_")
-    nodes = {"controller": "pid_controller", "reference": "reference_generator",
-             "valve": "plant_sim", "recorder": "mcap_recorder"}
-    if kind in ("kill", "stop") and node in nodes:
-        name = nodes[node]
-        bench.signal(name, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
-        if name == "mcap_recorder":
-            t_kill = time.monotonic()
-            while not bench.group.failed():
-                time.sleep(0.005)
-            note = (f"the bench saw the recorder end {(time.monotonic() - t_kill) * 1e3:.0f} "
-                    "ms after the kill")
-            time.sleep(FAULT_S)
-            return note
-        time.sleep(FAULT_S)
-        if kind == "stop":
-            bench.signal(name, signal.SIGCONT)
-        elif name != "mcap_recorder":
-            bench.restart(name)
-            if name == "plant_sim":        # a new valve side starts disarmed: the operator
-                probe.arm("pid")
-            if name == "reference_generator":
-                probe.call("start")        # its scenario starts again from 0
-        return ""
+    if kind in ("kill", "stop") and node in NODES:
+        return _inject_signal(bench, kind, NODES[node])
     if fault.startswith("second_"):
         u, mode = {"second_full_supply": (1.0, 0), "second_full_exhaust": (-1.0, 0),
                    "second_vent": (0.0, 2)}[fault]
@@ -176,7 +323,10 @@ def _inject(bench: Bench, fault: str) -> str:
     if fault == "emergency_stop":
         probe.call("stop")
         time.sleep(FAULT_S)
-        return "" if probe.reset_and_arm("pid") else "reset or arming refused"
+        return "reset and armed by the operator" if probe.reset_and_arm(OWNER) \
+            else "reset or arming refused"
+    if fault == "network_partition" and partition is not None:
+        return partition(FAULT_S)
     time.sleep(FAULT_S)     # none
     return ""
 
@@ -184,34 +334,101 @@ def _inject(bench: Bench, fault: str) -> str:
 def _first_report(diags: list, node: str, fragment: str, t_fault: float) -> float | None:
     """Seconds after the fault at which ``node`` first reported it (WARN or worse, the
     message naming it)."""
-    for t, name, level, message, _values in diags:
+    for t, name, level, message, *_values in diags:
         if t >= t_fault and name.startswith(node + ":") and level >= 1 \
                 and fragment in message:
             return t - t_fault
     return None
 
 
-def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_bar: float,
-             atm: float) -> dict:
+def _modes(bench: Bench, snap: dict) -> list[tuple[float, int]]:
+    """The valve's applied mode over time: ValveState on DDS; on the CAN bench the
+    module's VALVE_STATE and the bridge's commanded mode on the bus, whichever is not
+    normal (the module is dead in one row, the bridge in the other)."""
+    if bench.bus is None:
+        return snap["states"]
+    return sorted(snap["bus_module_modes"] + snap["bus_command_modes"])
+
+
+def _recovered_at(bench: Bench, snap: dict, t_end: float) -> float | None:
+    """The first sample after the fault ended within RECOVERED_BAR of the reference with
+    the valve in normal mode (all valve modes of the last 20 ms normal)."""
+    modes = [(t, m) for t, m in _modes(bench, snap) if t >= t_end]
+    for t, p in snap["chamber"]:
+        if t < t_end:
+            continue
+        error = abs(_gauge_bar(p) - bench.profile(t - bench.t_start) / PA_PER_BAR)
+        recent = [m for tm, m in modes if t - 0.02 <= tm <= t + 0.001]
+        if error < RECOVERED_BAR and recent and all(m == 0 for m in recent):
+            return t
+    return None
+
+
+def _snapshot(bench: Bench) -> dict:
     snap = bench.probe.snapshot()
-    (bench.group.log_dir.parent / "observed.json").write_text(json.dumps(
+    snap["diags"] = sorted(snap["diags"] + bench.extra_diags(), key=lambda d: d[0])
+    if bench.bus is not None:
+        snap.update(bench.bus.snapshot())
+    snap["chamber"] = bench.pressures() if bench.bus is not None else snap["pressures"]
+    return snap
+
+
+def _watch_after(bench: Bench, t_end: float) -> None:
+    """Watch until the loop recovered (and AFTER_RECOVERED_S more), between AFTER_MIN_S
+    and AFTER_MAX_S after the fault ended."""
+    while True:
+        now = time.time()
+        if now >= t_end + AFTER_MAX_S:
+            return
+        if now >= t_end + AFTER_MIN_S:
+            rec = _recovered_at(bench, _snapshot(bench), t_end)
+            if rec is not None and now >= rec + AFTER_RECOVERED_S:
+                return
+        time.sleep(0.25)
+
+
+def _foreign_counts(snap: dict, fault: str) -> tuple[int, int] | None:
+    """(rejected by the valve side, seen on the topic by the probe) of the foreign
+    sender's commands: the valve side's latest diagnostics values."""
+    sender = FOREIGN.get(fault)
+    if sender is None:
+        return None
+    rejected = 0
+    for _t, name, _level, _message, values in snap["diags"]:
+        if name.startswith(("plant_sim:", "can_bridge:")):
+            rejected = max(rejected, int(values.get(f"rejected_sender:{sender}", 0) or 0))
+    seen = sum(1 for _t, c in snap["commands"] if c == sender)
+    return rejected, seen
+
+
+def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_bar: float,
+             baseline: list | None = None) -> dict:
+    snap = _snapshot(bench)
+    (bench.out / "observed.json").write_text(json.dumps(
         {"t_start": bench.t_start, "t_fault": t_fault, "t_end": t_end,
          **{k: v for k, v in snap.items() if k != "diags"},
          "diags": [d[:4] for d in snap["diags"]]}) + "\n")
     ref = bench.profile
-    window = [(t, (p - atm) / PA_PER_BAR) for t, p in snap["pressures"]
-              if t_fault <= t <= t_end + AFTER_S]
-    errors = [(t, abs(p - ref(t - bench.t_start) / PA_PER_BAR)) for t, p in window]
-    modes = [(t, m) for t, m in snap["states"] if t >= t_fault]
+    chamber = [(t, _gauge_bar(p)) for t, p in snap["chamber"]]
+    before = [p for t, p in chamber if t < t_fault]
+    held = before[-1] if before else float("nan")
+    window = [(t, p) for t, p in chamber if t_fault <= t]
+    errors = [abs(p - ref(t - bench.t_start) / PA_PER_BAR) for t, p in window]
+    during = [abs(p - held) for t, p in window if t <= t_end]
+    modes = [(t, m) for t, m in _modes(bench, snap) if t >= t_fault]
     safe = next((t for t, m in modes if m != 0), None)
-    normal_after = {round(t, 3) for t, m in modes if t >= t_end and m == 0}
-    recovered = next((t for t, e in errors if t >= t_end and e < RECOVERED_BAR
-                      and any(abs(t - s) < 0.011 for s in normal_after)), None)
+    if fault in VALVE_SIDE_DEAD:
+        safe = None
+    recovered = _recovered_at(bench, snap, t_end)
     detector, fragment = DETECTED_BY.get(fault, ("", ""))
     detected = _first_report(snap["diags"], detector, fragment, t_fault) if detector \
         else None
-    foreign = [c for t, c in snap["commands"] if t >= t_fault and c not in ("pid",)]
-    return {
+    if fault in DETECTOR_ON_BUS and snap.get(DETECTOR_ON_BUS[fault]):
+        acted = next((t - t_fault for t, m in snap[DETECTOR_ON_BUS[fault]]
+                      if t >= t_fault and m != 0), None)
+        if acted is not None and (detected is None or acted < detected):
+            detected = acted
+    row = {
         "detected_by": (detector if detected is not None else f"{detector}: not detected")
         if detector else ("the bench (the recorder's process ended)"
                           if fault == "kill_recorder" else ""),
@@ -220,21 +437,91 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
         # the loop any hold is a late command of the owner on a loaded machine
         "safe_state_ms": round((safe - t_fault) * 1e3, 1) if safe else None,
         "interrupts_loop": fault in INTERRUPTING,
-        "max_excursion_bar": round(max((e for _t, e in errors), default=float("nan")), 3),
+        "held_bar": round(held, 3),
+        "max_off_held_bar": round(max(during, default=float("nan")), 3),
+        "max_excursion_bar": round(max(errors, default=float("nan")), 3),
         "max_pressure_bar": round(max((p for _t, p in window), default=float("nan")), 3),
         "envelope_bar": round(envelope_bar, 3),
         "recovered_s": round(recovered - t_end, 3) if recovered else None,
-        "foreign_commands": len(foreign),
     }
+    also = ALSO_DETECTED_BY.get(fault)
+    if also:
+        t_also = _first_report(snap["diags"], also[0], also[1], t_fault)
+        row["also_detected"] = f"{also[0]} " + (f"{t_also * 1e3:.1f} ms" if t_also
+                                                is not None else "not detected")
+    if baseline:
+        row["max_off_baseline_bar"] = _off_baseline(bench, chamber, t_fault, baseline)
+    counts = _foreign_counts(snap, fault)
+    if counts is not None:
+        row["foreign_rejected"], row["foreign_seen"] = counts
+    row["chamber_samples"] = sum(1 for t, _p in snap["pressures"] if t >= bench.t_start)
+    return row
 
 
-def _settled(bench: Bench, atm: float) -> str | None:
+def _off_baseline(bench: Bench, chamber: list, t_fault: float, baseline: list) -> float:
+    """The largest distance of the chamber from the fault-free run (``baseline``: scenario
+    s, bar) at the same scenario time, from the fault on."""
+    import bisect
+    times = [t for t, _p in baseline]
+    worst = 0.0
+    for t, p in chamber:
+        if t < t_fault:
+            continue
+        s = t - bench.t_start
+        i = bisect.bisect_left(times, s)
+        if 0 < i < len(times):
+            worst = max(worst, abs(p - baseline[i][1]))
+    return round(worst, 3)
+
+
+def goals(row: dict) -> dict:
+    """The goals of issue 12 for this row: True (met), False (missed) or None (does not
+    apply). ``detected``/``safe_state``: within three control periods, for a fault that
+    interrupts the loop; ``held``: a controller-side fault keeps the chamber within
+    0.2 bar of what it held (of the fault-free run where the loop goes on: the rogue
+    senders, a refused reference); ``envelope``: never above it; ``foreign``: no command
+    of a non-owner applied (all the probe saw rejected); ``losses``: the recording
+    complete or its losses counted (never fewer samples in the bag than the probe saw with
+    none counted as lost); ``recovered``: by itself once the fault ended."""
+    fault = row["fault"]
+    out = {}
+    interrupting = fault in INTERRUPTING
+    det = row.get("detection_ms")
+    out["detected"] = (det is not None and det <= GOAL_DETECT_MS) if interrupting else None
+    if interrupting and fault not in VALVE_SIDE_DEAD:
+        s = row.get("safe_state_ms")
+        out["safe_state"] = s is not None and s <= GOAL_DETECT_MS
+    else:
+        out["safe_state"] = None
+    if fault in CONTROLLER_SIDE:
+        key = "max_off_held_bar" if interrupting or "max_off_baseline_bar" not in row \
+            else "max_off_baseline_bar"
+        out["held"] = row.get(key) is not None and row[key] <= GOAL_HELD_BAR
+    else:
+        out["held"] = None
+    if row.get("max_pressure_bar") is not None:
+        out["envelope"] = row["max_pressure_bar"] <= row["envelope_bar"]
+    if "foreign_rejected" in row:
+        out["foreign"] = row["foreign_rejected"] >= row["foreign_seen"] \
+            and row.get("max_off_baseline_bar", row.get("max_off_held_bar", 0)) \
+            <= GOAL_HELD_BAR
+    out["losses"] = row.get("silent_loss", 0) == 0 if "recording" in row else None
+    out["recovered"] = row.get("recovered_s") is not None if fault not in (
+        "kill_recorder",) else None
+    return out
+
+
+def missed(row: dict) -> str:
+    """The goals a row misses, comma-separated ("" when it meets all that apply)."""
+    return ", ".join(k for k, v in row.get("goals", {}).items() if v is False)
+
+
+def _settled(bench: Bench) -> str | None:
     """Why the bench does not hold 3 bar before the fault, or None: a realtime loop on an
     overloaded machine answers samples too late, the valve side rejects the stale
     commands and holds, and a fault measured then would say nothing."""
-    snap = bench.probe.snapshot()
     hold_end = bench.t_start + SETTLE_S - 0.06     # before the step of "step"
-    recent = [(t, (p - atm) / PA_PER_BAR) for t, p in snap["pressures"]
+    recent = [(t, _gauge_bar(p)) for t, p in bench.pressures()
               if hold_end - 0.5 < t < hold_end]
     if len(recent) < 25:
         return (f"not run: {len(recent)} samples in 0.5 s before the fault (50 expected): "
@@ -243,98 +530,205 @@ def _settled(bench: Bench, atm: float) -> str | None:
     if worst > RECOVERED_BAR:
         return (f"not run: the loop did not hold the reference before the fault (off by "
                 f"{worst:.2f} bar): the machine is overloaded")
+    snap = _snapshot(bench)
+    held = [m for t, m in _modes(bench, snap) if hold_end - 0.3 < t < hold_end and m != 0]
+    if held:
+        return (f"not run: the valve side was in its safe state {len(held)} times in the "
+                "0.3 s before the fault (the controller's commands late by more than the "
+                "30 ms deadline): the machine is overloaded")
     return None
 
 
-def _network_namespaces() -> str | None:
-    """Why network namespaces cannot be made here, or None when they can."""
+def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list]) -> None:
+    """The recording: complete, or what it lost (counted by the recorder); and a loss
+    nobody counted: fewer messages of a topic in the bag than the probe received while
+    the recorder reported none lost, within the bag's time span."""
+    from airbrake_ros.bag.reader import BagReadError, bag_summary
     try:
-        subprocess.run(["unshare", "--net", "true"], check=True, capture_output=True,
-                       timeout=10)
-    except (OSError, subprocess.SubprocessError) as exc:
-        err = getattr(exc, "stderr", b"") or b""
-        return "network namespaces not permitted here (" + (
-            err.decode(errors="replace").strip() or str(exc)) + ")"
-    return None
+        check_recording(bag)
+        row["recording"] = "complete"
+    except BenchError as exc:
+        row["recording"] = str(exc).split(" (the bag")[0]
+    try:
+        summary = bag_summary(bag, allow_empty=True)
+    except BagReadError:
+        return
+    lost = int(summary["custom_data"].get("recorder.lost_messages", "0") or 0)
+    if not summary["message_count"]:
+        return
+    first, last = summary["start_ns"] * 1e-9, summary["end_ns"] * 1e-9
+    silent = 0
+    for topic, times in probe_arrivals.items():
+        seen = sum(1 for t in times if first <= t <= last)
+        short = summary["counts"].get("/" + topic.lstrip("/"), 0)
+        if seen > short and lost == 0 and row["fault"] != "kill_recorder":
+            silent += seen - short
+    row["silent_loss"] = silent
 
 
 def run_row(fault: str, situation: str, out: Path, domain: int,
-            log: Callable[[str], None] = print) -> dict:
+            log: Callable[[str], None] = print, bench: str = "sim",
+            baseline: list | None = None) -> dict:
     """One fault on a fresh bench; its row."""
-    row = {"fault": fault, "situation": situation, "what": FAULTS[fault]}
+    row = {"fault": fault, "situation": situation, "what": FAULTS[fault], "bench": bench}
     if fault == "network_partition":
-        why = _network_namespaces()
-        row["note"] = why or ("not implemented yet: the namespaces are permitted, the "
-                              "two-host bench over a veth pair is not built")
+        from airbrake_ros.runner import partition
+        row.update(partition.run_partition_row(situation, out, domain, log))
+        row["goals"] = goals(row) if "recording" in row else {}
         return row
+    return _run_on_bench(row, out, domain, log, bench, baseline)
+
+
+def _run_on_bench(row: dict, out: Path, domain: int, log, bench_name: str,
+                  baseline: list | None, hosts: Hosts | None = None,
+                  env_update: dict | None = None,
+                  partition: Callable[[float], str] | None = None,
+                  extra_diags: Callable[[], list] | None = None) -> dict:
+    fault, situation = row["fault"], row["situation"]
     out.mkdir(parents=True, exist_ok=True)
-    files = experiment_files("step_4bar", ValveSide("sim"))   # the bench's files: plant, envelope
+    files = experiment_files("step_4bar", ValveSide(bench_name))  # plant, envelope
     plant = load(PlantParameters, files, "plant_sim")
     envelope = envelope_limit_gauge_pa(load(EnvelopeParameters, files, "plant_sim"),
                                        plant.supply_pressure_gauge_pa) / PA_PER_BAR
-    bench = _start_bench(out, situation, domain)
+    bench = _start_bench(out, situation, domain, bench_name, hosts, env_update)
+    if extra_diags is not None:
+        bench.extra_diags = extra_diags
     try:
         time.sleep(max(0.0, bench.t_start + SETTLE_S - time.time()))
-        settled = _settled(bench, plant.atmospheric_pressure_pa)
+        settled = _settled(bench)
         if settled is not None:
             row["note"] = settled
             return row
         t_fault = time.time()
-        row["note"] = _inject(bench, fault)
+        row["note"] = _inject(bench, fault, partition)
         t_end = time.time()
-        time.sleep(AFTER_S)
-        row.update(_analyse(bench, fault, t_fault, t_end, envelope,
-                            plant.atmospheric_pressure_pa))
+        _watch_after(bench, t_end)
+        row.update(_analyse(bench, fault, t_fault, t_end, envelope, baseline))
+        snap = bench.probe.snapshot()
+        arrivals = {topics.CHAMBER_PRESSURE: [t for t, _p in snap["pressures"]],
+                    topics.VALVE_COMMAND: [t for t, _c in snap["commands"]]}
     finally:
-        bench.probe.close()
-        codes = bench.group.stop()
-    try:
-        check_recording(out / "bag")
-        row["recording"] = "complete"
-    except BenchError as exc:
-        row["recording"] = str(exc).split(":")[0] if fault == "kill_recorder" else str(exc)
+        codes = bench.stop()
+    _bag_losses(out / "bag", row, arrivals)
     row["exit_codes"] = codes
-    log(f"faults: {fault} ({situation}): " + ", ".join(
+    row["goals"] = goals(row)
+    log(f"faults: {fault} ({situation}, {bench_name}): " + ", ".join(
         f"{k} {row.get(k)}" for k in ("detected_by", "detection_ms", "safe_state_ms",
-                                      "max_excursion_bar", "recovered_s")))
+                                      "max_off_held_bar", "max_excursion_bar",
+                                      "recovered_s", "recording"))
+        + f"; missed: {missed(row) or 'none'}")
     return row
 
 
-COLUMNS = (("fault", "fault"), ("situation", "at"), ("detected_by", "detected by"),
-           ("detection_ms", "after ms"), ("safe_state_ms", "safe state ms"),
-           ("max_excursion_bar", "max excursion bar"), ("max_pressure_bar", "max bar"),
-           ("recovered_s", "recovered s"), ("recording", "recording"), ("note", "note"))
+def baseline_trace(out: Path) -> list | None:
+    """(scenario s, chamber bar) of a fault-free row's ``observed.json``."""
+    try:
+        obs = json.loads((out / "observed.json").read_text())
+    except (OSError, ValueError):
+        return None
+    chamber = obs.get("bus_pressures") or obs["pressures"]
+    return [(t - obs["t_start"], _gauge_bar(p)) for t, p in chamber]
+
+
+COLUMNS = (("fault", "fault"), ("situation", "at"), ("bench", "bench"),
+           ("detected_by", "detected by"), ("detection_ms", "after ms"),
+           ("safe_state_ms", "safe state ms"), ("max_off_held_bar", "off held bar"),
+           ("max_excursion_bar", "off ref bar"), ("max_pressure_bar", "max bar"),
+           ("recovered_s", "recovered s"), ("recording", "recording"),
+           ("missed", "goals missed"), ("note", "note"))
+
+
+def _cell(row: dict, key: str) -> str:
+    if key == "missed":
+        return missed(row) if row.get("goals") else ""
+    if key == "detected_by" and row.get("also_detected"):
+        return f"{row.get(key)}; {row['also_detected']}"
+    value = row.get(key)
+    return "" if value is None else str(value).replace("|", "/")
 
 
 def markdown(rows: list[dict]) -> str:
     lines = ["| " + " | ".join(h for _k, h in COLUMNS) + " |",
              "|" + "---|" * len(COLUMNS)]
     for r in rows:
-        lines.append("| " + " | ".join("" if r.get(k) is None else str(r.get(k))
-                                       for k, _h in COLUMNS) + " |")
+        lines.append("| " + " | ".join(_cell(r, k) for k, _h in COLUMNS) + " |")
     return "\n".join(lines)
 
 
 def run_campaign(out: Path, faults=None, situations=("hold", "step"), domain: int = 1,
                  log: Callable[[str], None] = print,
-                 dds_transport: str = "udp_loopback") -> list[dict]:
+                 dds_transport: str = "udp_loopback", bench: str = "sim") -> list[dict]:
     """Every fault in every situation; writes ``faults.md`` and ``faults.json``.
 
     ``dds_transport`` of every node and of the probe (``AIRBRAKE_DDS_TRANSPORT``):
     ``udp_loopback`` by default, as the CAN bench: with Fast DDS's shared memory a process
     stopped by SIGSTOP stalled the publishes of the valve side towards it for up to 2 s
     (its port's health check, doc/can.md), so that a frozen controller froze the plant;
-    ``rmw_default`` shows that.
+    ``rmw_default`` shows that. ``bench``: ``sim`` or ``can`` (its rows by default:
+    :data:`BENCH_FAULTS`). The fault-free row (``none``), when it is run first, is the
+    baseline of ``max_off_baseline_bar``.
     """
     os.environ["AIRBRAKE_DDS_TRANSPORT"] = dds_transport
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for fault in faults or list(FAULTS):
+    baselines: dict[str, list | None] = {}
+    for fault in faults or list(BENCH_FAULTS[bench]):
         for situation in situations:
-            rows.append(run_row(fault, situation, out / f"{fault}_{situation}", domain, log))
-            if fault == "network_partition":
-                break
+            row_dir = out / f"{fault}_{situation}" if bench == "sim" \
+                else out / f"{fault}_{situation}_{bench}"
+            rows.append(run_row(fault, situation, row_dir, domain, log, bench,
+                                baselines.get(situation)))
+            if fault == "none":
+                baselines[situation] = baseline_trace(row_dir)
+            _write(out, rows)
+    return rows
+
+
+def _write(out: Path, rows: list[dict]) -> None:
     (out / "faults.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out / "faults.md").write_text(markdown(rows) + "\n")
-    return rows
+
+
+def partition_child_main(argv=None) -> int:
+    """The partition row inside the valve host (:mod:`airbrake_ros.runner.partition`):
+    the bench over the link, the fault, the row (``row.json``)."""
+
+    from airbrake_ros.runner import partition as net
+    parser = argparse.ArgumentParser(prog="airbrake_ros.runner.faults")
+    parser.add_argument("--partition-child", action="store_true", required=True)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--situation", required=True, choices=tuple(SCENARIOS))
+    parser.add_argument("--domain-id", type=int, required=True)
+    parser.add_argument("--ctl-profile", required=True)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    valve_env = net.host_env(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    ctl_env = dict(join_domain(args.domain_id), **net.host_env(args.ctl_profile))
+    os.environ.update(valve_env)        # join_domain set LOCALHOST for this process
+    hosts = Hosts(prefix={n: net.nsenter(net.CTL_NS) for n in net.CTL_NODES},
+                  env={n: ctl_env for n in net.CTL_NODES})
+    observer = net.observer(out, ctl_env)
+    row = {"fault": "network_partition", "situation": args.situation,
+           "what": FAULTS["network_partition"], "bench": "sim (two hosts)"}
+    try:
+        _run_on_bench(row, out, args.domain_id, print, "sim", None, hosts, valve_env,
+                      net.link_down, lambda: net.read_diags(out / "ctl_diagnostics.jsonl"))
+        note = row.get("note", "")
+        if note.startswith("link down"):
+            row["link_down_s"] = float(note.split()[2])
+    finally:
+        if observer.poll() is None:
+            os.killpg(observer.pid, signal.SIGINT)
+            try:
+                observer.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(observer.pid, signal.SIGKILL)
+                observer.wait()
+        net.ip("link", "set", net.VALVE_IF, "up", check=False)
+    (out / "row.json").write_text(json.dumps(row, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(partition_child_main())

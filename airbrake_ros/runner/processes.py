@@ -68,13 +68,18 @@ class ProcessGroup:
         self.env = env
         self.nodes: list[NodeProcess] = []
 
-    def start(self, name: str, executable: str, ros_args: list[str]) -> NodeProcess:
-        argv = [find_executable(executable), "--ros-args", *ros_args]
+    def start(self, name: str, executable: str, ros_args: list[str], *,
+              prefix: list[str] | None = None, env: dict[str, str] | None = None
+              ) -> NodeProcess:
+        """Start a node; ``prefix`` (a command that execs the rest, e.g. ``nsenter
+        --net=...`` to run it in another network namespace) and ``env`` (instead of the
+        group's) for a node that runs elsewhere."""
+        argv = [*(prefix or ()), find_executable(executable), "--ros-args", *ros_args]
         node = NodeProcess(name=name, argv=argv, log_path=self.log_dir / f"{name}.log")
-        node._log = open(node.log_path, "wb")
+        node._log = open(node.log_path, "ab")
         node.process = subprocess.Popen(
             argv, stdout=node._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=self.env, process_group=0, preexec_fn=_die_with_parent)
+            env=env or self.env, process_group=0, preexec_fn=_die_with_parent)
         self.nodes.append(node)
         return node
 

@@ -1,0 +1,83 @@
+"""The fault campaign's verdicts (``runner/faults.py``: :func:`goals`, the table), on
+made-up rows: which goal of issue 12 a row meets, misses, or to which it does not apply."""
+
+from airbrake_ros.runner import faults
+
+
+def _row(fault, **values):
+    row = {"fault": fault, "situation": "hold", "envelope_bar": 5.8,
+           "max_pressure_bar": 3.05, "recording": "complete", "silent_loss": 0,
+           "recovered_s": 0.5}
+    row.update(values)
+    row["goals"] = faults.goals(row)
+    return row
+
+
+def test_an_interrupting_fault_must_be_detected_and_safe_within_three_periods():
+    fast = _row("stop_controller", detection_ms=24.0, safe_state_ms=29.0,
+                max_off_held_bar=0.01)
+    slow = _row("stop_controller", detection_ms=31.0, safe_state_ms=45.0,
+                max_off_held_bar=0.01)
+    assert faults.missed(fast) == ""
+    assert faults.missed(slow) == "detected, safe_state"
+
+
+def test_a_dead_valve_side_has_no_safe_state_to_judge_but_must_be_detected():
+    row = _row("kill_valve", detection_ms=28.0, safe_state_ms=None)
+    assert row["goals"]["safe_state"] is None and row["goals"]["detected"] is True
+    assert row["goals"]["held"] is None            # not a controller-side fault
+
+
+def test_a_controller_side_fault_must_keep_what_the_chamber_held():
+    held = _row("kill_controller", detection_ms=20.0, safe_state_ms=25.0,
+                max_off_held_bar=0.19)
+    lost = _row("kill_controller", detection_ms=20.0, safe_state_ms=25.0,
+                max_off_held_bar=0.35)
+    assert held["goals"]["held"] is True and lost["goals"]["held"] is False
+    # where the loop goes on (a rogue sender), the fault-free run is the measure
+    rogue = _row("second_full_supply", max_off_held_bar=0.9, max_off_baseline_bar=0.05,
+                 foreign_rejected=200, foreign_seen=200)
+    assert rogue["goals"]["held"] is True and rogue["goals"]["foreign"] is True
+    applied = _row("second_full_supply", max_off_baseline_bar=0.05, foreign_rejected=150,
+                   foreign_seen=200)
+    assert applied["goals"]["foreign"] is False
+
+
+def test_above_the_envelope_an_uncounted_loss_or_no_recovery_is_a_miss():
+    row = _row("none", max_pressure_bar=5.9, silent_loss=12, recovered_s=None)
+    assert faults.missed(row) == "envelope, losses, recovered"
+    assert _row("kill_recorder")["goals"]["recovered"] is None
+
+
+def test_the_table_has_a_row_per_fault_and_names_what_it_misses():
+    rows = [_row("stop_controller", detection_ms=31.0, safe_state_ms=45.0,
+                 max_off_held_bar=0.01),
+            {"fault": "network_partition", "situation": "hold",
+             "note": "network namespaces not permitted here (`ip netns add`: denied)"}]
+    table = faults.markdown(rows).splitlines()
+    assert len(table) == 2 + len(rows)
+    assert "detected, safe_state" in table[2]
+    assert "not permitted" in table[3] and table[3].count("|") == len(faults.COLUMNS) + 1
+
+
+def test_every_fault_has_a_detector_or_is_the_baseline_or_the_recorder():
+    for fault in faults.FAULTS:
+        assert fault in faults.DETECTED_BY or fault in ("none", "kill_recorder")
+    for bench, names in faults.BENCH_FAULTS.items():
+        assert set(names) <= set(faults.FAULTS), bench
+
+
+def test_where_namespaces_are_not_permitted_the_partition_row_says_so(tmp_path,
+                                                                       monkeypatch):
+    from airbrake_ros.runner import partition
+    monkeypatch.setattr(partition, "ip", _refuse)
+    row = faults.run_row("network_partition", "hold", tmp_path, 1, log=lambda m: None)
+    assert row["note"].startswith("network namespaces not permitted here")
+    assert "Operation not permitted" in row["note"]
+
+
+def _refuse(*args, check=True):
+    import subprocess
+    raise subprocess.CalledProcessError(1, ["ip", *args],
+                                        stderr="mount --make-shared /run/netns failed: "
+                                               "Operation not permitted")

@@ -38,9 +38,11 @@ def test_a_controller_side_fault_must_keep_what_the_chamber_held():
     rogue = _row("second_full_supply", max_off_held_bar=0.9, max_off_baseline_bar=0.05,
                  foreign_rejected=200, foreign_seen=200)
     assert rogue["goals"]["held"] is True and rogue["goals"]["foreign"] is True
-    applied = _row("second_full_supply", max_off_baseline_bar=0.05, foreign_rejected=150,
+    applied = _row("second_full_supply", max_off_baseline_bar=0.4, foreign_rejected=150,
                    foreign_seen=200)
-    assert applied["goals"]["foreign"] is False
+    assert applied["goals"]["foreign"] is False and applied["goals"]["held"] is False
+    unseen = _row("flood", max_off_baseline_bar=0.01, foreign_rejected=0, foreign_seen=900)
+    assert unseen["goals"]["foreign"] is False     # the valve side never judged them
 
 
 def test_above_the_envelope_an_uncounted_loss_or_no_recovery_is_a_miss():

@@ -142,7 +142,9 @@ class FaultProbe:
         t0 = time.monotonic()
         while time.monotonic() - t0 < seconds:
             due = int((time.monotonic() - t0) * total_rate) + 1
-            while sent < due:
+            # the fault lasts ``seconds`` whatever rate the machine achieves (the note
+            # gives it): a publisher that falls behind does not catch up afterwards
+            while sent < due and time.monotonic() - t0 < seconds:
                 sequence += 1
                 bad = nan_rate_hz > 0 and (sent % round(total_rate / nan_rate_hz)) == 0
                 value = math.nan if bad else u

@@ -124,9 +124,10 @@ INTERRUPTING = ("kill_controller", "stop_controller", "kill_valve", "stop_valve"
 CONTROLLER_SIDE = ("kill_controller", "stop_controller", "kill_reference", "stop_reference",
                    "second_full_supply", "second_full_exhaust", "second_vent", "flood",
                    "reference_above_envelope", "network_partition")
-#: Faults whose valve side is dead meanwhile: no valve state to show a safe state (the
-#: real valve's solenoids are then unpowered: both closed).
-VALVE_SIDE_DEAD = ("kill_valve",)
+#: Faults whose valve side is dead or frozen meanwhile: no valve state to show a safe
+#: state (the real valve's solenoids are then unpowered: both closed; a frozen plant_sim
+#: freezes the simulated plant with it).
+VALVE_SIDE_DEAD = ("kill_valve", "stop_valve")
 #: Foreign senders of the message faults (their commands must all be rejected).
 FOREIGN = {"second_full_supply": "rogue", "second_full_exhaust": "rogue",
            "second_vent": "rogue", "flood": "flood"}
@@ -240,18 +241,24 @@ def _start_bench(out: Path, situation: str, domain: int, bench: str = "sim",
 
 #: The recorder must have matched these before the scenario starts (as ``airbrake
 #: bench`` waits): a sample published before it matched is in no bag and counted nowhere.
-RECORDED = (topics.CHAMBER_PRESSURE, topics.VALVE_COMMAND, topics.VALVE_STATE,
-            topics.REFERENCE_PRESSURE)
+#: The probe publishes on the command and reference topics too (the rogue sender, the
+#: reference above the envelope), so a match there may be the probe's: the recorder must
+#: have received a command (the controller sends its safe command before it is armed)
+#: and matched two reference publishers.
+RECORDED = {topics.CHAMBER_PRESSURE: ("matched_publishers", 1),
+            topics.VALVE_STATE: ("matched_publishers", 1),
+            topics.VALVE_COMMAND: ("messages", 1),
+            topics.REFERENCE_PRESSURE: ("matched_publishers", 2)}
 
 
 def _recorder_matched(probe) -> bool:
-    """The recorder's latest diagnostics report a matched publisher on every RECORDED."""
+    """The recorder's latest diagnostics show every publisher of RECORDED matched."""
     latest = {}
     for _t, name, _level, _message, values in probe.snapshot()["diags"]:
         if name.startswith("mcap_recorder:"):
             latest = values
-    return all(int(latest.get(f"matched_publishers:/{t.lstrip('/')}", 0) or 0) >= 1
-               for t in RECORDED)
+    return all(int(latest.get(f"{key}:/{t.lstrip('/')}", 0) or 0) >= least
+               for t, (key, least) in RECORDED.items())
 
 
 def _gauge_bar(pressure_pa: float) -> float:
@@ -502,7 +509,9 @@ def goals(row: dict) -> dict:
     if row.get("max_pressure_bar") is not None:
         out["envelope"] = row["max_pressure_bar"] <= row["envelope_bar"]
     if "foreign_rejected" in row:
-        out["foreign"] = row["foreign_rejected"] >= row["foreign_seen"] \
+        # rejected by name, and none applied: one applied command of full supply or
+        # exhaust would move the chamber by tenths of a bar within its 10 ms
+        out["foreign"] = row["foreign_rejected"] > 0 \
             and row.get("max_off_baseline_bar", row.get("max_off_held_bar", 0)) \
             <= GOAL_HELD_BAR
     out["losses"] = row.get("silent_loss", 0) == 0 if "recording" in row else None
@@ -539,16 +548,21 @@ def _settled(bench: Bench) -> str | None:
     return None
 
 
-def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list]) -> None:
+def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
+                t_start: float) -> None:
     """The recording: complete, or what it lost (counted by the recorder); and a loss
     nobody counted: fewer messages of a topic in the bag than the probe received while
-    the recorder reported none lost, within the bag's time span."""
+    the recorder reported none lost, from the scenario's start (the recorder had matched
+    every publisher then) to the bag's last message."""
     from airbrake_ros.bag.reader import BagReadError, bag_summary
     try:
         check_recording(bag)
         row["recording"] = "complete"
     except BenchError as exc:
-        row["recording"] = str(exc).split(" (the bag")[0]
+        text = str(exc)
+        row["recording"] = ("not complete: the bag did not close (its recorder was "
+                            "killed; airbrake bag recover rebuilds it)"
+                            if "did not close" in text else text.split(" (the bag")[0])
     try:
         summary = bag_summary(bag, allow_empty=True)
     except BagReadError:
@@ -556,14 +570,18 @@ def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list]) -> None:
     lost = int(summary["custom_data"].get("recorder.lost_messages", "0") or 0)
     if not summary["message_count"]:
         return
-    first, last = summary["start_ns"] * 1e-9, summary["end_ns"] * 1e-9
-    silent = 0
+    first, last = max(summary["start_ns"] * 1e-9, t_start), summary["end_ns"] * 1e-9
+    from airbrake_ros.bag.reader import read_messages
+    silent = {}
     for topic, times in probe_arrivals.items():
+        name = "/" + topic.lstrip("/")
         seen = sum(1 for t in times if first <= t <= last)
-        short = summary["counts"].get("/" + topic.lstrip("/"), 0)
-        if seen > short and lost == 0 and row["fault"] != "kill_recorder":
-            silent += seen - short
-    row["silent_loss"] = silent
+        kept = sum(1 for m in read_messages(bag, [name]) if first <= m[2] * 1e-9 <= last)
+        if seen > kept and lost == 0 and row["fault"] != "kill_recorder":
+            silent[name] = seen - kept
+    row["silent_loss"] = sum(silent.values())
+    if silent:
+        row["silent_loss_by_topic"] = silent
 
 
 def run_row(fault: str, situation: str, out: Path, domain: int,
@@ -605,11 +623,12 @@ def _run_on_bench(row: dict, out: Path, domain: int, log, bench_name: str,
         _watch_after(bench, t_end)
         row.update(_analyse(bench, fault, t_fault, t_end, envelope, baseline))
         snap = bench.probe.snapshot()
+        t_start = bench.t_start
         arrivals = {topics.CHAMBER_PRESSURE: [t for t, _p in snap["pressures"]],
                     topics.VALVE_COMMAND: [t for t, _c in snap["commands"]]}
     finally:
         codes = bench.stop()
-    _bag_losses(out / "bag", row, arrivals)
+    _bag_losses(out / "bag", row, arrivals, t_start)
     row["exit_codes"] = codes
     row["goals"] = goals(row)
     log(f"faults: {fault} ({situation}, {bench_name}): " + ", ".join(

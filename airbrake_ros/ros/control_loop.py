@@ -332,6 +332,12 @@ class ControlLoopNode(Node):
         if self._realtime and self.valve_watch.fault is not None:
             self.get_logger().error(f"valve side: {self.valve_watch.fault}",
                                     throttle_duration_sec=1.0)
+            # the valve side holds the chamber while the loop is cut (its command deadline
+            # is as short): what the law counts on its last commands doing does not
+            # happen, so it starts afresh from the next sample. A feed-forward that went on
+            # crediting its last full-supply command vented 0.9 bar when a 2 s network
+            # partition ended during a step (doc/safety.md, section 9)
+            self.on_safe_command()
         if self.diagnostics.changed("control loop", self._status_line()[0]):
             self._publish_diagnostics()
 

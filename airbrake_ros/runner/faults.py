@@ -444,10 +444,11 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
         # the loop any hold is a late command of the owner on a loaded machine
         "safe_state_ms": round((safe - t_fault) * 1e3, 1) if safe else None,
         "interrupts_loop": fault in INTERRUPTING,
-        "held_bar": round(held, 3),
-        "max_off_held_bar": round(max(during, default=float("nan")), 3),
-        "max_excursion_bar": round(max(errors, default=float("nan")), 3),
-        "max_pressure_bar": round(max((p for _t, p in window), default=float("nan")), 3),
+        "held_bar": round(held, 3) if before else None,
+        # None: no sample meanwhile (the valve side, the sensor, is dead or frozen)
+        "max_off_held_bar": round(max(during), 3) if during else None,
+        "max_excursion_bar": round(max(errors), 3) if errors else None,
+        "max_pressure_bar": round(max(p for _t, p in window), 3) if window else None,
         "envelope_bar": round(envelope_bar, 3),
         "recovered_s": round(recovered - t_end, 3) if recovered else None,
     }

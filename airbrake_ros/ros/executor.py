@@ -5,6 +5,12 @@ executor :func:`make_executor` chooses until SIGINT/SIGTERM, and cleans up; a ba
 parameter ends the process with exit code 2 and one line, not a traceback. A managed node
 (:mod:`airbrake_ros.ros.managed`) configures and activates itself before the spin unless
 its ``lifecycle_autostart`` is false.
+
+SIGINT and SIGTERM only set a flag that the spin loop reads between its waits: neither
+rclpy's handler (which chains to Python's KeyboardInterrupt) nor Python's own may raise
+in the middle of whatever the executor is doing. A KeyboardInterrupt raised inside
+rclpy's ``Future.__init__`` left a half-built task whose ``__del__`` printed a traceback
+at every such shutdown (seen on a loaded machine in test_valve_safety).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from airbrake_ros.core.parameters import ParameterError
 from airbrake_ros.ros import dds_transport
@@ -48,7 +55,9 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     the accepted range, not a traceback.
     """
     dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
-    rclpy.init(args=sys.argv if args is None else args)
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
     node = None
     code = 0
     try:
@@ -56,7 +65,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         start = getattr(node, "start_lifecycle", None)   # a managed node (ros/managed.py)
         if callable(start):
             start()
-        _spin(make_executor(node))
+        _spin(make_executor(node), stop)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         code = 2
@@ -74,29 +83,33 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
             if callable(close):
                 close()
             node.destroy_node()
-        _shutdown()
+        rclpy.try_shutdown()
     return code
 
 
-def _shutdown() -> None:
-    """``rclpy.try_shutdown`` that tolerates the race it has with the signal handler's own
-    shutdown (rclpy 7.1: "rcl_shutdown already called" raised after a SIGINT, seen once in
-    a CAN bench run: exit code 1 for a clean stop)."""
-    try:
-        rclpy.try_shutdown()
-    except RuntimeError:
-        if rclpy.ok():
-            raise
+class _StopRequest:
+    """SIGINT/SIGTERM as a flag (see the module docstring); installed at construction."""
+
+    def __init__(self):
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, _signum, _frame) -> None:
+        self.requested = True
 
 
-def _spin(executor) -> None:
-    if isinstance(executor, SingleThreadedExecutor):
-        executor.spin()
-        return
+#: How long the executor waits for work before it looks at the stop flag: the latency of
+#: a Ctrl-C. ``spin()`` is this same loop with no timeout (it rebuilds its wait set per
+#: call too), so the timeout costs nothing while messages flow.
+_STOP_POLL_S = 0.1
+
+
+def _spin(executor, stop: _StopRequest) -> None:
     # rclpy 7.1's EventsExecutor.spin() keeps a core busy and never returns on SIGINT;
-    # spin_once with a timeout blocks in the events queue and sees the shutdown.
-    while rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
+    # spin_once with a timeout blocks in the events queue and sees the flag as well.
+    while not stop.requested and rclpy.ok():
+        executor.spin_once(timeout_sec=_STOP_POLL_S)
 
 
 def _shut_down_meanwhile() -> bool:

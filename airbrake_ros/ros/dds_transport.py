@@ -31,42 +31,49 @@ import tempfile
 CHOICES = ("udp_loopback", "rmw_default")
 ENV = "AIRBRAKE_DDS_TRANSPORT"
 
-# Fast DDS profile of a participant that talks UDP on the loopback interface only: what
-# rmw_fastrtps makes of ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (no multicast, 127.0.0.1 as
-# the initial peer for 32 participants per host), minus the shared-memory transport.
-UDP_LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
-<!-- airbrake_ros: UDP on the loopback interface only, no shared memory (doc/can.md) -->
+def udp_only_profile(name: str, own_address: str, peers: tuple[str, ...],
+                     purpose: str) -> str:
+    """A Fast DDS profile file: the participant talks UDPv4 on ``own_address`` alone (no
+    shared memory, no multicast), ``peers`` are its initial peers (32 participants per
+    host), and every writer heartbeats every 100 ms.
+
+    The heartbeat: a reliable reader that lost samples (its process stopped, the link
+    down) delivers nothing newer until the writer's next heartbeat repairs the gap, every
+    100 ms instead of Fast DDS's 3 s (doc/safety.md, section 9).
+    """
+    peer_locators = "\n".join(
+        f"            <locator><udpv4><address>{peer}</address></udpv4></locator>"
+        for peer in peers)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<!-- airbrake_ros: {purpose} -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
-        <transport_id>airbrake_udp_loopback</transport_id>
+        <transport_id>{name}</transport_id>
         <type>UDPv4</type>
-        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <interfaceWhiteList><address>{own_address}</address></interfaceWhiteList>
         <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
-    <participant profile_name="airbrake_udp_loopback" is_default_profile="true">
+    <participant profile_name="{name}" is_default_profile="true">
       <rtps>
         <useBuiltinTransports>false</useBuiltinTransports>
-        <userTransports><transport_id>airbrake_udp_loopback</transport_id></userTransports>
+        <userTransports><transport_id>{name}</transport_id></userTransports>
         <builtin>
           <metatrafficUnicastLocatorList>
-            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+            <locator><udpv4><address>{own_address}</address></udpv4></locator>
           </metatrafficUnicastLocatorList>
           <initialPeersList>
-            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+{peer_locators}
           </initialPeersList>
         </builtin>
         <defaultUnicastLocatorList>
-          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          <locator><udpv4><address>{own_address}</address></udpv4></locator>
         </defaultUnicastLocatorList>
       </rtps>
     </participant>
-    <data_writer profile_name="airbrake_udp_loopback_writer" is_default_profile="true">
-      <!-- a reliable reader that lost samples (its process stopped, the link down)
-           delivers nothing newer until the writer's next heartbeat repairs the gap:
-           every 100 ms, not Fast DDS's 3 s (doc/safety.md, section 9) -->
+    <data_writer profile_name="{name}_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
       </times>
@@ -74,6 +81,13 @@ UDP_LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
   </profiles>
 </dds>
 """
+
+
+# What rmw_fastrtps makes of ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (no multicast,
+# 127.0.0.1 as the initial peer), minus the shared-memory transport.
+UDP_LOOPBACK_PROFILE = udp_only_profile(
+    "airbrake_udp_loopback", "127.0.0.1", ("127.0.0.1",),
+    "UDP on the loopback interface only, no shared memory (doc/can.md)")
 _PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 UDP_NOTE = "DDS transport: UDP on 127.0.0.1 only, no shared memory"
 last_note = ""   # what the last configure() did, one line (nodes may log it)

@@ -33,57 +33,14 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from airbrake_ros.ros import dds_transport
+
 CTL_NS, VALVE_NS = "airbrake_ctl", "airbrake_valve"
 CTL_IF, VALVE_IF = "ab_ctl0", "ab_valve0"
 CTL_ADDR, VALVE_ADDR = "10.200.0.1", "10.200.0.2"
 PREFIX_LEN = 30
 CTL_NODES = ("pid_controller", "reference_generator")
 CHILD_TIMEOUT_S = 150.0
-
-#: A host's Fast DDS participant: UDPv4 on its veth address only, the two veth addresses
-#: as initial peers (a range of participants per host), no shared memory, no multicast.
-HOST_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
-<!-- airbrake_ros fault campaign: DDS on the veth link only (runner/partition.py) -->
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
-    <transport_descriptors>
-      <transport_descriptor>
-        <transport_id>airbrake_veth</transport_id>
-        <type>UDPv4</type>
-        <interfaceWhiteList><address>{own}</address></interfaceWhiteList>
-        <maxInitialPeersRange>32</maxInitialPeersRange>
-      </transport_descriptor>
-    </transport_descriptors>
-    <participant profile_name="airbrake_veth" is_default_profile="true">
-      <rtps>
-        <useBuiltinTransports>false</useBuiltinTransports>
-        <userTransports><transport_id>airbrake_veth</transport_id></userTransports>
-        <builtin>
-          <metatrafficUnicastLocatorList>
-            <locator><udpv4><address>{own}</address></udpv4></locator>
-          </metatrafficUnicastLocatorList>
-          <initialPeersList>
-            <locator><udpv4><address>{ctl}</address></udpv4></locator>
-            <locator><udpv4><address>{valve}</address></udpv4></locator>
-          </initialPeersList>
-        </builtin>
-        <defaultUnicastLocatorList>
-          <locator><udpv4><address>{own}</address></udpv4></locator>
-        </defaultUnicastLocatorList>
-      </rtps>
-    </participant>
-    <data_writer profile_name="airbrake_veth_writer" is_default_profile="true">
-      <!-- a reliable reader that lost samples (its process stopped, the link down)
-           delivers nothing newer until the writer's next heartbeat repairs the gap:
-           every 100 ms, not Fast DDS's 3 s (doc/safety.md, section 9) -->
-      <times>
-        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
-      </times>
-    </data_writer>
-  </profiles>
-</dds>
-"""
-
 
 def ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return subprocess.run(["ip", *args], check=check, capture_output=True, text=True,
@@ -138,7 +95,9 @@ def write_profiles(out: Path) -> dict[str, str]:
     paths = {}
     for host, own in (("ctl", CTL_ADDR), ("valve", VALVE_ADDR)):
         path = out / f"fastdds_{host}_host.xml"
-        path.write_text(HOST_PROFILE.format(own=own, ctl=CTL_ADDR, valve=VALVE_ADDR))
+        path.write_text(dds_transport.udp_only_profile(
+            "airbrake_veth", own, (CTL_ADDR, VALVE_ADDR),
+            "fault campaign: DDS on the veth link only (runner/partition.py)"))
         paths[host] = str(path)
     return paths
 

@@ -568,9 +568,12 @@ def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
         summary = bag_summary(bag, allow_empty=True)
     except BagReadError:
         return
+    from airbrake_ros.bag.sequence_gaps import command_gaps
     lost = int(summary["custom_data"].get("recorder.lost_messages", "0") or 0)
     if not summary["message_count"]:
         return
+    gaps = command_gaps(bag)   # a respawned sender's early commands, counted by sequence
+    row["commands_missing_by_sequence"] = gaps.missing
     first, last = max(summary["start_ns"] * 1e-9, t_start), summary["end_ns"] * 1e-9
     from airbrake_ros.bag.reader import read_messages
     silent = {}
@@ -578,8 +581,9 @@ def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
         name = "/" + topic.lstrip("/")
         seen = sum(1 for t in times if first <= t <= last)
         kept = sum(1 for m in read_messages(bag, [name]) if first <= m[2] * 1e-9 <= last)
-        if seen > kept and lost == 0 and row["fault"] != "kill_recorder":
-            silent[name] = seen - kept
+        counted = lost + (gaps.missing if name.endswith("/" + topics.VALVE_COMMAND) else 0)
+        if seen - kept > counted and row["fault"] != "kill_recorder":
+            silent[name] = seen - kept - counted
     row["silent_loss"] = sum(silent.values())
     if silent:
         row["silent_loss_by_topic"] = silent

@@ -21,7 +21,9 @@ on loopback in a private domain. The session
    process is stopped all the same;
 8. refuses to call the experiment complete when the recorder died (a process that ends
    unasked fails the session) or its bag lost messages on the way (the recorder writes
-   DDS's count into the bag's ``custom_data``: ``recorder.lost_messages``).
+   DDS's count into the bag's ``custom_data``: ``recorder.lost_messages``), or valve
+   commands are missing by their sequence numbers (a sender the recorder matched late:
+   :mod:`airbrake_ros.bag.sequence_gaps`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from airbrake_ros.bag.reader import BagReadError, load_metadata
+from airbrake_ros.bag.sequence_gaps import command_gaps
 from airbrake_ros.runner.bench_nodes import (
     MANAGED,
     VALVE_SIDE,
@@ -201,6 +204,13 @@ def check_recording(bag_dir: Path) -> None:
             f"the bag lost {lost} messages on the way to the recorder "
             f"({custom.get('recorder.lost_by_topic', '')}): the experiment is not complete "
             f"(the bag stays in {bag_dir})")
+    gaps = command_gaps(bag_dir)
+    if gaps.missing:
+        raise BenchError(
+            f"the bag is missing {gaps.missing} valve commands by their sequence numbers "
+            f"({gaps.describe()}; a sender the recorder had not matched yet, which DDS "
+            f"does not count as lost): the experiment is not complete (the bag stays in "
+            f"{bag_dir})")
 
 
 def _call(monitor: BenchMonitor, group: ProcessGroup, service: str, request, srv_type,

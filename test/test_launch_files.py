@@ -21,7 +21,7 @@ import pytest
 HERE = Path(__file__).resolve().parent
 LAUNCH_TEST = Path(sys.prefix) / "bin" / "launch_test"
 CHECKS = {"check_sim_bench.py": 144, "check_can_bench.py": 145,
-          "check_identification.py": 146}
+          "check_identification.py": 146, "check_sim_bench_lifecycle.py": 147}
 
 
 def free_port() -> int:

@@ -41,6 +41,13 @@ VALVE_SIDE = ("plant_sim", "can_bridge")
 #: ``airbrake bench`` starts them unconfigured and drives the transitions
 #: (:func:`session_arguments`).
 MANAGED = VALVE_SIDE + ("pid_controller", "kalman_estimator", "gs_mpc", "prbs_exciter")
+#: The order in which the managed nodes become active: what a node needs is active before
+#: it: the estimator before the MPC that reads its estimate, the controllers before the
+#: valve side that watches their commands. Deactivation goes the other way: the valve side
+#: first (its safe state, before the controllers fall silent), the estimator last (the MPC
+#: never runs on a missing estimate). Configure, cleanup and shutdown go to all at once.
+LIFECYCLE_STAGES = (("kalman_estimator",), ("pid_controller", "gs_mpc", "prbs_exciter"),
+                    VALVE_SIDE)
 RECORDER = "mcap_recorder"
 
 
@@ -83,6 +90,18 @@ def session_arguments(spec: NodeSpec) -> list[str]:
     """What a bench session appends to a managed node's arguments: start unconfigured, the
     session configures and activates it (and deactivates it at the end)."""
     return ["-p", "lifecycle_autostart:=false"] if spec.executable in MANAGED else []
+
+
+def transition_stages(executables, transition: str) -> list[list[str]]:
+    """The managed ones of ``executables`` in the groups that take ``transition``
+    together, in order (:data:`LIFECYCLE_STAGES`); empty groups left out."""
+    managed = [e for e in executables if e in MANAGED]
+    if transition not in ("activate", "deactivate"):
+        return [managed] if managed else []
+    stages = [[e for e in managed if e in stage] for stage in LIFECYCLE_STAGES]
+    if transition == "deactivate":
+        stages.reverse()
+    return [stage for stage in stages if stage]
 
 
 def recorder_node(bag_dir, extra_args=(), namespace: str = "/") -> NodeSpec:

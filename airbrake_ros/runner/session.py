@@ -7,7 +7,8 @@ on loopback in a private domain. The session
 1. starts ``mcap_recorder`` first, then the given nodes;
 2. drives the managed nodes (``plant_sim``, ``can_bridge``, the controllers; started
    with ``lifecycle_autostart`` false) through their lifecycle: configure every one, then
-   activate every one (a failed transition fails the session with the node's log);
+   activate them in the order of ``LIFECYCLE_STAGES`` (the estimator, the controllers,
+   the valve side; a failed transition fails the session with the node's log);
 3. waits until the recorder reports (in ``/diagnostics``) a matched publisher on every
    topic that must be recorded, so that nothing published after the start is lost;
 4. makes the experiment's controller the valve side's command owner and arms the valve
@@ -15,10 +16,11 @@ on loopback in a private domain. The session
 5. calls the start service (``/plant_sim/start`` in lockstep: the simulator starts the
    clock; in realtime the scenario's own start service);
 6. waits until the simulated time (``/clock``) or the wall time reaches the duration;
-7. deactivates the managed nodes, the valve side first (its safe state, then the
-   controllers go silent), stops the producers (SIGINT), lets the recorder drain, stops
-   the recorder, and writes ``logs/processes.json``; on Ctrl-C or any failure every
-   process is stopped all the same;
+7. deactivates the managed nodes in the reverse order: the valve side first (its safe
+   state), then the controllers go silent, then the estimator; stops the producers
+   (SIGINT), lets the recorder drain, stops the recorder, and writes
+   ``logs/processes.json``; on Ctrl-C or any failure every process is stopped all the
+   same;
 8. refuses to call the experiment complete when the recorder died (a process that ends
    unasked fails the session) or its bag lost messages on the way (the recorder writes
    DDS's count into the bag's ``custom_data``: ``recorder.lost_messages``), or valve
@@ -39,12 +41,11 @@ from typing import TYPE_CHECKING
 from airbrake_ros.bag.reader import BagReadError, load_metadata
 from airbrake_ros.bag.sequence_gaps import command_gaps
 from airbrake_ros.runner.bench_nodes import (
-    MANAGED,
-    VALVE_SIDE,
     NodeSpec,
     node_arguments,
     recorder_node,
     session_arguments,
+    transition_stages,
 )
 from airbrake_ros.runner.processes import ProcessGroup
 from airbrake_ros.system.ros_args import namespaced_params_files
@@ -128,9 +129,8 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
                          namespace)
         t_setup = time.monotonic()
-        managed = [s for s in nodes if s.executable in MANAGED]
         for transition in ("configure", "activate"):
-            _transition(monitor, group, managed, transition, startup_timeout_s)
+            _transition_in_stages(monitor, group, nodes, transition, startup_timeout_s)
         _start_experiment(monitor, group, recorded_topics, start_service, valve_owner,
                           startup_timeout_s)
         t_start = time.monotonic()
@@ -139,8 +139,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                           log)
         wall_s = time.monotonic() - t_start
         # the valve side's safe state first, then the controllers fall silent
-        managed.sort(key=lambda s: s.executable not in VALVE_SIDE)
-        _transition(monitor, group, managed, "deactivate", 10.0)
+        _transition_in_stages(monitor, group, nodes, "deactivate", 10.0)
     except KeyboardInterrupt:
         print("bench: interrupted, stopping every node", file=sys.stderr)
         interrupted = True
@@ -172,6 +171,14 @@ def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
         group.start(spec.name, spec.executable,
                     node_arguments(spec, params_files, lockstep, namespace)
                     + session_arguments(spec))
+
+
+def _transition_in_stages(monitor: BenchMonitor, group: ProcessGroup,
+                          nodes: list[NodeSpec], transition: str, timeout_s: float) -> None:
+    """``transition`` of the managed nodes, stage after stage (``transition_stages``)."""
+    for stage in transition_stages([s.executable for s in nodes], transition):
+        _transition(monitor, group, [s for s in nodes if s.executable in stage],
+                    transition, timeout_s)
 
 
 def _transition(monitor: BenchMonitor, group: ProcessGroup, specs: list[NodeSpec],

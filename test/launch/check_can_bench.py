@@ -6,29 +6,17 @@ import os
 import sys
 import unittest
 
-import launch
 import launch_testing
-import launch_testing.actions
 import launch_testing.asserts
-from ament_index_python.packages import get_package_share_directory
-from launch.actions import IncludeLaunchDescription
-from launch.launch_description_sources import PythonLaunchDescriptionSource
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from loop_watch import NAMESPACE, assert_tracks  # noqa: E402
+from loop_watch import assert_tracks, bench_test_description  # noqa: E402
 
 
 def generate_test_description():
-    launch_file = os.path.join(get_package_share_directory("airbrake_ros"), "launch",
-                               "can_bench.launch.py")
-    return launch.LaunchDescription([
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
-                                 launch_arguments={"namespace": NAMESPACE,
-                                                   "controller": "pid",
-                                                   "can_port": os.environ.get(
-                                                       "AIRBRAKE_LAUNCH_CAN_PORT",
-                                                       "29536")}.items()),
-        launch_testing.actions.ReadyToTest()])
+    return bench_test_description("can_bench.launch.py", controller="pid",
+                                  can_port=os.environ.get("AIRBRAKE_LAUNCH_CAN_PORT",
+                                                          "29536"))
 
 
 class TestLoop(unittest.TestCase):

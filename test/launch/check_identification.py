@@ -5,30 +5,19 @@ import os
 import sys
 import unittest
 
-import launch
 import launch_testing
-import launch_testing.actions
 import launch_testing.asserts
-from ament_index_python.packages import get_package_share_directory
-from launch.actions import IncludeLaunchDescription
-from launch.launch_description_sources import PythonLaunchDescriptionSource
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from loop_watch import NAMESPACE, LoopWatch  # noqa: E402
+from loop_watch import LoopWatch, bench_test_description  # noqa: E402
 
 POINT_BAR = 2.5
 
 
 def generate_test_description():
-    launch_file = os.path.join(get_package_share_directory("airbrake_ros"), "launch",
-                               "identification.launch.py")
-    return launch.LaunchDescription([
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
-                                 launch_arguments={"namespace": NAMESPACE,
-                                                   "point_bar": str(POINT_BAR),
-                                                   # the magnitude of the shipped model
-                                                   "prbs_magnitude": "0.3"}.items()),
-        launch_testing.actions.ReadyToTest()])
+    # the PRBS magnitude of the shipped model
+    return bench_test_description("identification.launch.py", point_bar=str(POINT_BAR),
+                                  prbs_magnitude="0.3")
 
 
 class TestLoop(unittest.TestCase):

@@ -6,46 +6,28 @@ service, and Ctrl-C ends every process cleanly.
 """
 import os
 import sys
-import tempfile
 import unittest
 
-import launch
 import launch_testing
-import launch_testing.actions
 import launch_testing.asserts
 import rclpy
-from ament_index_python.packages import get_package_share_directory
-from launch.actions import IncludeLaunchDescription
-from launch.launch_description_sources import PythonLaunchDescriptionSource
 from lifecycle_msgs.srv import GetState
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from loop_watch import NAMESPACE, assert_tracks  # noqa: E402
+from loop_watch import (  # noqa: E402
+    NAMESPACE,
+    assert_tracks,
+    bench_test_description,
+    long_hold_file,
+)
 
 MANAGED = ("plant_sim", "kalman_estimator", "gs_mpc")
-LONG_HOLD = """reference_generator:
-  ros__parameters:
-    initial_value_gauge_bar: 0.0
-    segment_kinds:            [hold, hold]
-    segment_values_gauge_bar: [0.0,  2.0]
-    segment_durations_s:      [0.3,  600.0]
-"""
 
 
 def generate_test_description():
-    overrides = os.path.join(tempfile.mkdtemp(prefix="check_lifecycle_"), "long_hold.yaml")
-    with open(overrides, "w", encoding="utf-8") as stream:
-        stream.write(LONG_HOLD)
-    launch_file = os.path.join(get_package_share_directory("airbrake_ros"), "launch",
-                               "sim_bench.launch.py")
-    return launch.LaunchDescription([
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
-                                 launch_arguments={"namespace": NAMESPACE,
-                                                   "controller": "gs_mpc",
-                                                   "clock": "lockstep",
-                                                   "lifecycle": "launch",
-                                                   "params_file": overrides}.items()),
-        launch_testing.actions.ReadyToTest()])
+    return bench_test_description("sim_bench.launch.py", controller="gs_mpc",
+                                  clock="lockstep", lifecycle="launch",
+                                  params_file=long_hold_file())
 
 
 def lifecycle_states(timeout_s: float = 20.0) -> dict:

@@ -5,9 +5,15 @@ Used by the ``check_*.py`` files here, which are launch_testing test files run b
 """
 import math
 import os
+import tempfile
 import time
 
+import launch_testing.actions
 import rclpy
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import FluidPressure
 
@@ -16,6 +22,37 @@ from airbrake_ros.ros.qos import CONTROL_QOS
 
 ATMOSPHERE_PA = 101325.0
 NAMESPACE = os.environ.get("AIRBRAKE_LAUNCH_NAMESPACE", "/launch_check")
+
+#: A scenario given with ``params_file:=`` (the launch argument a user overrides a scenario
+#: with): a long 2 bar hold. Lockstep runs as fast as the machine, and on a quiet one the
+#: paper's 9.5 s of steps were over before the watching node had discovered the bench,
+#: which then saw only the final 0 bar.
+LONG_HOLD = """reference_generator:
+  ros__parameters:
+    initial_value_gauge_bar: 0.0
+    segment_kinds:            [hold, hold]
+    segment_values_gauge_bar: [0.0,  2.0]
+    segment_durations_s:      [0.3,  600.0]
+"""
+
+
+def long_hold_file() -> str:
+    """A parameter file with :data:`LONG_HOLD`, in a directory of its own."""
+    path = os.path.join(tempfile.mkdtemp(prefix="launch_check_"), "long_hold.yaml")
+    with open(path, "w", encoding="utf-8") as stream:
+        stream.write(LONG_HOLD)
+    return path
+
+
+def bench_test_description(launch_file: str, **arguments) -> LaunchDescription:
+    """The test description of one of this package's launch files, in :data:`NAMESPACE`,
+    with ``arguments`` (launch arguments)."""
+    path = os.path.join(get_package_share_directory("airbrake_ros"), "launch", launch_file)
+    return LaunchDescription([
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(path),
+                                 launch_arguments={"namespace": NAMESPACE,
+                                                   **arguments}.items()),
+        launch_testing.actions.ReadyToTest()])
 
 
 class LoopWatch:

@@ -6,31 +6,19 @@ the bus at once, and only the reset and arming bring the owner's commands back."
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from dds_harness import TestNode, start_node, start_process, stop_processes
 
 from airbrake_ros.interface import topics
 
 pytestmark = pytest.mark.can_bench
 
-BIN = Path(sys.executable).parent
 CONFIG = Path(__file__).resolve().parents[2] / "config"
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    """This file's ROS domain: 133 or 134."""
-    domain = 133 + int(time.monotonic_ns() // 1000) % 2
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
 
 
 class BusListener:
@@ -65,21 +53,18 @@ class BusListener:
         self.bus.shutdown()
 
 
-class CanValve:
+class CanValve(TestNode):
     def __init__(self, tmp: Path):
-        import rclpy
         from airbrake_msgs.msg import ValveCommand
         from airbrake_msgs.srv import SwitchValveOwner
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import FluidPressure
         from std_srvs.srv import SetBool, Trigger
 
         from airbrake_ros.ros.qos import CONTROL_QOS, PROMISED_QOS
-        self.procs = []
         port_file = tmp / "hub.port"
-        self._start([sys.executable, "-m", "airbrake_ros.cli.can_hub", "--port", "0",
-                     "--port-file", str(port_file)], tmp / "hub.log")
+        procs = [start_process([sys.executable, "-m", "airbrake_ros.cli.can_hub", "--port",
+                                "0", "--port-file", str(port_file)], tmp / "hub.log")]
         deadline = time.monotonic() + 10
         while not port_file.is_file():
             assert time.monotonic() < deadline, "hub did not start"
@@ -87,19 +72,16 @@ class CanValve:
         port = int(port_file.read_text())
         files = [a for f in ("plant.yaml", "can_bridge.yaml", "valve_emulator.yaml")
                  for a in ("--params-file", str(CONFIG / f))]
-        self._start([str(BIN / "valve_emulator"), "--ros-args", *files, "-p",
-                     f"port:={port}"], tmp / "emulator.log")
-        self._start([str(BIN / "can_bridge"), "--ros-args", *files, "-p", f"port:={port}",
-                     "-p", "diagnostics_period_s:=0.1"], tmp / "bridge.log")
+        procs.append(start_node("valve_emulator", *files, "-p", f"port:={port}",
+                                log=tmp / "emulator.log"))
+        procs.append(start_node("can_bridge", *files, "-p", f"port:={port}", "-p",
+                                "diagnostics_period_s:=0.1", log=tmp / "bridge.log"))
+        super().__init__("can_safety_test", procs)
         self.bus = BusListener(port)
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = rclpy.create_node("can_safety_test", context=self.context)
         self.ValveCommand, self.SwitchValveOwner = ValveCommand, SwitchValveOwner
         self.SetBool, self.Trigger = SetBool, Trigger
         self.pub = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND,
                                               PROMISED_QOS)
-        self.lock = threading.Lock()
         self.u = {"pid": 0.5}           # controller -> u answered to every sample
         self.seq: dict[str, int] = {}
         self.diags = []
@@ -125,49 +107,17 @@ class CanValve:
             ("switch", SwitchValveOwner, topics.VALVE_SWITCH_OWNER),
             ("stop", Trigger, topics.VALVE_EMERGENCY_STOP),
             ("reset", Trigger, topics.VALVE_RESET))}
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self.spin_in_background()
         self.wait(lambda: all(c.service_is_ready() for c in self.clients.values())
                   and len(self.bus.commands) > 10, 30)
 
-    def _start(self, argv, log):
-        with open(log, "ab") as f:
-            self.procs.append(subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL, process_group=0))
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - shutdown races
-                return
-
-    def wait(self, cond, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < deadline, "timed out"
-            assert all(p.poll() is None for p in self.procs)
-            time.sleep(0.01)
-
     def call(self, name, request):
-        future = self.clients[name].call_async(request)
-        self.wait(future.done)
-        return future.result()
+        return super().call(self.clients[name], request)
 
     def close(self):
-        self.context.try_shutdown()
-        self.thread.join(timeout=2)
+        super().close()
         self.bus.close()
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
+        stop_processes(reversed(self.processes))
 
 
 def test_the_bridge_forwards_only_the_armed_owner_and_stops_at_once(tmp_path, domain):

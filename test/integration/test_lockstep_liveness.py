@@ -11,7 +11,6 @@ equals the ROS-free twin sample for sample.
 """
 
 import threading
-import time
 
 import pytest
 
@@ -83,15 +82,6 @@ class LossyRelay:
     def close(self):
         self.context.try_shutdown()
         self.thread.join(timeout=2)
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    """This file's ROS domains: 137..139."""
-    domain = 137 + int(time.monotonic_ns() // 1000) % 3
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
 
 
 @pytest.mark.parametrize("kind", sorted(LINKS))

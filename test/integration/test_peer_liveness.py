@@ -7,52 +7,29 @@ and deadline on the samples, each within a few control periods, far sooner than 
 
 import os
 import signal
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
+from dds_harness import TestNode, start_node, stop_processes
 
 from airbrake_ros.interface import topics
 
-BIN = Path(sys.executable).parent
 ATM = 101325.0
 
 
-@pytest.fixture
-def domain(monkeypatch):
-    """This file's ROS domains: 131..132."""
-    domain = 131 + int(time.monotonic_ns() // 1000) % 2
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
-
-
-def _start(*argv):
-    return subprocess.Popen([str(BIN / argv[0]), "--ros-args", *argv[1:]],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            process_group=0)
-
-
-class Bench:
+class Bench(TestNode):
     def __init__(self):
-        import rclpy
         from airbrake_msgs.msg import ValveCommand, ValveState
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import FluidPressure
 
         from airbrake_ros.ros.qos import CONTROL_QOS
-        self.plant = _start("plant_sim", "-p", "clock_mode:=realtime", "-p",
-                            "arm_at_start:=true", "-p", "command_owner:=pid", "-p",
-                            "initial_chamber_pressure_gauge_pa:=300000.0")
-        self.pid = _start("pid_controller", "-p", "use_sim_time:=false")
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = rclpy.create_node("liveness_observer", context=self.context)
-        self.lock = threading.Lock()
+        self.plant = start_node("plant_sim", "-p", "clock_mode:=realtime", "-p",
+                                "arm_at_start:=true", "-p", "command_owner:=pid", "-p",
+                                "initial_chamber_pressure_gauge_pa:=300000.0")
+        self.pid = start_node("pid_controller", "-p", "use_sim_time:=false")
+        # the tests kill and freeze these: a wait must not fail on that
+        super().__init__("liveness_observer")
         self.commands, self.states, self.diags = [], [], []
         self.node.create_subscription(
             ValveCommand, topics.VALVE_COMMAND,
@@ -66,10 +43,7 @@ class Bench:
                                                     CONTROL_QOS)
         self.FluidPressure = FluidPressure
         self.node.create_timer(0.01, self._publish_reference)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self.spin_in_background()
 
     def _add(self, where, item):
         with self.lock:
@@ -80,34 +54,12 @@ class Bench:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.reference.publish(msg)
 
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - shutdown races
-                return
-
-    def wait(self, cond, timeout=30.0):
-        deadline = time.monotonic() + timeout
-        while True:
-            with self.lock:
-                if cond():
-                    return
-            assert time.monotonic() < deadline, "timed out"
-            time.sleep(0.01)
+    def wait(self, cond, timeout_s=30.0):
+        super().wait(cond, timeout_s)
 
     def close(self):
-        self.context.try_shutdown()
-        self.thread.join(timeout=2)
-        for proc in (self.pid, self.plant):
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGCONT)
-                os.killpg(proc.pid, signal.SIGINT)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
+        super().close()
+        stop_processes((self.pid, self.plant))
 
 
 def _stamp_s(stamp) -> float:

@@ -3,31 +3,17 @@ owner and arming, and a node that sends no diagnostics shown STALE."""
 
 import json
 import os
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-import pytest
+from dds_harness import BIN, start_node, stop_processes
 
-BIN = Path(sys.executable).parent
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
 
-@pytest.fixture
-def domain(monkeypatch):
-    """This file's ROS domain: 135 or 136."""
-    domain = 135 + int(time.monotonic_ns() // 1000) % 2
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
-
-
 def test_status_shows_the_bench_like_a_diagnostic_aggregator(domain):
-    procs = [subprocess.Popen([str(BIN / exe), "--ros-args", *args],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-                              process_group=0)
+    procs = [start_node(exe, *args, log=Path(os.devnull))
              for exe, args in (("plant_sim", ["-p", "clock_mode:=realtime", "-p",
                                               "command_owner:=pid", "-p",
                                               "diagnostics_period_s:=0.2"]),
@@ -60,6 +46,4 @@ def test_status_shows_the_bench_like_a_diagnostic_aggregator(domain):
             assert time.monotonic() < deadline, text
         assert "valve owner: pid (disarmed" in text and "STALE reference_generator" in text
     finally:
-        for proc in procs:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(10)
+        stop_processes(procs)

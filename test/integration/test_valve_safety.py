@@ -5,34 +5,21 @@ and latched topic), the pressure envelope, and the lockstep rule that only the o
 answer advances the simulated time."""
 
 import math
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
+from dds_harness import TestNode, start_node, stop_processes
 
 from airbrake_ros.interface import topics
 
-BIN = Path(sys.executable).parent
 ATM = 101325.0
 PERIOD_S = 0.01
 
 
-@pytest.fixture
-def domain(monkeypatch):
-    """This file's ROS domains: 133..136 (the integration tests of others use 20..100)."""
-    domain = 133 + int(time.monotonic_ns() // 1000) % 4
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
-
-
-class Valve:
+class Valve(TestNode):
     """plant_sim in its own process; this process: operator tool and controllers."""
 
     def __init__(self, *params, clock_mode="realtime"):
-        import rclpy
         from airbrake_msgs.msg import EmergencyStop, ValveCommand, ValveOwner, ValveState
         from airbrake_msgs.srv import SwitchValveOwner
         from diagnostic_msgs.msg import DiagnosticArray
@@ -41,14 +28,9 @@ class Valve:
 
         from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS
 
-        self.proc = subprocess.Popen(
-            [str(BIN / "plant_sim"), "--ros-args", "-p", f"clock_mode:={clock_mode}",
-             "-p", "diagnostics_period_s:=0.2", *params],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.rclpy = rclpy
-        self.node = rclpy.create_node("test_operator", context=self.context)
+        self.proc = start_node("plant_sim", "-p", f"clock_mode:={clock_mode}",
+                               "-p", "diagnostics_period_s:=0.2", *params)
+        super().__init__("test_operator", [self.proc])
         self.ValveCommand, self.EmergencyStop = ValveCommand, EmergencyStop
         self.SwitchValveOwner = SwitchValveOwner
         self.commands = self.node.create_publisher(ValveCommand, topics.VALVE_COMMAND,
@@ -76,31 +58,9 @@ class Valve:
         self.spin_until(lambda: self.commands.get_subscription_count() > 0 and self.owners
                         and all(c.service_is_ready() for c in self.clients.values()), 30)
 
-    # --- spinning
-    def spin_until(self, cond, timeout):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < deadline, "timed out"
-            assert self.proc.poll() is None, self.proc.stdout.read().decode()
-            self._spin(0.01)
-
-    def _spin(self, timeout):
-        from rclpy.executors import SingleThreadedExecutor
-        if not hasattr(self, "_executor"):
-            self._executor = SingleThreadedExecutor(context=self.context)
-            self._executor.add_node(self.node)
-        self._executor.spin_once(timeout_sec=timeout)
-
-    def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._spin(0.005)
-
     # --- the operator
     def call(self, name, request):
-        future = self.clients[name].call_async(request)
-        self.spin_until(future.done, 10)
-        return future.result()
+        return super().call(self.clients[name], request)
 
     def arm(self, on=True):
         return self.call("arm", self.SetBool.Request(data=on))
@@ -148,13 +108,8 @@ class Valve:
         return d, values_of(d)
 
     def close(self):
-        self.node.destroy_node()
-        self.context.try_shutdown()
-        self.proc.send_signal(2)
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+        super().close()
+        stop_processes([self.proc])
         log = self.proc.stdout.read().decode()
         assert "Traceback" not in log, log
 
@@ -313,7 +268,7 @@ def test_in_lockstep_only_the_owners_answer_advances_the_time(domain):
         while len(answered) < 100:
             assert time.monotonic() < deadline
             answer()
-            valve._spin(0.01)
+            valve.executor.spin_once(timeout_sec=0.01)
         last = valve.pressures[-1]
         assert last.header.stamp.sec * 1e9 + last.header.stamp.nanosec >= 0.99e9 - 1
         assert all(abs(p.fluid_pressure - ATM - 2.0e5) < 100.0 for p in valve.pressures)
@@ -325,37 +280,24 @@ def test_in_lockstep_only_the_owners_answer_advances_the_time(domain):
 def test_a_controller_refuses_references_above_the_envelope(domain):
     """pid_controller with a 3 bar envelope: a 4 bar reference gets the safe command while
     no reference was accepted, then the last accepted one (2 bar) is kept."""
-    import rclpy
     from airbrake_msgs.msg import ControllerStatus
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import FluidPressure
 
     from airbrake_ros.ros.qos import CONTROL_QOS
 
-    proc = subprocess.Popen([str(BIN / "pid_controller"), "--ros-args", "-p",
-                             "max_chamber_pressure_gauge_pa:=300000.0", "-p",
-                             "synchronize_reference:=always",
-                             # not about freshness: a loaded machine may take longer
-                             # than 0.1 s to deliver a sample, which is then skipped
-                             "-p", "max_sample_age_s:=60.0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    node = rclpy.create_node("test_references", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    proc = start_node("pid_controller", "-p", "max_chamber_pressure_gauge_pa:=300000.0",
+                      "-p", "synchronize_reference:=always",
+                      # not about freshness: a loaded machine may take longer than 0.1 s
+                      # to deliver a sample, which is then skipped
+                      "-p", "max_sample_age_s:=60.0")
+    test = TestNode("test_references", [proc])
+    node, spin_until = test.node, test.spin_until
     try:
         pub = {t: node.create_publisher(FluidPressure, t, CONTROL_QOS)
                for t in (topics.CHAMBER_PRESSURE, topics.REFERENCE_PRESSURE)}
         statuses = []
         status_sub = node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS,
                                               statuses.append, CONTROL_QOS)
-
-        def spin_until(cond, timeout=20.0):
-            deadline = time.monotonic() + timeout
-            while not cond():
-                assert time.monotonic() < deadline and proc.poll() is None
-                executor.spin_once(timeout_sec=0.01)
 
         # both ways matched: the first status is not published before it is heard
         spin_until(lambda: all(p.get_subscription_count() for p in pub.values())
@@ -386,9 +328,7 @@ def test_a_controller_refuses_references_above_the_envelope(domain):
         kept = step(4.0)
         assert kept.reference_pa == ATM + 2.0e5 and kept.status != ControllerStatus.STATUS_WAITING
     finally:
-        node.destroy_node()
-        context.try_shutdown()
-        proc.send_signal(2)
-        proc.wait(10)
+        test.close()
+        stop_processes([proc])
     log = proc.stdout.read().decode()
     assert "above the pressure envelope" in log and "Traceback" not in log

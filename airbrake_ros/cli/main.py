@@ -158,16 +158,20 @@ def run_robustness_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_controllers_argument(parser: argparse.ArgumentParser, baseline_of: str) -> None:
+    parser.add_argument("--controllers", nargs="+", default=["pid", "gs_mpc"],
+                        help=f"the controllers compared: {', '.join(sorted(CONTROLLERS))}, "
+                             "each optionally with its own parameter file instead of its "
+                             "default one (gs_mpc:gs_mpc_paper.yaml: a path or a name in "
+                             f"config/); the first is the baseline of {baseline_of}")
+
+
 def _add_robustness_arguments(robust: argparse.ArgumentParser) -> None:
     robust.add_argument("--scenario", default=None,
                         help="a name in config/scenarios/ or a scenario parameter file "
                              "(default paper_steps; with --samples: run only this one "
                              "instead of a suite)")
-    robust.add_argument("--controllers", nargs="+", default=["pid", "gs_mpc"],
-                        help=f"the controllers compared: {', '.join(sorted(CONTROLLERS))}, "
-                             "each optionally with its own parameter file "
-                             "(gs_mpc:gs_mpc_paper.yaml); the first is the baseline of "
-                             "the IAE ratios")
+    _add_controllers_argument(robust, "the IAE ratios")
     robust.add_argument("--out", default=None,
                         help="directory for robustness.json (and robustness.md with "
                              "--samples, where it is required)")
@@ -236,11 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_arguments(bench)
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
-    compare.add_argument("--controllers", nargs="+", default=["pid", "gs_mpc"],
-                         help=f"{', '.join(sorted(CONTROLLERS))}, each optionally with "
-                              "its own parameter file instead of its default one "
-                              "(gs_mpc:gs_mpc_paper.yaml: a path or a name in config/); "
-                              "the first is the baseline of a suite's ratios")
+    _add_controllers_argument(compare, "a suite's ratios")
     compare.add_argument("--suite", default=None,
                          help="a name in config/suites/ or a suite file: every scenario "
                               "of it on the offline twin, one scoreboard (--scenario unused)")

@@ -86,10 +86,11 @@ def test_a_suite_of_scenarios_in_a_folder_plots_each_beside_its_name(tmp_path):
     assert (tmp_path / "plots" / "holdout" / "low_pressure_fine.png").stat().st_size > 10_000
 
 
-def test_compare_suite_is_the_offline_twin_only(one_step_suite, tmp_path, capsys):
+def test_compare_suite_on_the_twin_refuses_what_only_a_bench_has(one_step_suite, tmp_path,
+                                                                  capsys):
     assert main(["compare", "--suite", str(one_step_suite), "--out", str(tmp_path),
-                 "--bench", "can"]) == 1
-    assert "offline twin" in capsys.readouterr().err
+                 "--clock", "realtime"]) == 1
+    assert "offline twin" in capsys.readouterr().err and not any(tmp_path.iterdir())
 
 
 def test_geometric_mean_of_the_iae_ratio():

@@ -1,4 +1,5 @@
-"""A scenario suite on the offline twin and its scoreboard (``airbrake compare --suite``).
+"""A scenario suite, on the offline twin or the bench, and its scoreboard (``airbrake
+compare --suite``).
 
 A suite is a named list of scenarios, a parameter file in ``config/suites/`` (section
 ``airbrake_suite``, like the bench's ``airbrake_bench``). :func:`run_suite` runs every
@@ -8,7 +9,10 @@ with :func:`analysis.record.summary`, the same figures as the ``summary`` of a b
 ``metrics.json``. The scoreboard puts them side by side with the ratio of every controller
 to the first one (the baseline, the PID by default) and the geometric mean of the IAE
 ratio over the suite; :func:`write_scoreboard` writes it as Markdown and JSON, and
-:func:`run_suite` one plot per scenario.
+:func:`run_suite` one plot per scenario. Given a ``run`` of its own, :func:`run_suite`
+scores runs made elsewhere the same way: ``airbrake compare --suite S --bench sim`` passes
+one that runs each scenario on the bench over DDS (the layer above this one) and reads
+its bag back.
 """
 
 from __future__ import annotations
@@ -79,6 +83,22 @@ def _ratio(value: float, baseline: float) -> float:
     return value / baseline
 
 
+#: The bench of a scoreboard run by :func:`run_suite` without a ``run`` of its own.
+TWIN = "offline twin"
+
+#: One run of a suite: ``run(controller_spec, scenario) -> (record, step rows)``, the
+#: record as :func:`analysis.record.load_record` or :func:`record_from_loop` make it.
+SuiteRun = Callable[[str, str], tuple]
+
+
+def twin_run(plant: PlantParameters) -> SuiteRun:
+    """A :data:`SuiteRun` on the ROS-free twin of the lockstep bench with ``plant``."""
+    def run(spec: str, scenario: str):
+        loop, rows = comparison.offline_run(spec, scenario, plant)
+        return experiment.record_from_loop(loop, comparison.controller_label(spec)), rows
+    return run
+
+
 @dataclass
 class ScenarioScore:
     """Every controller's figures on one scenario."""
@@ -106,6 +126,7 @@ class Scoreboard:
     supply_pressure_gauge_bar: float
     scores: list[ScenarioScore] = field(default_factory=list)
     wall_s: float = 0.0
+    bench: str = TWIN
 
     @property
     def baseline(self) -> str:
@@ -120,8 +141,10 @@ class Scoreboard:
 
 def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
               plant: PlantParameters | None = None, plot_dir: Path | None = None,
-              log: Callable[[str], None] | None = None) -> Scoreboard:
-    """Every scenario of ``suite`` with each controller on the offline twin.
+              log: Callable[[str], None] | None = None, run: SuiteRun | None = None,
+              bench: str = TWIN) -> Scoreboard:
+    """Every scenario of ``suite`` with each controller on the offline twin, or with
+    ``run`` (a :data:`SuiteRun`; the CLI's runs the bench over DDS) on ``bench``.
 
     ``controllers`` name shipped controllers (``comparison.OFFLINE_CONTROLLERS``),
     optionally each with its own parameter file (``gs_mpc:gs_mpc_paper.yaml``,
@@ -143,18 +166,19 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
     plant = plant or load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
     board = Scoreboard(suite=Path(suite).stem, description=params.description,
                        controllers=labels,
-                       supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR)
+                       supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR,
+                       bench=bench)
+    run = run or twin_run(plant)
     began = time.perf_counter()
     for number, scenario in enumerate(params.scenarios, 1):
         records = {}
         score = None
         for spec, c in zip(controllers, labels):
             t0 = time.perf_counter()
-            loop, rows = comparison.offline_run(spec, scenario, plant)
-            rec = experiment.record_from_loop(loop, c)
+            rec, rows = run(spec, scenario)
             hold_rows = experiment.holds(rec)
             if score is None:
-                score = ScenarioScore(scenario, float(loop.t_s[-1] - loop.t_s[0]))
+                score = ScenarioScore(scenario, float(rec.t_s[-1] - rec.t_s[0]))
             score.results[c] = experiment.summary(rec, rows, hold_rows)
             score.steps[c], score.holds[c] = rows, hold_rows
             score.wall_s[c] = time.perf_counter() - t0
@@ -167,7 +191,7 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
             comparison.plot_comparison(
                 records, plot,
                 f"{score.scenario}: " + " vs ".join(labels) +
-                f", supply {board.supply_pressure_gauge_bar:.1f} bar (offline twin)")
+                f", supply {board.supply_pressure_gauge_bar:.1f} bar ({board.bench})")
         if log:
             log(f"suite {board.suite} [{number}/{len(params.scenarios)}]: "
                 f"{score.scenario} ({score.duration_s:.1f} s) "
@@ -200,7 +224,7 @@ def markdown(board: Scoreboard) -> str:
                      f"{_cell(board.iae_ratio_geometric_mean(c), '.3f')}")
     lines.append(f"Suite '{board.suite}' ({len(board.scores)} scenarios, "
                  f"{sum(s.duration_s for s in board.scores):.1f} s each controller), "
-                 f"supply {board.supply_pressure_gauge_bar:.1f} bar, offline twin: "
+                 f"supply {board.supply_pressure_gauge_bar:.1f} bar, {board.bench}: "
                  f"{board.wall_s:.1f} s wall")
     return "\n".join(lines)
 
@@ -211,7 +235,7 @@ def as_dict(board: Scoreboard) -> dict:
         "suite": board.suite, "description": board.description,
         "controllers": board.controllers, "baseline": board.baseline,
         "supply_pressure_gauge_bar": board.supply_pressure_gauge_bar,
-        "bench": "offline twin", "wall_s": board.wall_s,
+        "bench": board.bench, "wall_s": board.wall_s,
         "iae_ratio_geometric_mean": {c: board.iae_ratio_geometric_mean(c)
                                      for c in board.controllers[1:]},
         "scenarios": [{

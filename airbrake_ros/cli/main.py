@@ -21,9 +21,10 @@ from airbrake_ros.runner.session import BenchError
 
 
 def _experiment(args: argparse.Namespace, controller: str, out: Path,
-                extra_files: list | None = None):
+                extra_files: list | None = None, scenario: str | None = None):
     return run_experiment(
-        args.scenario, out, controller=controller, bench=args.bench, clock=args.clock,
+        scenario or args.scenario, out, controller=controller, bench=args.bench or "sim",
+        clock=args.clock,
         params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
         domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
@@ -75,18 +76,52 @@ def run_compare(args: argparse.Namespace) -> int:
 
 
 def run_compare_suite(args: argparse.Namespace) -> int:
-    """Every scenario of a suite with each controller on the offline twin: the scoreboard."""
+    """Every scenario of a suite with each controller, one scoreboard: on the offline twin,
+    or with ``--bench`` on that bench (over DDS; ``--clock``, ``--params-file`` apply)."""
     from airbrake_ros.analysis import suite
-    if args.bench != "sim" or args.clock != "lockstep" or args.params_file:
-        raise ValueError("--suite runs on the offline twin of the lockstep sim bench; "
-                         "--bench, --clock and --params-file do not apply to it (yet)")
     out = Path(args.out).resolve()
-    board = suite.run_suite(args.suite, args.controllers, plot_dir=out / "plots",
-                            log=lambda m: print(m, flush=True))
+
+    def log(message: str) -> None:
+        print(message, flush=True)
+    if args.bench is None:
+        if args.clock != "lockstep" or args.params_file:
+            raise ValueError("--suite without --bench runs on the offline twin of the "
+                             "lockstep sim bench: --clock and --params-file need --bench")
+        board = suite.run_suite(args.suite, args.controllers, plot_dir=out / "plots",
+                                log=log)
+    else:
+        from airbrake_ros.runner.valve_side import ValveSide
+        valve = ValveSide(args.bench)
+        try:
+            board = suite.run_suite(args.suite, args.controllers, plot_dir=out / "plots",
+                                    log=log, run=_bench_suite_run(args, out),
+                                    bench=f"{valve.name} bench over DDS, "
+                                          f"{valve.clock_mode(args.clock)}")
+        except _Interrupted:
+            return 130
     print("\n" + suite.markdown(board))
     md, js = suite.write_scoreboard(board, out)
     print(f"compare: {md}, {js}, {out / 'plots'}")
     return 0
+
+
+class _Interrupted(Exception):
+    """Ctrl-C during one run of a suite on the bench."""
+
+
+def _bench_suite_run(args: argparse.Namespace, out: Path):
+    """A suite's run on the bench: ``<out>/<scenario>/<controller>/`` holds its bag,
+    metrics and plot, as ``airbrake bench`` writes them."""
+    from airbrake_ros.analysis import comparison
+
+    def run(spec: str, scenario: str):
+        name, files = comparison.controller_spec(spec)
+        where = out / scenario / comparison.controller_label(spec).replace(":", "_")
+        result = _experiment(args, name, where, files, scenario=scenario)
+        if result.interrupted:
+            raise _Interrupted
+        return result.record, result.rows
+    return run
 
 
 def run_robustness(args: argparse.Namespace) -> int:
@@ -207,10 +242,12 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
     bench.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                        help="lockstep: the plant advances when every node has answered "
                             "(exact, as fast as the machine); realtime: wall-clock timers")
-    bench.add_argument("--bench", default="sim",
-                       help="valve side: sim (plant_sim, config/bench_sim.yaml), can "
-                            "(can_bridge + valve_emulator on a loopback CAN bus, "
-                            "config/bench_can.yaml; realtime) or a bench parameter file")
+    bench.add_argument("--bench", default=None,
+                       help="valve side: sim (plant_sim, config/bench_sim.yaml; the "
+                            "default), can (can_bridge + valve_emulator on a loopback CAN "
+                            "bus, config/bench_can.yaml; realtime) or a bench parameter "
+                            "file; compare --suite runs on the offline twin unless it is "
+                            "given")
     bench.add_argument("--domain-id", type=int, default=None,
                        help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID, else a "
                             "random one in 1..101)")

@@ -130,3 +130,28 @@ def test_comparison_markdown_labels_steps_to_a_tenth_of_a_bar():
                            steady_state_error_bar=0.0, iae_bar_s=0.1)
     md = comparison.markdown_side_by_side({"pid": [step(2.5, 1.5)], "gs_mpc": [step(2.5, 1.5)]})
     assert "| 2.5 -> 1.5 bar |" in md
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--bench", "sim"], "option of the offline twin"),
+])
+def test_the_can_latency_of_the_twin_is_refused_on_a_bench(one_step_suite, tmp_path, capsys,
+                                                           extra, message):
+    assert main(["compare", "--suite", str(one_step_suite), "--out", str(tmp_path),
+                 "--twin-can-latency", *extra]) == 1
+    assert message in capsys.readouterr().err
+
+
+def test_compare_suite_with_the_can_latency_of_a_parameter_file(one_step_suite, tmp_path):
+    model = tmp_path / "path.yaml"
+    model.write_text("can_path_model:\n  ros__parameters:\n    median_latency_s: 0.004\n"
+                     "    p99_latency_s: 0.006\n")
+    assert main(["compare", "--suite", str(one_step_suite), "--controllers", "pid",
+                 "--twin-can-latency", str(model), "--out", str(tmp_path / "out")]) == 0
+    doc = json.loads((tmp_path / "out" / "scoreboard.json").read_text())
+    assert doc["bench"] == suite.TWIN_CAN
+    assert main(["compare", "--suite", str(one_step_suite), "--controllers", "pid",
+                 "--out", str(tmp_path / "lockstep")]) == 0
+    lockstep = json.loads((tmp_path / "lockstep" / "scoreboard.json").read_text())
+    assert doc["scenarios"][0]["results"]["pid"]["iae_bar_s"] > \
+        lockstep["scenarios"][0]["results"]["pid"]["iae_bar_s"]

@@ -18,6 +18,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from airbrake_ros.core.can.path_model import CanPathModel
 from airbrake_ros.core.closed_loop import LoopRecord, simulate
 from airbrake_ros.core.control.pid import PidController, PidParameters
 from airbrake_ros.core.metrics import (
@@ -196,14 +197,18 @@ def controller_label(spec: str) -> str:
 
 
 def offline_run(controller: str | Callable[..., float], scenario: str,
-                plant: PlantParameters, *, noise_std_bar: float = 0.0, seed: int = 1
+                plant: PlantParameters, *, noise_std_bar: float = 0.0, seed: int = 1,
+                can_path: CanPathModel | None = None
                 ) -> tuple[LoopRecord, list[StepMetrics]]:
     """One scenario closed around the ROS-free plant, with the metrics of the bench.
 
     ``controller`` names a shipped controller, optionally with its own parameter file
     (:func:`controller_spec`; built fresh for the scenario) or is a loop controller
     ``(t_s, reference_gauge_pa, measured_gauge_pa) -> u`` itself (with a
-    ``preview_samples`` attribute it gets the reference preview too).
+    ``preview_samples`` attribute it gets the reference preview too). ``can_path``: the
+    loop of the CAN bench instead of the lockstep one (its latency, the pressure frames'
+    resolution, the reference's phase: :class:`~airbrake_ros.core.can.path_model.
+    CanPathModel`).
     """
     from airbrake_ros.analysis import record as experiment
     ref = ReferenceProfile.from_parameters(load(
@@ -213,9 +218,10 @@ def offline_run(controller: str | Callable[..., float], scenario: str,
         law = OFFLINE_CONTROLLERS[name](files, plant=plant)
     else:
         law = controller
+    options = can_path.simulate_options(ref.duration_s) if can_path is not None else {}
     rec = simulate(plant, law, ref, ref.duration_s,
                    measurement_noise_std_pa=noise_std_bar * PA_PER_BAR, seed=seed,
-                   reference_preview_samples=getattr(law, "preview_samples", 0))
+                   reference_preview_samples=getattr(law, "preview_samples", 0), **options)
     return rec, experiment.analyse(rec, plant)
 
 

@@ -26,6 +26,7 @@ from typing import Callable, Sequence
 
 from airbrake_ros.analysis import comparison
 from airbrake_ros.analysis import record as experiment
+from airbrake_ros.core.can.path_model import CanPathModel
 from airbrake_ros.core.metrics import HoldMetrics, StepMetrics
 from airbrake_ros.core.parameters import ParameterError, ParameterSet, load, param
 from airbrake_ros.core.plant import PlantParameters
@@ -91,10 +92,15 @@ TWIN = "offline twin"
 SuiteRun = Callable[[str, str], tuple]
 
 
-def twin_run(plant: PlantParameters) -> SuiteRun:
-    """A :data:`SuiteRun` on the ROS-free twin of the lockstep bench with ``plant``."""
+#: ... and of one run with ``can_path``: the twin of the CAN bench's loop.
+TWIN_CAN = "offline twin with the CAN path's latency"
+
+
+def twin_run(plant: PlantParameters, can_path: CanPathModel | None = None) -> SuiteRun:
+    """A :data:`SuiteRun` on the ROS-free twin of the lockstep bench with ``plant`` (with
+    ``can_path``: of the CAN bench's loop, its latency drawn with the model's seed)."""
     def run(spec: str, scenario: str):
-        loop, rows = comparison.offline_run(spec, scenario, plant)
+        loop, rows = comparison.offline_run(spec, scenario, plant, can_path=can_path)
         return experiment.record_from_loop(loop, comparison.controller_label(spec)), rows
     return run
 
@@ -142,9 +148,11 @@ class Scoreboard:
 def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
               plant: PlantParameters | None = None, plot_dir: Path | None = None,
               log: Callable[[str], None] | None = None, run: SuiteRun | None = None,
-              bench: str = TWIN) -> Scoreboard:
-    """Every scenario of ``suite`` with each controller on the offline twin, or with
-    ``run`` (a :data:`SuiteRun`; the CLI's runs the bench over DDS) on ``bench``.
+              bench: str | None = None, can_path: CanPathModel | None = None
+              ) -> Scoreboard:
+    """Every scenario of ``suite`` with each controller on the offline twin (with
+    ``can_path``: the twin of the CAN bench's loop), or with ``run`` (a
+    :data:`SuiteRun`; the CLI's runs the bench over DDS) on ``bench``.
 
     ``controllers`` name shipped controllers (``comparison.OFFLINE_CONTROLLERS``),
     optionally each with its own parameter file (``gs_mpc:gs_mpc_paper.yaml``,
@@ -167,8 +175,8 @@ def run_suite(suite: str, controllers: Sequence[str] = ("pid", "gs_mpc"), *,
     board = Scoreboard(suite=Path(suite).stem, description=params.description,
                        controllers=labels,
                        supply_pressure_gauge_bar=plant.supply_pressure_gauge_pa / PA_PER_BAR,
-                       bench=bench)
-    run = run or twin_run(plant)
+                       bench=bench or (TWIN if can_path is None else TWIN_CAN))
+    run = run or twin_run(plant, can_path)
     began = time.perf_counter()
     for number, scenario in enumerate(params.scenarios, 1):
         records = {}

@@ -53,6 +53,9 @@ def run_compare(args: argparse.Namespace) -> int:
     from airbrake_ros.analysis import comparison
     if args.suite:
         return run_compare_suite(args)
+    if args.twin_can_latency is not None:
+        raise ValueError("--twin-can-latency is an option of the offline twin: with "
+                         "--suite and without --bench")
     out = Path(args.out).resolve()
     rows, records = {}, {}
     for spec in args.controllers:
@@ -88,7 +91,10 @@ def run_compare_suite(args: argparse.Namespace) -> int:
             raise ValueError("--suite without --bench runs on the offline twin of the "
                              "lockstep sim bench: --clock and --params-file need --bench")
         board = suite.run_suite(args.suite, args.controllers, plot_dir=out / "plots",
-                                log=log)
+                                log=log, can_path=_can_path_model(args.twin_can_latency))
+    elif args.twin_can_latency is not None:
+        raise ValueError("--twin-can-latency is an option of the offline twin: without "
+                         "--bench")
     else:
         from airbrake_ros.runner.valve_side import ValveSide
         valve = ValveSide(args.bench)
@@ -103,6 +109,16 @@ def run_compare_suite(args: argparse.Namespace) -> int:
     md, js = suite.write_scoreboard(board, out)
     print(f"compare: {md}, {js}, {out / 'plots'}")
     return 0
+
+
+def _can_path_model(option: str | None):
+    """``--twin-can-latency``: None, the measured defaults, or a parameter file's
+    ``can_path_model`` section."""
+    if option is None:
+        return None
+    from airbrake_ros.core.can.path_model import CanPathModel
+    from airbrake_ros.core.parameters import load
+    return load(CanPathModel, [] if option == "measured" else [option], "can_path_model")
 
 
 class _Interrupted(Exception):
@@ -278,6 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="the same scenario with each controller, "
                              "side by side (paper Fig. 6 / Fig. 10)")
     _add_controllers_argument(compare, "a suite's ratios")
+    compare.add_argument("--twin-can-latency", nargs="?", const="measured", default=None,
+                         metavar="PARAMS_FILE",
+                         help="with --suite on the offline twin: the loop of the CAN bench "
+                              "(its sample-to-command latency, log-normal with the measured "
+                              "median 2.1 ms and p99 4.8 ms, the pressure frames' 50 Pa, "
+                              "the reference's phase), or as a parameter file's "
+                              "can_path_model section says (core/can/path_model.py)")
     compare.add_argument("--suite", default=None,
                          help="a name in config/suites/ or a suite file: every scenario "
                               "of it on the offline twin, one scoreboard (--scenario unused)")

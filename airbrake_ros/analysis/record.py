@@ -69,9 +69,11 @@ def _stamp_s(msg) -> float:
 
 
 def load_record(bag_dir: str | Path, atmospheric_pressure_pa: float,
-                namespace: str = "/") -> ExperimentRecord:
+                namespace: str = "/", until_s: float | None = None) -> ExperimentRecord:
     """Read the pressure, reference, command and valve-state topics of a bench bag (of the
-    bench in ``namespace``: a bag holds resolved names)."""
+    bench in ``namespace``: a bag holds resolved names); with ``until_s``, only what is
+    stamped up to that time (a lockstep scenario's end: the samples the bench took while
+    it was being stopped are not the experiment's)."""
     series: dict[str, list] = {k: [] for k in (
         "p", "r", "cmd", "state")}
     controller = ""
@@ -93,14 +95,15 @@ def load_record(bag_dir: str | Path, atmospheric_pressure_pa: float,
         raise ValueError(f"{bag_dir}: too few pressure or reference samples to analyse "
                          f"({len(series['p'])} and {len(series['r'])})")
 
-    def unique_sorted(rows):
-        rows = sorted(dict((row[0], row) for row in rows).values())
-        return np.array(rows, dtype=float)
+    def unique_sorted(rows, width):
+        rows = sorted(dict((row[0], row) for row in rows
+                           if until_s is None or row[0] <= until_s + 1e-9).values())
+        return np.array(rows, dtype=float) if rows else np.zeros((0, width))
 
-    p = unique_sorted(series["p"])
-    r = unique_sorted(series["r"])
-    cmd = unique_sorted(series["cmd"]) if series["cmd"] else np.zeros((0, 4))
-    state = unique_sorted(series["state"]) if series["state"] else np.zeros((0, 3))
+    p = unique_sorted(series["p"], 2)
+    r = unique_sorted(series["r"], 2)
+    cmd = unique_sorted(series["cmd"], 4)
+    state = unique_sorted(series["state"], 3)
     # reference as a zero-order hold at the pressure stamps
     idx = np.clip(np.searchsorted(r[:, 0], p[:, 0], side="right") - 1, 0, len(r) - 1)
     return ExperimentRecord(

@@ -10,6 +10,7 @@ switch and arming (doc/safety.md), the start.
 from __future__ import annotations
 
 import rclpy
+from airbrake_msgs.msg import ValveCommand
 from airbrake_msgs.srv import SwitchValveOwner
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
@@ -22,7 +23,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import stamps
-from airbrake_ros.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS
+from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS, DIAGNOSTICS_QOS
 
 RECORDER = "mcap_recorder"
 
@@ -44,18 +45,38 @@ class BenchMonitor:
         self._executor.add_node(self.node)
         self.clock_s = -1.0
         self._recorder: dict[str, str] = {}
+        self._commanding: dict[str, tuple[str, bool]] = {}   # status -> (owner, in command)
         self._clients: dict[str, object] = {}
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
+        #: The newest sample (its stamp, s) that a valve command has answered.
+        self.last_command_s = -1.0
+        self.node.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
+                                      CONTROL_QOS)
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_s = stamps.stamp_ns(msg.clock) * 1e-9
+
+    def _on_command(self, msg: ValveCommand) -> None:
+        self.last_command_s = max(self.last_command_s, stamps.stamp_ns(msg.header.stamp) * 1e-9)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.name.startswith(RECORDER):
                 self._recorder = {kv.key: kv.value for kv in status.values}
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            if "in_command" in values:      # a controller's control loop
+                self._commanding[status.name] = (values.get("valve_owner", ""),
+                                                 values["in_command"] == "True")
+
+    def in_command(self, controller: str) -> bool:
+        """A controller's control loop reports that the valve side has made
+        ``controller`` its armed owner: its next sample gets the law, not the safe
+        command."""
+        return any(owner == controller and commanding
+                   for owner, commanding in self._commanding.values())
 
     def recorder_matched(self, recorded_topics) -> bool:
         """The recorder reports a matched publisher on every one of ``recorded_topics``

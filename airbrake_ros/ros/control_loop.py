@@ -231,8 +231,13 @@ class ControlLoopNode(ManagedNode):
 
     def _on_owner(self, msg: ValveOwner) -> None:
         becomes = msg.owner == self.controller_name and self._owner != self.controller_name
+        was_in_command = self.in_command and self._valve_armed is not None
         self._owner = msg.owner
         self._valve_armed = msg.armed
+        if self.in_command != was_in_command:
+            # at once: a bench session waits for it before it starts the clock, or the
+            # first samples of a lockstep run would get the safe command
+            self._publish_diagnostics()
         if not becomes or not msg.has_applied_command \
                 or msg.last_applied_controller == self.controller_name:
             return  # nothing applied by another controller: the law starts as it is
@@ -397,7 +402,9 @@ class ControlLoopNode(ManagedNode):
         values = {"steps": self._steps, "steps_without_reference": self._waiting_steps,
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
-                  "valve_owner": self._owner, "handovers": self._handovers,
+                  "valve_owner": self._owner, "valve_armed": bool(self._valve_armed),
+                  "in_command": self.in_command and self._valve_armed is not None,
+                  "handovers": self._handovers,
                   "skipped_stale_samples": self._skipped_samples,
                   "samples_while_inactive": self._inactive_samples,
                   "lifecycle": "active" if self.active else "inactive"}

@@ -121,7 +121,8 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
             "params_files": files}
     if session.interrupted:
         return ExperimentResult(out, info, interrupted=True)
-    record = records.load_record(bag_dir, plant_params.atmospheric_pressure_pa, namespace)
+    record = records.load_record(bag_dir, plant_params.atmospheric_pressure_pa, namespace,
+                                 until_s=duration_s if lockstep else None)
     rows = records.analyse(record, plant_params)
     sim_s = float(record.t_s[-1] - record.t_s[0])
     info.update({"samples": int(record.t_s.size), "simulated_s": sim_s,

@@ -243,7 +243,16 @@ def _start_experiment(monitor: BenchMonitor, group: ProcessGroup, recorded_topic
     armed = _call(monitor, group, *monitor.valve_arm_request(True), startup_timeout_s)
     if not armed.success:
         raise BenchError(f"the valve side refused to arm: {armed.message}")
+    # the owner's state reaches the controller on a topic of its own: started before it
+    # arrived, a loaded machine answered the first samples with the safe command (a
+    # lockstep run then differed from the twin; an identification's PRBS slipped a sample)
+    _wait_for(lambda: monitor.in_command(valve_owner), startup_timeout_s,
+              f"{valve_owner} to know it is in command of the valve", monitor.spin, group)
     _call(monitor, group, start_service, None, None, startup_timeout_s)
+
+
+#: How long a lockstep session waits for the command that answers the last sample.
+LAST_ANSWER_TIMEOUT_S = 5.0
 
 
 def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool,
@@ -265,6 +274,15 @@ def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool
     if lockstep:
         _wait_for(lambda: monitor.clock_s >= duration_s, timeout_factor * duration_s + 60.0,
                   f"simulated time to reach {duration_s:.1f} s", spin, group)
+        # ... and the last sample answered before the valve side is deactivated: stopped
+        # at once, the bench ended on a safe command where the twin has the law's
+        last_sample_s = monitor.clock_s
+        try:
+            _wait_for(lambda: monitor.last_command_s >= last_sample_s - 1e-9,
+                      LAST_ANSWER_TIMEOUT_S, "the last sample's command", spin, group)
+        except BenchError:
+            log(f"bench: no command answered the last sample ({last_sample_s:.2f} s) "
+                f"within {LAST_ANSWER_TIMEOUT_S:.0f} s; stopping all the same")
     else:
         _wait_for(lambda: time.monotonic() - t_start >= duration_s + 0.5,
                   duration_s + 60.0, "the scenario to end", spin, group)

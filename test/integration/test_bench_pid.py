@@ -70,8 +70,14 @@ def test_bag_reads_back_with_rosbags_and_is_complete(step_run):
             msg = reader.deserialize(raw, conn.msgtype)
             sequences.append(msg.sequence)
             stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-    # lockstep: one command per 10 ms sample for the whole 3 s scenario, none missing
-    assert sequences == list(range(1, len(sequences) + 1))
+    # lockstep: one command per 10 ms sample for the whole 3 s scenario, none missing;
+    # a command repeated is the answer to a re-published sample (a loaded machine made
+    # plant_sim wait too long), the same message again
+    from airbrake_ros.bag.sequence_gaps import count_sequence_gaps
+    gaps = count_sequence_gaps(("pid", s) for s in sequences)
+    assert sequences[0] == 1 and gaps.missing == 0 and not gaps.restarts_by_sender
+    repeats = [i for i in range(1, len(sequences)) if sequences[i] == sequences[i - 1]]
+    assert all(stamps[i] == stamps[i - 1] for i in repeats)
     assert len(set(round(s, 6) for s in stamps)) >= 300
 
 

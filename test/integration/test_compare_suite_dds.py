@@ -11,12 +11,6 @@ import pytest
 from airbrake_ros.analysis.suite import SCORE_COLUMNS
 from airbrake_ros.cli.main import main
 
-#: One switching of a solenoid over the 3 s scenario: on the bench the controller answers
-#: the very last sample after the session has already deactivated the valve side (the
-#: end of the experiment, valve side first), with its safe command ("not in command of
-#: the valve"); the twin answers it as any other.
-SWITCHING_TOLERANCE_PER_S = 1.0 / 3.0 + 1e-9
-
 
 @pytest.fixture
 def one_step_suite(tmp_path):
@@ -43,7 +37,7 @@ def test_the_suite_over_dds_scores_as_the_twin(one_step_suite, tmp_path, ros_dom
         got = over_dds["scenarios"][0]["results"][controller]
         want = offline["scenarios"][0]["results"][controller]
         for key, _header, _format in SCORE_COLUMNS:
-            tolerance = SWITCHING_TOLERANCE_PER_S if "switchings" in key else 1e-6
+            tolerance = 1e-6
             if want[key] is None:
                 assert got[key] is None, key
             else:

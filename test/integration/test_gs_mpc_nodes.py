@@ -70,5 +70,9 @@ def test_gs_mpc_closes_the_loop_over_dds(tmp_path):
     assert counts.get("/brake/state_estimate", 0) >= 290
     mpc = [s for s in statuses if s.controller == "gs_mpc"]
     assert len(mpc) >= 290
-    assert all(abs(sum(s.weights) - 1.0) < 1e-9 for s in mpc)
+    # the last sample may be answered after the session has deactivated the valve side
+    # (the end of the experiment): the safe command, no blend
+    waiting = [i for i, s in enumerate(mpc) if s.status == s.STATUS_WAITING]
+    assert waiting in ([], [len(mpc) - 1]), waiting
+    assert all(abs(sum(s.weights) - 1.0) < 1e-9 for s in mpc[:len(mpc) - len(waiting)])
     assert all(s.compute_time_s < 0.05 for s in mpc)

@@ -26,7 +26,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Sequence
 
-from airbrake_ros.core.control.kalman import KalmanParameters
+from airbrake_ros.core.control.kalman import (
+    TABLE2_PER_POINT,
+    KalmanParameters,
+    table2_gain_preset,
+)
 from airbrake_ros.core.control.mpc import MpcParameters
 from airbrake_ros.core.control.pilot_kalman import PilotKalmanParameters, PilotRelayEstimator
 from airbrake_ros.core.control.pilot_mpc import PilotMpc, PilotMpcParameters, PilotRelayController
@@ -118,10 +122,17 @@ def designs_from_lpv(model: LpvModel, points_bar: Sequence[float],
 def build_designs(settings: GainScheduleSettings, model: LpvModel,
                   mpc_common: MpcParameters,
                   kalman: KalmanParameters) -> list[ControllerDesign]:
-    """One design per point of ``settings`` on ``model``; ParameterError on bad settings."""
+    """One design per point of ``settings`` on ``model``; ParameterError on bad settings.
+
+    ``kalman.fixed_gain_preset == "paper_table2"`` gives each point its own Table 2 gain
+    (paper section 5: one Kalman gain L per reference pressure).
+    """
     mpc = horizons_per_point(settings, mpc_common)
-    return designs_from_lpv(model, settings.design_points_bar, mpc,
-                            [kalman] * len(mpc))
+    kalmans = [kalman] * len(mpc)
+    if kalman.fixed_gain_preset == TABLE2_PER_POINT:
+        kalmans = [replace(kalman, fixed_gain_preset=table2_gain_preset(float(p)))
+                   for p in settings.design_points_bar]
+    return designs_from_lpv(model, settings.design_points_bar, mpc, kalmans)
 
 
 def build_pilot_relay(valve: PlantParameters, relay: RelayChamberParameters, *,

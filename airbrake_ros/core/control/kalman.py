@@ -43,7 +43,9 @@ Gains (``gain_mode``)
 * ``"steady_state"``: the limit, from the discrete algebraic Riccati equation
   (``scipy.linalg.solve_discrete_are``);
 * ``"fixed"``: a given predictor gain L (``fixed_gain``, or ``fixed_gain_preset``: the
-  paper's Table 2, [5.5, 4.3], [9.2, 7.3], [9.6, 8.4] at 2, 3, 4 bar). **The Table 2 gains
+  paper's Table 2, [5.5, 4.3], [9.2, 7.3], [9.6, 8.4] at 2, 3, 4 bar; ``paper_table2``
+  gives each design point of the gain-scheduled MPC its own row,
+  :func:`table2_gain_preset`). **The Table 2 gains
   are in the state coordinates of the paper's Eq. 5 realisation** (A = [[-a1, 0.48 a1],
   [1, 0]], B = [1, 0]^T, C = [-0.0078 a1, a2]) and for the ``"plain"`` form: with any other
   realisation or model they are meaningless. A fixed gain for which A - L C is not stable
@@ -67,6 +69,7 @@ from airbrake_ros.core.parameters import ParameterError, ParameterSet, param
 __all__ = [
     "KalmanParameters", "KalmanEstimate", "KalmanFilter", "PAPER_TABLE2_GAINS",
     "kalman_gain", "riccati_step", "steady_state_covariance", "observer_spectral_radius",
+    "TABLE2_PER_POINT", "table2_gain_preset",
 ]
 
 #: Table 2 of the paper: Kalman gain L per operating point (bar gauge). Eq. 5 coordinates,
@@ -74,6 +77,19 @@ __all__ = [
 PAPER_TABLE2_GAINS = {2.0: (5.5, 4.3), 3.0: (9.2, 7.3), 4.0: (9.6, 8.4)}
 _PRESETS = {"paper_2bar": PAPER_TABLE2_GAINS[2.0], "paper_3bar": PAPER_TABLE2_GAINS[3.0],
             "paper_4bar": PAPER_TABLE2_GAINS[4.0]}
+#: ``fixed_gain_preset`` value: each design point of the gain-scheduled MPC takes its own
+#: Table 2 row (resolved per point by :func:`table2_gain_preset`).
+TABLE2_PER_POINT = "paper_table2"
+
+
+def table2_gain_preset(point_bar: float) -> str:
+    """The ``fixed_gain_preset`` of Table 2's row at ``point_bar`` (2, 3 or 4 bar);
+    ParameterError naming ``design_points_bar`` for any other point."""
+    for point, name in ((2.0, "paper_2bar"), (3.0, "paper_3bar"), (4.0, "paper_4bar")):
+        if abs(point_bar - point) < 1e-9:
+            return name
+    raise ParameterError("design_points_bar", f"Table 2 has gains at 2, 3 and 4 bar only, "
+                         f"not at {point_bar:g} bar (fixed_gain_preset {TABLE2_PER_POINT})")
 
 
 @dataclass(frozen=True)
@@ -101,7 +117,8 @@ class KalmanParameters(ParameterSet):
                              "(n_f values, in the filter's state coordinates)")
     fixed_gain_preset: str = param(
         "none", "the paper's Table 2 gain for gain_mode = fixed (Eq. 5 realisation, "
-        "plain form only)", choices=("none", "paper_2bar", "paper_3bar", "paper_4bar"))
+        "plain form only; paper_table2: each design point its own row)",
+        choices=("none", "paper_2bar", "paper_3bar", "paper_4bar", TABLE2_PER_POINT))
     state_for_mpc: str = param(
         "filtered", "estimate given to the MPC: filtered x(k|k) (uses y_m(k)) or "
         "predicted x(k|k-1) (the paper's Eq. 16 literally)",
@@ -128,6 +145,10 @@ class KalmanParameters(ParameterSet):
 
     def gain_vector(self) -> tuple[float, ...]:
         """The fixed gain (preset or list); empty unless gain_mode is fixed."""
+        if self.fixed_gain_preset == TABLE2_PER_POINT:
+            raise ParameterError("fixed_gain_preset", f"{TABLE2_PER_POINT} picks a gain per "
+                                 "design point: resolve it with table2_gain_preset (the "
+                                 "gain-scheduled designs do)")
         if self.fixed_gain_preset != "none":
             return tuple(_PRESETS[self.fixed_gain_preset])
         return tuple(float(v) for v in self.fixed_gain)

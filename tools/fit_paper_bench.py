@@ -1,0 +1,178 @@
+#!/usr/bin/env python3
+"""The paper-bench preset (config/plant_paper_bench.yaml): fit, evaluate, PID, comparison.
+
+The same first-principles plant as config/plant.yaml; a few of its parameters (pilot
+volume, relay bands and areas, chamber volumes: ``--names``, bounds in
+``airbrake_ros.analysis.paper_bench.FIT_PARAMETERS``) are searched by trust-region least
+squares so that the paper's identification experiment (section 3.2, on the offline twin of
+the bench) gives back Table 1's poles at 3 and 4 bar (within 0.01) and its step responses
+at 2, 3 and 4 bar (NRMSE over 1 s below 10 %). doc/paper_reproduction.md gives the result.
+
+    nice -n 10 .venv/bin/python tools/fit_paper_bench.py fit --start config/plant_paper_bench.yaml
+    .venv/bin/python tools/fit_paper_bench.py evaluate config/plant_paper_bench.yaml
+    nice -n 10 .venv/bin/python tools/fit_paper_bench.py tune-pid    # prints the gains
+    .venv/bin/python tools/fit_paper_bench.py identify --out config/lpv_paper_bench_identified.yaml
+    .venv/bin/python tools/fit_paper_bench.py compare --out out/paper_bench
+
+``fit`` prints every evaluation, then the best values (to copy into the YAML, with their
+justification) and the score table; ``compare`` runs the paper's steps and the complex
+profile with the PID tuned for the preset, the published GS-MPC (Table 1/2) and the GS-MPC
+on the models identified from the preset, on the offline twin (sample for sample the
+lockstep bench), and writes the tables and the Fig. 6 / Fig. 10 style plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from airbrake_ros.analysis import comparison  # noqa: E402
+from airbrake_ros.analysis import paper_bench as pb  # noqa: E402
+from airbrake_ros.core.control.pid import PidParameters  # noqa: E402
+from airbrake_ros.core.parameters import load  # noqa: E402
+from airbrake_ros.core.plant import PlantParameters  # noqa: E402
+from airbrake_ros.system.lpv_file import load_paper_lpv, save_lpv  # noqa: E402
+
+PRESET = ROOT / "config" / "plant_paper_bench.yaml"
+CONTROLLERS = ["pid:pid_paper_bench.yaml", "gs_mpc:gs_mpc_paper_bench.yaml",
+               "gs_mpc:gs_mpc_paper_bench_identified.yaml"]
+
+
+def _plant(files) -> PlantParameters:
+    return load(PlantParameters, [str(ROOT / "config" / "plant.yaml")] + list(files),
+                "plant_sim")
+
+
+def _print_scores(scores, plant) -> None:
+    print("| point | poles (identified) | poles (Table 1) | max pole error | step NRMSE |")
+    print("|---|---|---|---|---|")
+    for s in scores:
+        fmt = ", ".join(f"{p.real:.4f}" + (f"{p.imag:+.4f}j" if abs(p.imag) > 1e-9 else "")
+                        for p in s.poles)
+        ref = ", ".join(f"{p.real:.4f}" for p in s.paper_poles)
+        err = "-" if s.pole_error != s.pole_error else f"{s.pole_error:.4f}"
+        print(f"| {s.point_bar:g} | {fmt} | {ref} | {err} | {100 * s.step_nrmse:.1f} % |")
+    for k, v in pb.fmvss_timings(plant).items():
+        print(f"{k}: {v:.3f}")
+
+
+def cmd_fit(args) -> int:
+    start = _plant(args.start)
+    paper = load_paper_lpv().models
+    log = lambda m: print(m, flush=True)  # noqa: E731
+    if args.samples:
+        ranked = pb.sample_preset(start, paper, names=args.names, samples=args.samples,
+                                  spread=args.spread, seed=args.seed, workers=args.workers,
+                                  log=log)
+        start = ranked[0][1]
+    if args.max_evaluations:
+        plant, scores = pb.fit_preset(start, paper, names=args.names, workers=args.workers,
+                                      max_evaluations=args.max_evaluations, log=log)
+    else:
+        plant, scores = start, ranked[0][2]
+    print("\nbest values:")
+    for name in list(args.names) + ["spool_stroke_limit_m"]:
+        print(f"    {name}: {getattr(plant, name):.4g}")
+    _print_scores(scores, plant)
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    plant = _plant(args.files or [PRESET])
+    models = pb.identify_preset(plant, workers=args.workers)
+    for m in models:
+        print(f"{m.operating_point_gauge_bar:g} bar: theta = "
+              + ", ".join(f"{v:.6g}" for v in m.theta))
+    _print_scores(pb.score_models(models, load_paper_lpv().models), plant)
+    return 0
+
+
+def cmd_tune_pid(args) -> int:
+    start = load(PidParameters, [ROOT / "config" / "pid_paper.yaml"], "pid_controller")
+    best, value = pb.tune_pid(_plant([PRESET]), start, max_evaluations=args.max_evaluations,
+                              log=lambda m: print(m, flush=True))
+    print(f"\nbest objective {value:.4f}:")
+    for name in pb.PID_SEARCH:
+        print(f"    {name}: {getattr(best, name):.4g}")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    model = pb.identified_lpv(_plant([PRESET]), workers=args.workers)
+    save_lpv(model, Path(args.out), header=(
+        "Identified from config/plant_paper_bench.yaml with the paper's experiment "
+        "(section 3.2) on the offline twin:\n  tools/fit_paper_bench.py identify "
+        "--out config/lpv_paper_bench_identified.yaml\n(doc/paper_reproduction.md)"))
+    for m in model.models:
+        print(f"{m.operating_point_gauge_bar:g} bar: theta = "
+              + ", ".join(f"{v:.6g}" for v in m.theta))
+    print(f"identify: {args.out}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    plant = _plant([PRESET])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {}
+    for scenario in args.scenarios:
+        rows, records = pb.run_comparison(plant, args.controllers, scenario)
+        title = f"{scenario} on plant_paper_bench: " + " vs ".join(rows)
+        table = comparison.side_by_side(rows, title) + "\n" + comparison.tracking_errors(
+            records)
+        print("\n" + table)
+        (out / f"{scenario}.txt").write_text(table + "\n")
+        (out / f"{scenario}.md").write_text(comparison.markdown_side_by_side(rows) + "\n")
+        comparison.plot_comparison(records, out / f"{scenario}.png", title)
+        labels = list(rows)
+        summary[scenario] = {
+            label: [r.to_dict() for r in rows[label]] for label in labels}
+        for label in labels[1:]:
+            print(f"{label} faster than {labels[0]}:")
+            for row in pb.faster_per_step(rows[labels[0]], rows[label]):
+                print(f"  {row['step']}: {row['baseline_s']:.3f} / {row['candidate_s']:.3f} s"
+                      f" -> {'faster' if row['faster'] else 'NOT faster'}")
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(f"compare: {out}")
+    return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    fit = sub.add_parser("fit", help="search the preset's parameters")
+    fit.add_argument("--start", action="append", default=[],
+                     help="plant_sim parameter file(s) over config/plant.yaml to start from")
+    fit.add_argument("--names", nargs="+", default=list(pb.FIT_PARAMETERS))
+    fit.add_argument("--max-evaluations", type=int, default=40,
+                     help="local stage: least-squares evaluations (0: none)")
+    fit.add_argument("--samples", type=int, default=0,
+                     help="global stage first: this many Latin-hypercube samples")
+    fit.add_argument("--spread", type=float, default=1.0,
+                     help="global stage: log-uniform within e^spread of the start")
+    fit.add_argument("--seed", type=int, default=1)
+    fit.add_argument("--workers", type=int, default=3)
+    ev = sub.add_parser("evaluate", help="score plant_sim files (over plant.yaml)")
+    ev.add_argument("files", nargs="*")
+    ev.add_argument("--workers", type=int, default=3)
+    tp = sub.add_parser("tune-pid", help="Eq. 1 PID for the preset on the paper's steps")
+    tp.add_argument("--max-evaluations", type=int, default=150)
+    idn = sub.add_parser("identify", help="the pipeline's LPV model of the preset")
+    idn.add_argument("--out", required=True)
+    idn.add_argument("--workers", type=int, default=3)
+    cmp_ = sub.add_parser("compare", help="PID vs the GS-MPCs on the preset")
+    cmp_.add_argument("--out", required=True)
+    cmp_.add_argument("--controllers", nargs="+", default=CONTROLLERS)
+    cmp_.add_argument("--scenarios", nargs="+", default=["paper_steps", "complex_profile"])
+    args = ap.parse_args()
+    return {"fit": cmd_fit, "evaluate": cmd_evaluate, "tune-pid": cmd_tune_pid,
+            "identify": cmd_identify, "compare": cmd_compare}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -7,7 +7,6 @@ are closed here; the bounds are the documented results with margins written besi
 
 import math
 
-import numpy as np
 import pytest
 
 from airbrake_ros.analysis import paper_bench as pb

@@ -131,7 +131,12 @@ def cmd_compare(args) -> int:
         comparison.plot_comparison(records, out / f"{scenario}.png", title)
         labels = list(rows)
         summary[scenario] = {
-            label: [r.to_dict() for r in rows[label]] for label in labels}
+            label: {"steps": [r.to_dict() for r in rows[label]],
+                    "summary": comparison.summarize(rows[label], records[label])}
+            for label in labels}
+        for label in labels:
+            print(f"{label}: hold ripple (peak-to-peak, last 0.4 s of each hold) "
+                  f"{comparison.hold_ripple_bar(records[label]):.3f} bar")
         for label in labels[1:]:
             print(f"{label} faster than {labels[0]}:")
             for row in pb.faster_per_step(rows[labels[0]], rows[label]):

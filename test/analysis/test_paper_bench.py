@@ -102,9 +102,14 @@ IAE_MARGIN = 0.15
 
 
 @pytest.fixture(scope="module")
-def steps(preset):
-    rows, _records = pb.run_comparison(
+def runs(preset):
+    return pb.run_comparison(
         preset, ["pid:pid_paper_bench.yaml", "gs_mpc:gs_mpc_paper_bench.yaml"], "paper_steps")
+
+
+@pytest.fixture(scope="module")
+def steps(runs):
+    rows, _records = runs
     return rows["pid:pid_paper_bench"], rows["gs_mpc:gs_mpc_paper_bench"]
 
 
@@ -138,3 +143,15 @@ def test_published_controller_overshoots_as_documented(steps):
     for (p, m), documented in zip(charges, (48.1, 18.8, 10.9)):
         assert abs(m.overshoot_percent - documented) <= 5.0
         assert m.overshoot_percent > p.overshoot_percent
+
+
+def test_published_controller_limit_cycles_at_the_holds(runs):
+    """What does not reproduce: Table 1's models have a tenth of the preset's first-sample
+    gain (theta1 0.015 against 0.13-0.17 identified), so Eq. 15 with R1 = I is far too
+    aggressive here and the command chatters between the solenoids at every hold (measured
+    0.99 bar peak to peak; the PID 0.05 bar). Kept as a regression of the documented
+    finding: a fix would have to change this test on purpose."""
+    from airbrake_ros.analysis.comparison import hold_ripple_bar
+    _rows, records = runs
+    assert hold_ripple_bar(records["gs_mpc:gs_mpc_paper_bench"]) > 0.5
+    assert hold_ripple_bar(records["pid:pid_paper_bench"]) < 0.2

@@ -1,5 +1,5 @@
 # Identified from config/plant_paper_bench.yaml with the paper's experiment (section 3.2) on the offline twin:
-#   tools/fit_paper_bench.py identify --out config/lpv_paper_bench_identified.yaml
+#   airbrake paper-bench identify --out config/lpv_paper_bench_identified.yaml
 # (doc/paper_reproduction.md)
 lpv_model:
   source: "identified from config/plant_paper_bench.yaml on the offline twin (analysis.paper_bench.identified_lpv, q-Markov Cover)"

@@ -1,7 +1,7 @@
 # The paper's baseline PID (Eq. 1, PWM rule of section 2.2) tuned for the paper-bench plant
 # preset (config/plant_paper_bench.yaml), as the paper tuned its own ("the PID controller,
 # which was tuned with the optimization parameters", section 5): on the paper's steps, by
-# tools/fit_paper_bench.py tune-pid (Nelder-Mead from config/pid_paper.yaml's gains, 70
+# airbrake paper-bench tune-pid (Nelder-Mead from config/pid_paper.yaml's gains, 70
 # evaluations; objective: IAE of every step plus 5 x the overshoot beyond 2 % of the step).
 # Same structure as config/pid_paper.yaml: output clamp, conditional integration, integral
 # separation, filtered derivative, none of the aids of config/pid.yaml.

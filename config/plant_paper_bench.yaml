@@ -6,7 +6,7 @@
 # as this plant structure allows. Use it OVER the default file:
 #   airbrake bench --params-file config/plant_paper_bench.yaml ...
 #   airbrake identify --params-file config/plant_paper_bench.yaml ...
-# Fitted by tools/fit_paper_bench.py fit (Latin hypercube of 40 sets within e^0.8 of a
+# Fitted by airbrake paper-bench fit (Latin hypercube of 40 sets within e^0.8 of a
 # least-squares start, then the best kept; objective: pole errors at 3/4 bar in units of
 # 0.01 plus step-response NRMSEs in units of 10 %), under nice -n 10. What it reaches and
 # misses (poles within 0.03-0.07 of Table 1, step NRMSE 24-81 %; FMVSS 121 S5.3.3 apply

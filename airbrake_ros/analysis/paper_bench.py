@@ -16,7 +16,7 @@ paper's Table 1 (``config/lpv_paper.yaml``). The score (:func:`score_models`):
   that its four printed digits cannot pin down (paper README).
 
 :func:`fit_preset` searches a few physically meaningful plant parameters (pilot volume,
-relay bands and areas, chamber volume) for the smallest score; ``tools/fit_paper_bench.py``
+relay bands and areas, chamber volume) for the smallest score; ``airbrake paper-bench``
 runs it and prints the YAML values; doc/paper_reproduction.md gives the result.
 """
 

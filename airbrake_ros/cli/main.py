@@ -322,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     live_cli.add_arguments(sub.add_parser(
         "live", help="the running bench in Foxglove (WebSocket on 127.0.0.1; layout "
         "config/foxglove/airbrake_bench.json)"))
+    from airbrake_ros.cli import paper_bench as paper_bench_cli
+    paper_bench_cli.add_arguments(sub.add_parser(
+        "paper-bench", help="the plant preset that behaves like the paper's bench: fit, "
+        "evaluate, PID, identification, comparison (doc/paper_reproduction.md)"))
     from airbrake_ros.cli import status as status_cli
     status_cli.add_arguments(sub.add_parser(
         "status", help="the running bench: every node's health, the valve's owner and "
@@ -354,6 +358,9 @@ def main(argv: list[str] | None = None) -> int:
             return status_cli.run(args)
         if args.command == "faults":
             return faults_cli.run(args)
+        if args.command == "paper-bench":
+            from airbrake_ros.cli import paper_bench as paper_bench_cli
+            return paper_bench_cli.run(args)
     except (BenchError, BagReadError, FileNotFoundError, ValueError) as exc:
         print(f"airbrake: error: {exc}", file=sys.stderr)
         return 1

@@ -1,18 +1,17 @@
-#!/usr/bin/env python3
-"""The paper-bench preset (config/plant_paper_bench.yaml): fit, evaluate, PID, comparison.
+"""``airbrake paper-bench``: the plant preset that behaves like the paper's bench
+(``config/plant_paper_bench.yaml``, issue 15; doc/paper_reproduction.md).
 
 The same first-principles plant as config/plant.yaml; a few of its parameters (pilot
 volume, relay bands and areas, chamber volumes: ``--names``, bounds in
-``airbrake_ros.analysis.paper_bench.FIT_PARAMETERS``) are searched by trust-region least
-squares so that the paper's identification experiment (section 3.2, on the offline twin of
-the bench) gives back Table 1's poles at 3 and 4 bar (within 0.01) and its step responses
-at 2, 3 and 4 bar (NRMSE over 1 s below 10 %). doc/paper_reproduction.md gives the result.
+``airbrake_ros.analysis.paper_bench.FIT_PARAMETERS``) are searched so that the paper's
+identification experiment (section 3.2, on the offline twin of the bench) gives back
+Table 1's poles at 3 and 4 bar and its step responses at 2, 3 and 4 bar::
 
-    nice -n 10 .venv/bin/python tools/fit_paper_bench.py fit --start config/plant_paper_bench.yaml
-    .venv/bin/python tools/fit_paper_bench.py evaluate config/plant_paper_bench.yaml
-    nice -n 10 .venv/bin/python tools/fit_paper_bench.py tune-pid    # prints the gains
-    .venv/bin/python tools/fit_paper_bench.py identify --out config/lpv_paper_bench_identified.yaml
-    .venv/bin/python tools/fit_paper_bench.py compare --out out/paper_bench
+    nice -n 10 airbrake paper-bench fit --start config/plant_paper_bench.yaml
+    airbrake paper-bench evaluate config/plant_paper_bench.yaml
+    nice -n 10 airbrake paper-bench tune-pid          # prints the gains
+    airbrake paper-bench identify --out config/lpv_paper_bench_identified.yaml
+    airbrake paper-bench compare --out out/paper_bench
 
 ``fit`` prints every evaluation, then the best values (to copy into the YAML, with their
 justification) and the score table; ``compare`` runs the paper's steps and the complex
@@ -25,26 +24,30 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from airbrake_ros.analysis import comparison
+from airbrake_ros.analysis import paper_bench as pb
+from airbrake_ros.core.control.pid import PidParameters
+from airbrake_ros.core.parameters import load
+from airbrake_ros.core.plant import PlantParameters
+from airbrake_ros.system import config as config_files
+from airbrake_ros.system.lpv_file import load_paper_lpv, save_lpv
 
-from airbrake_ros.analysis import comparison  # noqa: E402
-from airbrake_ros.analysis import paper_bench as pb  # noqa: E402
-from airbrake_ros.core.control.pid import PidParameters  # noqa: E402
-from airbrake_ros.core.parameters import load  # noqa: E402
-from airbrake_ros.core.plant import PlantParameters  # noqa: E402
-from airbrake_ros.system.lpv_file import load_paper_lpv, save_lpv  # noqa: E402
-
-PRESET = ROOT / "config" / "plant_paper_bench.yaml"
 CONTROLLERS = ["pid:pid_paper_bench.yaml", "gs_mpc:gs_mpc_paper_bench.yaml",
                "gs_mpc:gs_mpc_paper_bench_identified.yaml"]
 
 
+def _preset() -> Path:
+    return config_files.path("plant_paper_bench.yaml")
+
+
+def _log(message: str) -> None:
+    print(message, flush=True)
+
+
 def _plant(files) -> PlantParameters:
-    return load(PlantParameters, [str(ROOT / "config" / "plant.yaml")] + list(files),
+    return load(PlantParameters, [str(config_files.path("plant.yaml"))] + list(files),
                 "plant_sim")
 
 
@@ -64,15 +67,14 @@ def _print_scores(scores, plant) -> None:
 def cmd_fit(args) -> int:
     start = _plant(args.start)
     paper = load_paper_lpv().models
-    log = lambda m: print(m, flush=True)  # noqa: E731
     if args.samples:
         ranked = pb.sample_preset(start, paper, names=args.names, samples=args.samples,
                                   spread=args.spread, seed=args.seed, workers=args.workers,
-                                  log=log)
+                                  log=_log)
         start = ranked[0][1]
     if args.max_evaluations:
         plant, scores = pb.fit_preset(start, paper, names=args.names, workers=args.workers,
-                                      max_evaluations=args.max_evaluations, log=log)
+                                      max_evaluations=args.max_evaluations, log=_log)
     else:
         plant, scores = start, ranked[0][2]
     print("\nbest values:")
@@ -83,7 +85,7 @@ def cmd_fit(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    plant = _plant(args.files or [PRESET])
+    plant = _plant(args.files or [_preset()])
     models = pb.identify_preset(plant, workers=args.workers)
     for m in models:
         print(f"{m.operating_point_gauge_bar:g} bar: theta = "
@@ -93,9 +95,9 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_tune_pid(args) -> int:
-    start = load(PidParameters, [ROOT / "config" / "pid_paper.yaml"], "pid_controller")
-    best, value = pb.tune_pid(_plant([PRESET]), start, max_evaluations=args.max_evaluations,
-                              log=lambda m: print(m, flush=True))
+    start = load(PidParameters, [config_files.path("pid_paper.yaml")], "pid_controller")
+    best, value = pb.tune_pid(_plant([_preset()]), start, max_evaluations=args.max_evaluations,
+                              log=_log)
     print(f"\nbest objective {value:.4f}:")
     for name in pb.PID_SEARCH:
         print(f"    {name}: {getattr(best, name):.4g}")
@@ -103,10 +105,10 @@ def cmd_tune_pid(args) -> int:
 
 
 def cmd_identify(args) -> int:
-    model = pb.identified_lpv(_plant([PRESET]), workers=args.workers)
+    model = pb.identified_lpv(_plant([_preset()]), workers=args.workers)
     save_lpv(model, Path(args.out), header=(
         "Identified from config/plant_paper_bench.yaml with the paper's experiment "
-        "(section 3.2) on the offline twin:\n  tools/fit_paper_bench.py identify "
+        "(section 3.2) on the offline twin:\n  airbrake paper-bench identify "
         "--out config/lpv_paper_bench_identified.yaml\n(doc/paper_reproduction.md)"))
     for m in model.models:
         print(f"{m.operating_point_gauge_bar:g} bar: theta = "
@@ -116,7 +118,7 @@ def cmd_identify(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    plant = _plant([PRESET])
+    plant = _plant([_preset()])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
@@ -147,37 +149,45 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="paper_bench_command", required=True)
     fit = sub.add_parser("fit", help="search the preset's parameters")
     fit.add_argument("--start", action="append", default=[],
                      help="plant_sim parameter file(s) over config/plant.yaml to start from")
-    fit.add_argument("--names", nargs="+", default=list(pb.FIT_PARAMETERS))
+    fit.add_argument("--names", nargs="+", default=list(pb.FIT_PARAMETERS),
+                     help="the plant_sim parameters searched (default: "
+                          + ", ".join(pb.FIT_PARAMETERS) + ")")
     fit.add_argument("--max-evaluations", type=int, default=40,
                      help="local stage: least-squares evaluations (0: none)")
     fit.add_argument("--samples", type=int, default=0,
                      help="global stage first: this many Latin-hypercube samples")
     fit.add_argument("--spread", type=float, default=1.0,
                      help="global stage: log-uniform within e^spread of the start")
-    fit.add_argument("--seed", type=int, default=1)
-    fit.add_argument("--workers", type=int, default=3)
+    fit.add_argument("--seed", type=int, default=1, help="seed of the global stage")
+    fit.add_argument("--workers", type=int, default=3,
+                     help="processes identifying the three points in parallel")
     ev = sub.add_parser("evaluate", help="score plant_sim files (over plant.yaml)")
-    ev.add_argument("files", nargs="*")
-    ev.add_argument("--workers", type=int, default=3)
+    ev.add_argument("files", nargs="*",
+                    help="plant_sim parameter files over config/plant.yaml (default: the "
+                         "preset)")
+    ev.add_argument("--workers", type=int, default=3,
+                    help="processes identifying the three points in parallel")
     tp = sub.add_parser("tune-pid", help="Eq. 1 PID for the preset on the paper's steps")
-    tp.add_argument("--max-evaluations", type=int, default=150)
+    tp.add_argument("--max-evaluations", type=int, default=150,
+                    help="Nelder-Mead evaluations of the paper's steps")
     idn = sub.add_parser("identify", help="the pipeline's LPV model of the preset")
-    idn.add_argument("--out", required=True)
-    idn.add_argument("--workers", type=int, default=3)
+    idn.add_argument("--out", required=True, help="the LPV model file to write")
+    idn.add_argument("--workers", type=int, default=3,
+                     help="processes identifying the three points in parallel")
     cmp_ = sub.add_parser("compare", help="PID vs the GS-MPCs on the preset")
-    cmp_.add_argument("--out", required=True)
-    cmp_.add_argument("--controllers", nargs="+", default=CONTROLLERS)
-    cmp_.add_argument("--scenarios", nargs="+", default=["paper_steps", "complex_profile"])
-    args = ap.parse_args()
+    cmp_.add_argument("--out", required=True, help="directory of the tables and plots")
+    cmp_.add_argument("--controllers", nargs="+", default=CONTROLLERS,
+                      help="controllers with their parameter files; the first is the "
+                           "baseline (default: " + " ".join(CONTROLLERS) + ")")
+    cmp_.add_argument("--scenarios", nargs="+", default=["paper_steps", "complex_profile"],
+                      help="scenarios in config/scenarios/ (default: the paper's two)")
+
+
+def run(args: argparse.Namespace) -> int:
     return {"fit": cmd_fit, "evaluate": cmd_evaluate, "tune-pid": cmd_tune_pid,
-            "identify": cmd_identify, "compare": cmd_compare}[args.command](args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+            "identify": cmd_identify, "compare": cmd_compare}[args.paper_bench_command](args)

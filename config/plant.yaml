@@ -50,9 +50,15 @@ plant_sim:
     # --- the valve side's protection (doc/safety.md; not physical: plant_sim's own keys)
     safe_state: hold                           # command timeout, disarmed: the holding loop keeps the chamber pressure measured when it began
     command_timeout_s: 0.1                     # no accepted command for 10 control periods: safe state
-    hold_gain_per_bar: 3.0                     # holding loop, tuned on this plant (doc/safety.md section 2): settles within 0.01 bar
-    hold_damping_s_per_bar: 0.08               # holding loop rate term: stops a pilot that ran ahead of the chamber
-    hold_deadband: 0.02                        # holding loop quiet inside 0.007 bar
+    command_expiry_s: 0.012                    # a command's duties last one control period and the jitter, then both solenoids close (the pilot holds): a late or dead controller's last full-duty command does not go on filling the pilot (doc/safety.md section 2)
+    command_watch_s: 0.025                     # realtime: safe state 2.5 periods after the owner's last accepted command, on its own timer (doc/safety.md section 9.4: false trips measured under load)
+    hold_gain_per_bar: 3.0                     # holding loop without a pilot sensor, tuned on this plant (doc/safety.md section 2): settles within 0.01 bar
+    hold_damping_s_per_bar: 0.08               # ... its rate term: stops a pilot that ran ahead of the chamber
+    hold_deadband: 0.02                        # ... quiet inside 0.007 bar
+    hold_pilot_gain_per_bar: 5.0               # holding loop with the valve's pilot sensor (plant_sim has it): pilot loop, full duty beyond 0.2 bar of pilot error
+    hold_pilot_chamber_gain: 2.0               # ... pilot target = held + 2 x chamber error - 0.02 s x chamber rate
+    hold_pilot_rate_s: 0.02
+    hold_pilot_deadband: 0.05                  # ... quiet with the pilot within 0.01 bar of its target
     max_chamber_pressure_gauge_pa: 6.0e+05     # envelope: the bench's rated chamber pressure (with 5.8 bar supply the supply itself is the limit)
     max_supply_fraction: 1.0                   # envelope relative to the measured supply
     envelope_hysteresis_pa: 2.0e+04            # after a trip vent to 0.2 bar below the limit, then hold, latched until /brake/valve/reset

@@ -45,6 +45,39 @@ def test_a_controller_side_fault_must_keep_what_the_chamber_held():
     assert unseen["goals"]["foreign"] is False     # the valve side never judged them
 
 
+def test_every_rogue_command_rejected_by_name_is_foreign_met_whatever_the_chamber_did():
+    """The valve side rejected all the probe saw: none was applied, even if the chamber
+    left the band of the fault-free runs (the load: the owner's commands late); the
+    chamber's distance stays the measure of ``held``."""
+    late_owner = _row("second_full_supply", max_off_baseline_bar=0.4, foreign_rejected=200,
+                      foreign_seen=200)
+    assert late_owner["goals"]["foreign"] is True and late_owner["goals"]["held"] is False
+    lost_between = _row("flood", max_off_baseline_bar=0.05, foreign_rejected=800,
+                        foreign_seen=900)
+    assert lost_between["goals"]["foreign"] is True    # within the band: none applied
+
+
+def test_the_baseline_is_the_band_of_the_fault_free_runs():
+    """A chamber between the lowest and the highest fault-free run is 0 off; outside, its
+    distance from the nearer edge (one run alone would call the others' overshoot a
+    distance)."""
+    class _Bench:
+        t_start = 100.0
+    runs = [[(s * 0.01, 3.0 + (1.0 if s >= 10 else 0.0) + 0.1 * k * (s >= 10))
+             for s in range(40)] for k in range(3)]          # 4.0, 4.1, 4.2 bar after 0.1 s
+    inside = [(100.0 + s * 0.01 + 0.001, 4.15 if s >= 10 else 3.0) for s in range(40)]
+    assert faults._off_baseline(_Bench, inside, 100.0, runs) == 0.0
+    assert faults._off_baseline(_Bench, inside, 100.0, runs[:1]) == 0.15
+    above = [(t, p + 0.2 if p > 4.0 else p) for t, p in inside]
+    assert faults._off_baseline(_Bench, above, 100.0, runs) == 0.15
+
+
+def test_a_false_trip_is_a_hold_in_a_fault_free_stretch():
+    snap = {"states": [(t * 0.01, m) for t, m in enumerate([0, 0, 1, 1, 0, 0, 1, 0, 0])]}
+    assert faults._holds_before(snap, 0.0, 1.0) == 2
+    assert faults._holds_before(snap, 0.0, 0.05) == 1
+
+
 def test_above_the_envelope_an_uncounted_loss_or_no_recovery_is_a_miss():
     row = _row("none", max_pressure_bar=5.9, silent_loss=12, recovered_s=None)
     assert faults.missed(row) == "envelope, losses, recovered"

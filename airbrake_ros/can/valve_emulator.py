@@ -140,7 +140,8 @@ class ValveEmulator:
         plant, driver = self.plant, self.driver
         supply = plant.params.supply_pressure_gauge_pa
         for _ in range(max(steps, 0)):
-            s, e, _m = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa, supply)
+            s, e, _m = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa, supply,
+                                     plant.pilot_pressure_gauge_pa)
             plant.step(s, e)
 
     def next_deadline(self) -> float:
@@ -253,7 +254,8 @@ class ValveEmulator:
         self.advance_to(now_s)
         plant, driver, proto = self.plant, self.driver, self.protocol
         supply, exhaust, mode = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa,
-                                              plant.params.supply_pressure_gauge_pa)
+                                              plant.params.supply_pressure_gauge_pa,
+                                              plant.pilot_pressure_gauge_pa)
         fault = self._active_fault(now_s)
         noise = self.settings.sensor_noise_std_pa
         chamber = plant.chamber_pressure_pa + (self._noise.gauss(0.0, noise) if noise else 0.0)

@@ -35,6 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="every node's DDS transport: UDP on loopback (default), or "
                              "the rmw's with shared memory, where a stopped process stalls "
                              "its peers' publishes")
+    parser.add_argument("--baseline-runs", type=int, default=3,
+                        help="how often the fault-free row (none) runs in each situation: "
+                             "the band of those runs is what a rogue sender's row is "
+                             "compared with (default 3)")
     parser.add_argument("--list", action="store_true", help="print the faults and exit")
 
 
@@ -52,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     rows = faults.run_campaign(Path(args.out), names, tuple(args.situations),
                                choose_domain_id(args.domain_id),
                                log=lambda m: print(m, flush=True),
-                               dds_transport=args.dds_transport, bench=args.bench)
+                               dds_transport=args.dds_transport, bench=args.bench,
+                               baseline_runs=args.baseline_runs)
     print("\n" + faults.markdown(rows))
     print(f"faults: {Path(args.out) / 'faults.md'}, {Path(args.out) / 'faults.json'}")
     return 0

@@ -106,6 +106,7 @@ def simulate(plant_params: PlantParameters, controller: Controller,
             while pending and pending[0][0] <= step:
                 driver.submit(pending.popleft()[1], plant.time_s)
             s, e, _mode = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa,
-                                        plant_params.supply_pressure_gauge_pa)
+                                        plant_params.supply_pressure_gauge_pa,
+                                        plant.pilot_pressure_gauge_pa)
             plant.step(s, e)
     return LoopRecord(t_s=t_out, reference_pa=r_out, pressure_pa=y_out, u=u_out)

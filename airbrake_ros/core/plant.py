@@ -800,6 +800,12 @@ class ValvePlant:
         return self._pp
 
     @property
+    def pilot_pressure_gauge_pa(self) -> float:
+        """Pilot pressure, gauge: what the valve electronics' pilot sensor measures (the
+        holding loop's inner loop, core.safety.HoldLoop)."""
+        return self._pp - self._params.atmospheric_pressure_pa
+
+    @property
     def spool_position_m(self) -> float:
         """Spool displacement from the centre; > 0 towards opening the inlet."""
         return self._x

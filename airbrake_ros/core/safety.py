@@ -147,14 +147,48 @@ class HoldLoopParameters(ParameterSet):
     hold_deadband: float = param(
         0.02, "holding loop: a duty below this closes both solenoids, so that the valve is "
         "quiet at the held pressure (0.02 / 3 per bar: 0.007 bar)", low=0.0, high=0.5)
+    hold_pilot_gain_per_bar: float = param(
+        5.0, "holding loop with the valve's pilot pressure sensor: solenoid duty per bar "
+        "of pilot pressure below (supply) or above (exhaust) its target; full duty beyond "
+        "0.2 bar (above ~8 the pilot loop chatters with the 3 ms solenoid lag)",
+        low=0.0, low_open=True, high=100.0)
+    hold_pilot_chamber_gain: float = param(
+        2.0, "holding loop with the pilot sensor: the pilot target is the held pressure "
+        "plus this times the chamber's error (which overcomes the relay's 0.019 bar dead "
+        "band: the chamber settles within 0.019 / (1 + this) bar)",
+        low=0.0, high=20.0)
+    hold_pilot_rate_s: float = param(
+        0.02, "holding loop with the pilot sensor: the pilot target less this times the "
+        "chamber pressure rate (brakes a chamber still moving)", low=0.0, high=1.0)
+    hold_pilot_deadband: float = param(
+        0.05, "holding loop with the pilot sensor: a duty below this closes both "
+        "solenoids (0.05 / 5 per bar: the pilot within 0.01 bar of its target)",
+        low=0.0, high=0.5)
 
 
 class HoldLoop:
-    """A proportional-derivative loop on the measured chamber pressure driving the pilot
-    solenoids: duty = Kp (p_held - p) - Kd dp/dt, supply for positive, exhaust for
-    negative duties, both closed inside the dead band. The derivative is taken between
-    successive instants (the caller's integration steps); calls at the same instant give
-    the same duties."""
+    """What ``hold`` does: keep the chamber at the pressure it had when the hold began.
+
+    With the valve's pilot pressure (``pilot_gauge_pa``, the valve electronics' own sensor
+    of the control pressure), a cascade, as a proportional valve's electronics close
+    their loops: the chamber follows the pilot (relay, doc/plant_model.md 3.5), so the
+    pilot is driven to a target, the held pressure corrected by the chamber's error,
+
+        p_pilot* = p_held + Kc (p_held - p) - Kr dp/dt,
+        duty = Kpilot (p_pilot* - p_pilot)      (supply > 0, exhaust < 0, saturated),
+
+    both solenoids closed inside the dead band. A pilot that ran ahead of the chamber
+    (a hold that begins mid-charge or mid-exhaust) is taken back to the held pressure at
+    full exhaust or supply at once, before the chamber follows it further: the chamber
+    then overshoots only what the relay passes while the pilot travels back (the
+    physical bound of a valve driven by its pilot solenoids, doc/safety.md section 2).
+
+    Without the pilot pressure (``None``: a valve without that sensor), a
+    proportional-derivative loop on the chamber alone: duty = Kp (p_held - p) - Kd dp/dt,
+    which sees a pilot that ran ahead only once the chamber moves.
+
+    The chamber rate is taken between successive instants (the caller's integration
+    steps); calls at the same instant give the same duties."""
 
     def __init__(self, params: HoldLoopParameters):
         self.params = params
@@ -170,7 +204,8 @@ class HoldLoop:
         self.target_gauge_pa = None
         self._last = None
 
-    def duties(self, now_s: float, chamber_gauge_pa: float) -> tuple[float, float]:
+    def duties(self, now_s: float, chamber_gauge_pa: float,
+               pilot_gauge_pa: float | None = None) -> tuple[float, float]:
         """(supply, exhaust) duty now; the first call after :meth:`stop` takes the chamber
         pressure it is given as the pressure to hold."""
         if self.target_gauge_pa is None:
@@ -182,9 +217,16 @@ class HoldLoop:
             self._last = (now_s, chamber_gauge_pa)
         rate = self._rate   # a second call at the same instant (a report) changes nothing
         p = self.params
-        duty = (p.hold_gain_per_bar * (self.target_gauge_pa - chamber_gauge_pa)
-                - p.hold_damping_s_per_bar * rate) / PA_PER_BAR
-        if abs(duty) < p.hold_deadband:
+        error = self.target_gauge_pa - chamber_gauge_pa
+        if pilot_gauge_pa is None:
+            duty = (p.hold_gain_per_bar * error - p.hold_damping_s_per_bar * rate) / PA_PER_BAR
+            deadband = p.hold_deadband
+        else:
+            pilot_target = (self.target_gauge_pa + p.hold_pilot_chamber_gain * error
+                            - p.hold_pilot_rate_s * rate)
+            duty = p.hold_pilot_gain_per_bar * (pilot_target - pilot_gauge_pa) / PA_PER_BAR
+            deadband = p.hold_pilot_deadband
+        if abs(duty) < deadband:
             return 0.0, 0.0
         if duty > 0.0:
             return min(duty, 1.0), 0.0

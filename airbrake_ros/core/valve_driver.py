@@ -7,6 +7,11 @@ same way:
 * a command with a NaN or infinite value, u outside [-1, 1], a duty outside [0, 1], both
   solenoids open at once, or an unknown mode is rejected and counted by reason; the valve
   keeps the last accepted state;
+* with ``command_expiry_s`` (off by default; 12 ms, one control period and the jitter,
+  on the bench's ``plant_sim``) a command's duties are applied for at most that long: a
+  duty is sized for one period, and a late successor (or none: a controller that died)
+  must not let it go on filling or venting the pilot; then both solenoids close, which
+  holds the pilot (doc/safety.md section 1), until the next command or the timeout;
 * with no accepted command for longer than ``command_timeout_s`` the driver applies the
   configured safe state until a valid command arrives: ``hold`` keeps the chamber
   pressure measured when the hold began with the valve's own holding loop
@@ -19,7 +24,8 @@ same way:
   (``over_pressure``) until the envelope's :meth:`ValveDriver.reset_over_pressure`.
 
 :meth:`ValveDriver.output` is called once per integration step with the chamber
-pressure the valve measures at that instant (the holding loop and the envelope act on it).
+pressure the valve measures at that instant (the holding loop and the envelope act on it)
+and the valve's own pilot pressure (the holding loop's inner loop).
 """
 
 from __future__ import annotations
@@ -56,6 +62,12 @@ class ValveDriverParameters(HoldLoopParameters):
     command_timeout_s: float = param(
         0.1, "time without an accepted command before the safe state is applied",
         low=0.0, low_open=True, high=60.0)
+    command_expiry_s: float = param(
+        0.0, "a command's solenoid duties are applied for at most this long (a duty is "
+        "sized for one 10 ms control period; the bench's plant_sim: 0.012); then both "
+        "solenoids close, which holds the pilot, until the next command or the timeout "
+        "(a late or missing successor does not let it go on charging or venting the "
+        "pilot); 0 = off: a command applies until the next one", low=0.0, high=60.0)
 
     @property
     def safe_mode(self) -> int:
@@ -108,6 +120,7 @@ class ValveDriver:
         self._mode = MODE_HOLD
         self._forced: tuple[int, str] | None = None
         self.timed_out = False
+        self.expired = False                # the last command's duties ran out
         self.mode = params.safe_mode        # applied at the last output()
         self.reason = "no command yet"      # why that mode
 
@@ -137,6 +150,12 @@ class ValveDriver:
         """Apply ``mode`` (hold or vent) from now until the next accepted command."""
         self._forced = (mode, reason)
 
+    def time_out(self, reason: str) -> None:
+        """The caller's own command watch ran out (realtime, on its own schedule): the safe
+        state from now until the next accepted command, reported as a timeout."""
+        self._forced = (self.params.safe_mode, reason)
+        self.timed_out = True
+
     @property
     def forced(self) -> str | None:
         """Why a safe state is forced until the next accepted command, or None."""
@@ -148,6 +167,7 @@ class ValveDriver:
 
     def _wanted(self, now_s: float) -> tuple[int, str]:
         """The mode the commands (or their absence) ask for, and why."""
+        self.expired = False
         if self._forced is not None:
             return self._forced
         if self._last_accept_s is None:
@@ -155,12 +175,18 @@ class ValveDriver:
         if now_s - self._last_accept_s > self.params.command_timeout_s + 1e-12:
             self.timed_out = True
             return self.params.safe_mode, f"command timeout ({self.params.command_timeout_s} s)"
-        return self._mode, "command"
+        expiry = self.params.command_expiry_s
+        self.expired = (expiry > 0.0 and self._mode == MODE_NORMAL
+                        and now_s - self._last_accept_s > expiry + 1e-12)
+        return self._mode, "command expired: solenoids closed" if self.expired else "command"
 
     def output(self, now_s: float, chamber_gauge_pa: float,
-               supply_gauge_pa: float | None = None) -> tuple[float, float, int]:
+               supply_gauge_pa: float | None = None,
+               pilot_gauge_pa: float | None = None) -> tuple[float, float, int]:
         """(supply duty, exhaust duty, applied mode) at time ``now_s``, the chamber at
-        ``chamber_gauge_pa`` (the supply, for the envelope, at ``supply_gauge_pa``)."""
+        ``chamber_gauge_pa`` (the supply, for the envelope, at ``supply_gauge_pa``; the
+        valve's pilot pressure, for the holding loop, at ``pilot_gauge_pa``: None for a
+        valve without a pilot sensor)."""
         state = self.envelope.update(chamber_gauge_pa, supply_gauge_pa)
         if state == ENVELOPE_VENTING:
             mode, self.reason = MODE_VENT, self.envelope.describe()
@@ -172,9 +198,11 @@ class ValveDriver:
         if mode != MODE_HOLD:
             self.hold.stop()
         if mode == MODE_HOLD:
-            supply, exhaust = self.hold.duties(now_s, chamber_gauge_pa)
+            supply, exhaust = self.hold.duties(now_s, chamber_gauge_pa, pilot_gauge_pa)
         elif mode == MODE_VENT:
             supply, exhaust = 0.0, 1.0
+        elif self.expired:
+            supply, exhaust = 0.0, 0.0
         else:
             supply, exhaust = self._duties
         return supply, exhaust, mode

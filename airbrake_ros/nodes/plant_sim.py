@@ -95,6 +95,11 @@ class SimulatorSettings(ParameterSet):
     state_publish_every: int = param(1, "publish supply pressure and valve state with "
                                      "every n-th pressure sample (1 = all)", low=1,
                                      high=10000)
+    command_watch_s: float = param(
+        0.025, "realtime: the safe state when the owner's last accepted command is this "
+        "old, on a timer of its own (not at the next sample), while a controller that "
+        "promises its period (DDS deadline and liveliness) is alive; 0 = off (DDS's 30 ms "
+        "deadline and the driver's command_timeout_s remain)", low=0.0, high=1.0)
 
 
 class PlantSimNode(ManagedNode):
@@ -157,6 +162,7 @@ class PlantSimNode(ManagedNode):
         self._samples = 0
         self._last_rejection_ns = -(2**62)      # wall clock of the last rejection
         self._recent_foreign: set[str] = set()  # foreign senders rejected lately
+        self._watch_timer = None                # realtime: command_watch_s (own schedule)
         self.safety = ValveSideSafety(
             self, self.gate, on_change=self._on_safety_change,
             measured_pressure_pa=lambda: self.plant.chamber_pressure_pa,
@@ -173,6 +179,10 @@ class PlantSimNode(ManagedNode):
             self._time_offset_ns = self._last_wall_ns
             self.create_timer(s.sensor_period_s, self._realtime_tick)
             self._running = True
+            if s.command_watch_s > 0.0:   # reset by every accepted command (_submit)
+                self._watch_timer = self.create_timer(s.command_watch_s,
+                                                      self._on_command_watch_timer)
+                self._watch_timer.cancel()
         self.get_logger().info(
             f"plant_sim ready: {s.clock_mode}, supply "
             f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
@@ -244,14 +254,38 @@ class PlantSimNode(ManagedNode):
             self._publish_sample()
             self._report_if_changed()
         else:
-            self._submit(cmd, gated(msg))
+            # realtime: the plant up to now with what was applied, the command from now on
+            # (as a valve applies it when it arrives, and its expiry counts from then)
+            self._integrate_to_now()
+            if self._submit(cmd, gated(msg)):
+                # the watch counts from this command; as DDS's watch, only while a
+                # controller that promises its period is there (a test or `ros2 topic pub`
+                # promises nothing: the driver's command_timeout_s alone applies)
+                if self._watch_timer is not None and self.command_watch.alive > 0:
+                    self._watch_timer.reset()
+                if self.driver.mode != MODE_BY_NAME["normal"]:
+                    self._apply_now()             # the end of a safe state, shown at once
 
-    def _submit(self, cmd: ValveCommand, judged) -> None:
+    def _submit(self, cmd: ValveCommand, judged) -> bool:
+        """Judge and apply ``cmd``; whether it was applied."""
         reason = self.gate.check(judged) or self.driver.submit(cmd, self.plant.time_s)
         if reason is None:
             self.gate.applied(judged)
-        else:
-            self._reject(cmd, reason)
+            return True
+        self._reject(cmd, reason)
+        return False
+
+    def _on_command_watch_timer(self) -> None:
+        """Realtime: the owner's last accepted command is command_watch_s old: the safe
+        state from this instant (the plant integrated up to now first), shown at once."""
+        self._watch_timer.cancel()    # until the next accepted command resets it
+        if not self.active or self.safety.forced_state(self.driver.params.safe_state) \
+                or self.driver.forced is not None or self.driver.accepted_count == 0:
+            return
+        self._integrate_to_now()
+        watch_ms = self.settings.command_watch_s * 1e3
+        self.driver.time_out(f"no command on {topics.VALVE_COMMAND} for {watch_ms:.0f} ms")
+        self._apply_now()
 
     def _reject(self, cmd: ValveCommand, reason: str) -> None:
         now = self.get_clock().now().nanoseconds
@@ -272,9 +306,13 @@ class PlantSimNode(ManagedNode):
         if event == "lost":
             self.gate.forget_sequences()
         fault = self.command_watch.fault
-        if fault is not None and self.settings.clock_mode == "realtime" \
+        if fault is not None and self.settings.clock_mode == "realtime" and self._running \
                 and self.safety.forced_state(self.driver.params.safe_state) is None:
-            self.driver.force(self.driver.params.safe_mode, fault)
+            self._integrate_to_now()   # the safe state from this instant on, not the tick's
+            if self.driver.forced is None:
+                self.driver.force(self.driver.params.safe_mode, fault)
+            self._apply_now()
+            return
         self._report_if_changed()
 
     def _on_safety_change(self, event: str) -> None:
@@ -292,8 +330,24 @@ class PlantSimNode(ManagedNode):
                               f"{event}: waiting for the owner's next command")
         if realtime:   # the driver's output at this instant (the next step's, unchanged)
             self.driver.output(self.plant.time_s, self.plant.chamber_pressure_gauge_pa,
-                               self.plant_params.supply_pressure_gauge_pa)
+                               self.plant_params.supply_pressure_gauge_pa,
+                               self.plant.pilot_pressure_gauge_pa)
+            if self.active:
+                self._publish_state(self.get_clock().now().nanoseconds)
         self._publish_diagnostics()
+
+    def _apply_now(self) -> None:
+        """Realtime, after a change of what is applied (the plant is integrated up to
+        now): the driver's mode at this instant, published at once in a valve state
+        stamped now when it changed (not with the next sample, up to a period later), and
+        reported."""
+        before = self.driver.mode
+        self.driver.output(self.plant.time_s, self.plant.chamber_pressure_gauge_pa,
+                           self.plant_params.supply_pressure_gauge_pa,
+                           self.plant.pilot_pressure_gauge_pa)
+        if self.active and self.driver.mode != before:
+            self._publish_state(self.get_clock().now().nanoseconds)
+        self._report_if_changed()
 
     # --- realtime -----------------------------------------------------------------
     def _integrate_to_now(self) -> int:
@@ -317,7 +371,8 @@ class PlantSimNode(ManagedNode):
         supply_gauge = self.plant_params.supply_pressure_gauge_pa
         for _ in range(steps):
             supply, exhaust, _mode = driver.output(
-                plant.time_s, plant.chamber_pressure_gauge_pa, supply_gauge)
+                plant.time_s, plant.chamber_pressure_gauge_pa, supply_gauge,
+                plant.pilot_pressure_gauge_pa)
             plant.step(supply, exhaust)
 
     def _publish_sample(self, stamp_ns: int | None = None) -> None:
@@ -340,6 +395,12 @@ class PlantSimNode(ManagedNode):
         self._pub_supply.publish(FluidPressure(
             header=Header(stamp=stamp, frame_id="supply"), fluid_pressure=plant.supply_pressure_pa,
             variance=0.0))
+        self._publish_state(stamp_ns)
+
+    def _publish_state(self, stamp_ns: int) -> None:
+        """The valve state now, stamped ``stamp_ns`` (a sample's, or the instant a change
+        of the applied mode took effect)."""
+        plant, stamp = self.plant, stamps.to_time_msg(stamp_ns)
         mode = self.driver.mode
         self._pub_state.publish(ValveState(
             header=Header(stamp=stamp, frame_id="valve"), supply_opening=plant.supply_opening,
@@ -369,9 +430,8 @@ class PlantSimNode(ManagedNode):
             return diagnostics.WARN, f"no command owner: safe state {mode}"
         if d.accepted_count == 0:
             return diagnostics.WARN, f"no command yet: safe state {mode}"
-        if d.timed_out:
-            return diagnostics.ERROR, (f"command timeout ({d.params.command_timeout_s} s): "
-                                       f"safe state {mode}")
+        if d.timed_out:   # the driver's command_timeout_s, or the command watch's reason
+            return diagnostics.ERROR, f"{d.reason}: safe state {mode}"
         watch = self.command_watch.fault
         if watch is not None and self.settings.clock_mode == "realtime":
             return diagnostics.ERROR, f"{watch}: safe state {mode}"

@@ -44,6 +44,8 @@ class FaultProbe:
         self.pressures: list[tuple[float, float]] = []      # (wall s, Pa abs)
         self.references: list[tuple[float, float]] = []     # (wall s, Pa abs)
         self.states: list[tuple[float, int]] = []           # (wall s, applied mode)
+        # (stamp s, applied mode): when the valve side applied it, by its own clock
+        self.state_stamps: list[tuple[float, int]] = []
         self.commands: list[tuple[float, str]] = []         # (wall s, controller)
         self.diags: list[tuple[float, str, int, str, dict]] = []
         n = self.node
@@ -53,8 +55,7 @@ class FaultProbe:
         n.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
                               lambda m: self._add(self.references, m.fluid_pressure),
                               CONTROL_QOS)
-        n.create_subscription(ValveState, topics.VALVE_STATE,
-                              lambda m: self._add(self.states, int(m.mode)), CONTROL_QOS)
+        n.create_subscription(ValveState, topics.VALVE_STATE, self._on_state, CONTROL_QOS)
         n.create_subscription(ValveCommand, topics.VALVE_COMMAND,
                               lambda m: self._add(self.commands, m.controller), CONTROL_QOS)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag,
@@ -82,6 +83,12 @@ class FaultProbe:
         with self.lock:
             where.append((time.time(), value))
 
+    def _on_state(self, msg: ValveState) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self.lock:
+            self.states.append((time.time(), int(msg.mode)))
+            self.state_stamps.append((stamp, int(msg.mode)))
+
     def _on_diag(self, msg: DiagnosticArray) -> None:
         now = time.time()
         with self.lock:
@@ -101,6 +108,7 @@ class FaultProbe:
         with self.lock:
             return {"pressures": list(self.pressures), "references": list(self.references),
                     "states": list(self.states), "commands": list(self.commands),
+                    "state_stamps": list(self.state_stamps),
                     "diags": list(self.diags)}
 
     # --- the operator ------------------------------------------------------------------

@@ -424,8 +424,15 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
     during = [abs(p - held) for t, p in window if t <= t_end]
     modes = [(t, m) for t, m in _modes(bench, snap) if t >= t_fault]
     safe = next((t for t, m in modes if m != 0), None)
+    # when the valve side applied it, by the stamp of its valve state (published at once
+    # on a change, realtime plant_sim): the probe's reception adds the way over DDS
+    applied = next((t for t, m in snap.get("state_stamps", []) if t >= t_fault and m != 0),
+                   None) if bench.bus is None else None
     if fault in VALVE_SIDE_DEAD:
-        safe = None
+        safe = applied = None
+    hold_start = next((p for t, p in window if safe is not None and t >= safe), None)
+    from_hold = [abs(p - hold_start) for t, p in window
+                 if hold_start is not None and safe <= t <= t_end]
     recovered = _recovered_at(bench, snap, t_end)
     detector, fragment = DETECTED_BY.get(fault, ("", ""))
     detected = _first_report(snap["diags"], detector, fragment, t_fault) if detector \
@@ -443,10 +450,15 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
         # the first valve state that is not normal; for a fault that does not interrupt
         # the loop any hold is a late command of the owner on a loaded machine
         "safe_state_ms": round((safe - t_fault) * 1e3, 1) if safe else None,
+        "safe_state_applied_ms": round((applied - t_fault) * 1e3, 1) if applied else None,
         "interrupts_loop": fault in INTERRUPTING,
         "held_bar": round(held, 3) if before else None,
         # None: no sample meanwhile (the valve side, the sensor, is dead or frozen)
         "max_off_held_bar": round(max(during), 3) if during else None,
+        # from the pressure the valve side's hold began with (what its holding loop keeps)
+        "max_off_hold_start_bar": round(max(from_hold), 3) if from_hold else None,
+        "holds_before_fault": _holds_before(snap, bench.t_start + 0.5, t_fault),
+        "watched_before_fault_s": round(t_fault - bench.t_start - 0.5, 2),
         "max_excursion_bar": round(max(errors), 3) if errors else None,
         "max_pressure_bar": round(max(p for _t, p in window), 3) if window else None,
         "envelope_bar": round(envelope_bar, 3),
@@ -466,19 +478,37 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
     return row
 
 
-def _off_baseline(bench: Bench, chamber: list, t_fault: float, baseline: list) -> float:
-    """The largest distance of the chamber from the fault-free run (``baseline``: scenario
-    s, bar) at the same scenario time, from the fault on."""
+def _holds_before(snap: dict, t_from: float, t_fault: float) -> int:
+    """How often the valve side went from normal to its safe state in a fault-free stretch
+    (a false trip of the command watch: the owner's command later than the watch)."""
+    modes = [m for t, m in snap.get("states", []) if t_from <= t < t_fault]
+    return sum(1 for a, b in zip(modes, modes[1:]) if a == 0 and b != 0)
+
+
+def _off_baseline(bench: Bench, chamber: list, t_fault: float,
+                  baselines: list[list]) -> float:
+    """The largest distance of the chamber, from the fault on, outside the band of the
+    fault-free runs (each ``baseline``: scenario s, bar) at the same scenario time: the
+    lowest and the highest of them (their samples either side of it). One run is not a
+    measure of what the realtime loop does: the same step overshot to 4.05 bar in one
+    run and to 4.44-4.57 in others (the PID's commands 20-90 ms late on a loaded
+    machine, doc/safety.md section 9.4)."""
     import bisect
-    times = [t for t, _p in baseline]
+    if baselines and isinstance(baselines[0], tuple):
+        baselines = [baselines]          # one trace
+    indexed = [([t for t, _p in b], b) for b in baselines if b]
     worst = 0.0
     for t, p in chamber:
         if t < t_fault:
             continue
         s = t - bench.t_start
-        i = bisect.bisect_left(times, s)
-        if 0 < i < len(times):
-            worst = max(worst, abs(p - baseline[i][1]))
+        near = []
+        for times, b in indexed:
+            i = bisect.bisect_left(times, s)
+            if 0 < i < len(times):   # the samples either side: runs differ in phase
+                near += (b[i - 1][1], b[i][1])
+        if near:
+            worst = max(worst, min(near) - p, p - max(near))
     return round(worst, 3)
 
 
@@ -510,11 +540,14 @@ def goals(row: dict) -> dict:
     if row.get("max_pressure_bar") is not None:
         out["envelope"] = row["max_pressure_bar"] <= row["envelope_bar"]
     if "foreign_rejected" in row:
-        # rejected by name, and none applied: one applied command of full supply or
-        # exhaust would move the chamber by tenths of a bar within its 10 ms
-        out["foreign"] = row["foreign_rejected"] > 0 \
-            and row.get("max_off_baseline_bar", row.get("max_off_held_bar", 0)) \
-            <= GOAL_HELD_BAR
+        # rejected by name, and none applied: every command the probe saw on the topic
+        # rejected by the valve side (it counts them by sender); where it counted fewer
+        # (lost between participants, or applied), the chamber must stay within the band
+        # of the fault-free runs: one applied command of full supply or exhaust would move
+        # it by tenths of a bar within its 10 ms
+        all_rejected = row["foreign_rejected"] >= row.get("foreign_seen", 0)
+        out["foreign"] = row["foreign_rejected"] > 0 and (all_rejected or row.get(
+            "max_off_baseline_bar", row.get("max_off_held_bar", 0)) <= GOAL_HELD_BAR)
     out["losses"] = row.get("silent_loss", 0) == 0 if "recording" in row else None
     out["recovered"] = row.get("recovered_s") is not None if fault not in (
         "kill_recorder",) else None
@@ -587,7 +620,7 @@ def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
 
 def run_row(fault: str, situation: str, out: Path, domain: int,
             log: Callable[[str], None] = print, bench: str = "sim",
-            baseline: list | None = None) -> dict:
+            baseline: list[list] | None = None) -> dict:
     """One fault on a fresh bench; its row."""
     row = {"fault": fault, "situation": situation, "what": FAULTS[fault], "bench": bench}
     if fault == "network_partition":
@@ -652,7 +685,9 @@ def baseline_trace(out: Path) -> list | None:
 
 COLUMNS = (("fault", "fault"), ("situation", "at"), ("bench", "bench"),
            ("detected_by", "detected by"), ("detection_ms", "after ms"),
-           ("safe_state_ms", "safe state ms"), ("max_off_held_bar", "off held bar"),
+           ("safe_state_ms", "safe state ms"), ("safe_state_applied_ms", "applied ms"),
+           ("max_off_held_bar", "off held bar"),
+           ("max_off_hold_start_bar", "off hold start bar"),
            ("max_excursion_bar", "off ref bar"), ("max_pressure_bar", "max bar"),
            ("recovered_s", "recovered s"), ("recording", "recording"),
            ("missed", "goals missed"), ("note", "note"))
@@ -677,7 +712,8 @@ def markdown(rows: list[dict]) -> str:
 
 def run_campaign(out: Path, faults=None, situations=("hold", "step"), domain: int = 1,
                  log: Callable[[str], None] = print,
-                 dds_transport: str = "udp_loopback", bench: str = "sim") -> list[dict]:
+                 dds_transport: str = "udp_loopback", bench: str = "sim",
+                 baseline_runs: int = 3) -> list[dict]:
     """Every fault in every situation; writes ``faults.md`` and ``faults.json``.
 
     ``dds_transport`` of every node and of the probe (``AIRBRAKE_DDS_TRANSPORT``):
@@ -685,23 +721,32 @@ def run_campaign(out: Path, faults=None, situations=("hold", "step"), domain: in
     stopped by SIGSTOP stalled the publishes of the valve side towards it for up to 2 s
     (its port's health check, doc/can.md), so that a frozen controller froze the plant;
     ``rmw_default`` shows that. ``bench``: ``sim`` or ``can`` (its rows by default:
-    :data:`BENCH_FAULTS`). The fault-free row (``none``), when it is run first, is the
-    baseline of ``max_off_baseline_bar``.
+    :data:`BENCH_FAULTS`). The fault-free row (``none``), when it is run first, is run
+    ``baseline_runs`` times: the band of those runs is the baseline of
+    ``max_off_baseline_bar`` (one run is not: a realtime step overshoots differently from
+    run to run).
     """
     os.environ["AIRBRAKE_DDS_TRANSPORT"] = dds_transport
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    baselines: dict[str, list | None] = {}
+    baselines: dict[str, list] = {}
     for fault in faults or list(BENCH_FAULTS[bench]):
         for situation in situations:
-            row_dir = out / f"{fault}_{situation}" if bench == "sim" \
-                else out / f"{fault}_{situation}_{bench}"
-            rows.append(run_row(fault, situation, row_dir, domain, log, bench,
-                                baselines.get(situation)))
-            if fault == "none":
-                baselines[situation] = baseline_trace(row_dir)
-            _write(out, rows)
+            runs = max(1, baseline_runs) if fault == "none" else 1
+            for run in range(runs):
+                name = f"{fault}_{situation}" + (f"_r{run + 1}" if run else "")
+                row_dir = out / name if bench == "sim" else out / f"{name}_{bench}"
+                row = run_row(fault, situation, row_dir, domain, log, bench,
+                              baselines.get(situation))
+                if fault == "none":
+                    trace = baseline_trace(row_dir)
+                    if trace:
+                        baselines.setdefault(situation, []).append(trace)
+                    row["note"] = ((row.get("note") or "") + f" (fault-free run {run + 1} "
+                                   f"of {runs})").strip()
+                rows.append(row)
+                _write(out, rows)
     return rows
 
 

@@ -1,5 +1,7 @@
 """Valve-side protection without ROS: envelope, holding loop, command gate (doc/safety.md)."""
 
+import math
+
 import pytest
 
 from airbrake_ros.core.parameters import ParameterError, build
@@ -259,3 +261,116 @@ def test_owner_switch_is_strict_or_best_effort_and_the_incoming_sequence_starts_
     # back to the PID: its old sequences are forgotten, a restarted PID counts from 1
     assert g.switch_owner("pid", deactivate="gs_mpc").ok
     assert g.check(cmd(controller="pid", sequence=1)) is None
+
+
+# ------------------------------------------- hold mid-step, with the valve's pilot sensor
+
+#: Plant variants the holding loop must hold on: supply, chamber volume (dead and stroke
+#: volume together) +/- 25 %.
+HOLD_VARIANTS = {
+    "nominal": {}, "supply 5 bar": {"supply_pressure_gauge_pa": 5.0e5},
+    "supply 7 bar": {"supply_pressure_gauge_pa": 7.0e5},
+    "volume -25 %": {"chamber_dead_volume_m3": 0.75e-4,
+                     "chamber_full_stroke_volume_m3": 0.75 * 6.9e-4},
+    "volume +25 %": {"chamber_dead_volume_m3": 1.25e-4,
+                     "chamber_full_stroke_volume_m3": 1.25 * 6.9e-4}}
+#: (from, to bar, the instant of the fault into the step): mid-charge, mid-exhaust.
+HOLD_CASES = [(0.0, 4.0, 0.06), (0.0, 4.0, 0.15), (0.0, 4.0, 0.25), (3.0, 4.0, 0.02),
+              (3.0, 4.0, 0.05), (4.0, 1.0, 0.03), (4.0, 1.0, 0.08)]
+
+
+def _step_in_progress(variant: dict, start_bar: float, to_bar: float, fault_s: float):
+    """The plant ``fault_s`` into a step the PID of config/pid.yaml makes (its pilot fill
+    feed-forward runs the pilot ahead of the chamber, at full duty at first)."""
+    from airbrake_ros.core.control.pid import PidController, PidParameters
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.pwm import duties_from_u
+    from airbrake_ros.system import config as config_files
+
+    params = PlantParameters(**variant)
+    plant = ValvePlant(params, dt_s=DT)
+    plant.reset(chamber_pressure_pa=params.atmospheric_pressure_pa + start_bar * BAR)
+    pid = PidController(load(PidParameters, [str(config_files.path("pid.yaml"))],
+                             "pid_controller"))
+    pid.make_step(start_bar, start_bar)
+    for k in range(round(fault_s / DT)):
+        if k % 10 == 0:
+            supply, exhaust = duties_from_u(pid.make_step(
+                plant.chamber_pressure_gauge_pa / BAR, to_bar), pid.pwm_deadband)
+        plant.step(supply, exhaust)
+    return plant
+
+
+def _return_bound(plant: ValvePlant, held: float) -> float:
+    """What the relay passes while the pilot travels back: the smallest excursion from
+    ``held`` of the plain returns (the pilot at full duty towards the held pressure until
+    it is within delta of it, then both solenoids closed), over delta."""
+    best = math.inf
+    ahead = plant.pilot_pressure_gauge_pa > plant.chamber_pressure_gauge_pa
+    for delta in (-0.4e5, -0.2e5, -0.1e5, 0.0, 0.1e5):
+        ideal, worst, back = plant.copy(), 0.0, False
+        for _ in range(500):
+            pilot = ideal.pilot_pressure_gauge_pa
+            back = back or (pilot <= held + delta if ahead else pilot >= held - delta)
+            ideal.step(*((0.0, 0.0) if back else (0.0, 1.0) if ahead else (1.0, 0.0)))
+            worst = max(worst, abs(ideal.chamber_pressure_gauge_pa - held))
+        best = min(best, worst)
+    return best
+
+
+def _hold_from(plant: ValvePlant, pilot_sensor: bool, seconds: float = 2.0):
+    """Force the hold now; (held, chamber pressures, solenoid switchings in the last s)."""
+    driver = ValveDriver(ValveDriverParameters())
+    driver.force(MODE_HOLD, "controller fault")
+    supply = plant.params.supply_pressure_gauge_pa
+    out, switches, last = [], 0, None
+    for k in range(round(seconds / DT)):
+        s, e, _mode = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa, supply,
+                                    plant.pilot_pressure_gauge_pa if pilot_sensor else None)
+        plant.step(s, e)
+        out.append(plant.chamber_pressure_gauge_pa)
+        state = (s > 0.0) - (e > 0.0)
+        if k >= round((seconds - 1.0) / DT) and last is not None and state != last:
+            switches += 1
+        last = state
+    return driver.hold.target_gauge_pa, out, switches
+
+
+@pytest.mark.parametrize("variant", list(HOLD_VARIANTS))
+def test_the_hold_with_the_pilot_sensor_holds_mid_step_at_the_physical_bound(variant):
+    """A controller fault in the middle of a step: the pilot is up to several bar ahead
+    of the chamber, which goes on following it. With its pilot sensor the holding loop
+    takes the pilot back at full duty at once: the chamber's excursion from the held
+    pressure is what the relay passes meanwhile (the best plain return of the pilot,
+    within 0.02 bar), within 0.2 bar wherever that bound allows it, and then it settles
+    on the held pressure (within 0.015 bar in the last 0.5 s of 2 s, while the gas
+    cools) with no limit cycle (at most a few solenoid switchings in the last second). The campaign's step (3 -> 4 bar, 50 ms in) is held
+    within 0.16 bar on every variant (0.05-0.15)."""
+    for start, to, fault_s in HOLD_CASES:
+        plant = _step_in_progress(HOLD_VARIANTS[variant], start, to, fault_s)
+        bound = _return_bound(plant, plant.chamber_pressure_gauge_pa)
+        held, out, switches = _hold_from(plant, pilot_sensor=True)
+        excursion = max(abs(p - held) for p in out)
+        case = f"{start}->{to} bar at {fault_s * 1e3:.0f} ms: {excursion / BAR:.3f} bar, " \
+               f"bound {bound / BAR:.3f}"
+        assert excursion <= bound + 0.02e5, case
+        if bound < 0.18e5:
+            assert excursion < 0.2e5, case
+        if (start, to, fault_s) == (3.0, 4.0, 0.05):
+            assert excursion < 0.16e5, case
+        assert max(abs(p - held) for p in out[-500:]) < 0.015e5, case
+        assert switches <= 6, case
+
+
+def test_the_pilot_sensor_never_lets_the_chamber_go_further_than_the_chamber_alone():
+    """The chamber-only loop sees a pilot that ran ahead only once the chamber moves; the
+    cascade on the pilot takes it back at once: never a larger excursion, and a much
+    smaller one when the pilot is far ahead (0 -> 4 bar, 60 ms in: the pilot at supply,
+    the chamber still filling its stroke volume)."""
+    excursions = {}
+    for case in ((0.0, 4.0, 0.06), (3.0, 4.0, 0.05), (4.0, 1.0, 0.08)):
+        for sensor in (True, False):
+            held, out, _sw = _hold_from(_step_in_progress({}, *case), sensor, 1.0)
+            excursions[case, sensor] = max(abs(p - held) for p in out)
+        assert excursions[case, True] <= excursions[case, False], case
+    assert excursions[(0.0, 4.0, 0.06), False] - excursions[(0.0, 4.0, 0.06), True] > 0.15e5

@@ -50,3 +50,20 @@ def test_timeout_applies_the_safe_state_until_a_new_command(safe, expected):
     assert d.output(1.1001, P) == expected and d.timed_out
     d.submit(ValveCommand(-0.5, 0.0, 0.5), 1.2)
     assert d.output(1.21, P) == (0.0, 0.5, MODE_NORMAL) and not d.timed_out
+
+
+def test_a_command_expires_after_command_expiry_s_then_the_timeout_applies():
+    """A duty is sized for one period: after command_expiry_s both solenoids close (the
+    pilot holds; the mode stays normal) until the next command, or the timeout."""
+    assert driver().params.command_expiry_s == 0.0  # off: a command applies until the next
+    d = driver(command_timeout_s=0.03, command_expiry_s=0.012)
+    d.submit(ValveCommand(1.0, 1.0, 0.0, sequence=1), 1.0)
+    assert d.output(1.012, P) == (1.0, 0.0, MODE_NORMAL) and not d.expired
+    assert d.output(1.013, P) == (0.0, 0.0, MODE_NORMAL) and d.expired
+    assert d.reason == "command expired: solenoids closed" and not d.timed_out
+    d.submit(ValveCommand(-0.5, 0.0, 0.5, sequence=2), 1.02)
+    assert d.output(1.021, P) == (0.0, 0.5, MODE_NORMAL) and not d.expired
+    assert d.output(1.051, P)[2] == MODE_HOLD and d.timed_out
+    vent = ValveCommand(0.0, 0.0, 0.0, mode=MODE_VENT, sequence=3)
+    d.submit(vent, 2.0)                         # a mode is a state, it does not expire
+    assert d.output(2.02, P) == (0.0, 1.0, MODE_VENT)

@@ -51,6 +51,7 @@ plant_sim:
     safe_state: hold                           # command timeout, disarmed: the holding loop keeps the chamber pressure measured when it began
     command_timeout_s: 0.1                     # no accepted command for 10 control periods: safe state
     command_expiry_s: 0.012                    # a command's duties last one control period and the jitter, then both solenoids close (the pilot holds): a late or dead controller's last full-duty command does not go on filling the pilot (doc/safety.md section 2)
+    realtime_priority: 20                      # realtime: SCHED_FIFO (root; else normal, logged), as the CAN module: the valve's electronics have their own processor (doc/safety.md section 9.4)
     command_watch_s: 0.025                     # realtime: safe state 2.5 periods after the owner's last accepted command, on its own timer (doc/safety.md section 9.4: false trips measured under load)
     hold_gain_per_bar: 3.0                     # holding loop without a pilot sensor, tuned on this plant (doc/safety.md section 2): settles within 0.01 bar
     hold_damping_s_per_bar: 0.08               # ... its rate term: stops a pilot that ran ahead of the chamber

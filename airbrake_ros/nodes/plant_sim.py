@@ -59,6 +59,7 @@ from airbrake_ros.ros.executor import run
 from airbrake_ros.ros.managed import ManagedNode
 from airbrake_ros.ros.qos import CLOCK_QOS, CONTROL_QOS, PeerWatch
 from airbrake_ros.ros.valve_side import ValveSideSafety, create_valve_side_publishers, gated
+from airbrake_ros.system.realtime import set_realtime_priority_all_threads
 
 #: Rejections within this long (wall time) make the diagnostics WARN; older ones are only
 #: counted, so that one past rejection does not hide the next fault's change of level.
@@ -95,6 +96,11 @@ class SimulatorSettings(ParameterSet):
     state_publish_every: int = param(1, "publish supply pressure and valve state with "
                                      "every n-th pressure sample (1 = all)", low=1,
                                      high=10000)
+    realtime_priority: int = param(
+        0, "realtime: SCHED_FIFO priority of every thread of the node (needs root; 0: "
+        "normal scheduling): the valve's electronics have a processor of their own, so "
+        "its watch, e-stop and samples must not wait for the bench computer's load",
+        low=0, high=99)
     command_watch_s: float = param(
         0.025, "realtime: the safe state when the owner's last accepted command is this "
         "old, on a timer of its own (not at the next sample), while a controller that "
@@ -179,6 +185,9 @@ class PlantSimNode(ManagedNode):
             self._time_offset_ns = self._last_wall_ns
             self.create_timer(s.sensor_period_s, self._realtime_tick)
             self._running = True
+            why = set_realtime_priority_all_threads(s.realtime_priority)
+            if why:
+                self.get_logger().warning(why)
             if s.command_watch_s > 0.0:   # reset by every accepted command (_submit)
                 self._watch_timer = self.create_timer(s.command_watch_s,
                                                       self._on_command_watch_timer)

@@ -431,6 +431,8 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
     if fault in VALVE_SIDE_DEAD:
         safe = applied = None
     hold_start = next((p for t, p in window if safe is not None and t >= safe), None)
+    t_watch_end = t_fault if fault != "none" else max(
+        [t for t, _m in snap.get("states", [])] or [t_fault])
     from_hold = [abs(p - hold_start) for t, p in window
                  if hold_start is not None and safe <= t <= t_end]
     recovered = _recovered_at(bench, snap, t_end)
@@ -457,8 +459,9 @@ def _analyse(bench: Bench, fault: str, t_fault: float, t_end: float, envelope_ba
         "max_off_held_bar": round(max(during), 3) if during else None,
         # from the pressure the valve side's hold began with (what its holding loop keeps)
         "max_off_hold_start_bar": round(max(from_hold), 3) if from_hold else None,
-        "holds_before_fault": _holds_before(snap, bench.t_start + 0.5, t_fault),
-        "watched_before_fault_s": round(t_fault - bench.t_start - 0.5, 2),
+        # false trips: the whole run when there is no fault
+        "holds_before_fault": _holds_before(snap, bench.t_start + 0.5, t_watch_end),
+        "watched_before_fault_s": round(t_watch_end - bench.t_start - 0.5, 2),
         "max_excursion_bar": round(max(errors), 3) if errors else None,
         "max_pressure_bar": round(max(p for _t, p in window), 3) if window else None,
         "envelope_bar": round(envelope_bar, 3),

@@ -32,3 +32,25 @@ def set_realtime_priority(priority: int) -> str | None:
     except (OSError, AttributeError) as exc:
         return f"SCHED_FIFO {priority} not available ({exc}); normal scheduling"
     return None
+
+
+def set_realtime_priority_all_threads(priority: int) -> str | None:
+    """SCHED_FIFO at ``priority`` for every thread of this process now (the middleware's
+    receive threads too, which wake the executor: a real-time executor fed by normal
+    threads still waits for them); threads created later inherit it. 0: leave them.
+    None, or why it failed (normal scheduling then)."""
+    set_timer_slack_ns(1)
+    if priority <= 0:
+        return None
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:
+            pass    # a thread that just ended
+        except (OSError, AttributeError) as exc:
+            return f"SCHED_FIFO {priority} not available ({exc}); normal scheduling"
+    return None

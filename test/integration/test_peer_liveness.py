@@ -53,12 +53,15 @@ class Bench:
         rclpy.init(args=[], context=self.context)
         self.node = rclpy.create_node("liveness_observer", context=self.context)
         self.lock = threading.Lock()
-        self.commands, self.states, self.diags = [], [], []
+        self.commands, self.states, self.diags, self.samples = [], [], [], []
         self.node.create_subscription(
             ValveCommand, topics.VALVE_COMMAND,
             lambda m: self._add(self.commands, (time.time(), m)), CONTROL_QOS)
         self.node.create_subscription(
             ValveState, topics.VALVE_STATE, lambda m: self._add(self.states, m), CONTROL_QOS)
+        self.node.create_subscription(
+            FluidPressure, topics.CHAMBER_PRESSURE,
+            lambda m: self._add(self.samples, _stamp_s(m.header.stamp)), CONTROL_QOS)
         self.node.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS,
             lambda m: [self._add(self.diags, (time.time(), s)) for s in m.status], 100)
@@ -146,6 +149,26 @@ def test_a_frozen_controller_is_caught_by_the_valve_sides_deadline(bench):
     # the loop resumes by itself
     n = len(bench.states)
     bench.wait(lambda: any(s.mode == 0 for s in bench.states[n:]), 10)
+
+
+def test_the_hold_is_applied_and_shown_at_the_instant_the_watch_fires(bench):
+    """Whichever watch fires first (plant_sim's own 25 ms timer after the last accepted
+    command, or DDS's 30 ms deadline), the hold starts at that instant and the valve
+    state saying so is published then, stamped between two samples, not with the next
+    sample (before session 5 up to a period later); the diagnostics name the topic."""
+    os.killpg(bench.pid.pid, signal.SIGSTOP)
+    t_stop = time.time()
+    bench.wait(lambda: any(_stamp_s(s.header.stamp) > t_stop and s.mode == 1
+                           for s in bench.states), 5)
+    bench.wait(lambda: any(t > t_stop and d.name.startswith("plant_sim")
+                           and d.level == b"\x02" and "valve_command" in d.message
+                           for t, d in bench.diags), 5)
+    with bench.lock:
+        held = next(s for s in bench.states if _stamp_s(s.header.stamp) > t_stop
+                    and s.mode == 1)
+        samples = set(bench.samples)
+    assert _stamp_s(held.header.stamp) not in samples
+    os.killpg(bench.pid.pid, signal.SIGCONT)
 
 
 def test_a_killed_valve_side_is_caught_by_the_controllers_watch(bench):

@@ -236,7 +236,20 @@ class PilotMpc:
         self._carry_gain = phi * (1.0 - eps ** (i + 1)) / (1.0 - eps)
         self._carry_before = np.r_[0.0, self._carry_gain[:-1]]
         self._move_penalty = 2.0 * prm.move_weight_per_bar2 * np.diag(lengths)
-        self._slack_rows = np.hstack([np.zeros((2, self.n_moves)), np.eye(2)])
+        # what the QP's set-up needs of the parameters alone, built once (section 11.5 of
+        # doc/mpc.md: the set-up is most of a QP plan's time)
+        nm = self.n_moves
+        t_row = self._pilot_matrix[-1]
+        self._terminal_outer = prm.terminal_weight * np.outer(t_row, t_row)
+        self._terminal_row = prm.terminal_weight * t_row
+        self._block_of_index = np.array(self._block_of)
+        self._block_start_rows = self._pilot_before[self._block_start]
+        self._carry_before_starts = self._carry_before[self._block_start]
+        self._regularisation = 1e-10 * np.eye(nm)
+        self._move_eye = np.eye(nm)
+        self._tril_mask = np.tri(P, dtype=bool)
+        # the look-up tables of the hot loops, built now rather than in the first sample
+        chamber.lag_table(1)
         self.reset()
 
     # ------------------------------------------------------------------------ state
@@ -299,96 +312,143 @@ class PilotMpc:
     def _simulate(self, x0: tuple, moves: Sequence[float], name: str) -> _Plan:
         """The nonlinear prediction of ``moves`` (capacity-clipped) from
         ``x0 = (p_p, s, p_b, d)``, and the relay mode of every sample."""
-        pp, s, pb, drift = x0
-        stage, chamber = self.pilot, self.chamber
+        realised, pilots = self._pilot_path(x0[0], x0[1], moves)
+        chambers, modes = self._chamber_path(x0[0], x0[2], x0[3], pilots)
+        return _Plan(name, realised, pilots, chambers, modes)
+
+    def _pilot_path(self, pp: float, s: float, moves: Sequence[float]
+                    ) -> tuple[list[float], list[float]]:
+        """The moves as the solenoids realise them (clipped to their capacity at the
+        pilot pressure) and the pilot p_p(k+1..) they make (the pilot does not depend on
+        the chamber)."""
+        stage = self.pilot
         phi, eps = stage.carry, stage.carry_decay
+        keep, gain = 1.0 - phi, 1.0 - eps
         top = stage.supply_gauge_bar
         inv, cells, cap_s, cap_e = stage.capacity_table()
-        step = chamber.step
-        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
-        full_c, full_e = dc + chamber.charge_band, de + chamber.exhaust_band
-        drift_step = drift * chamber.sample_time_s
-        pilots, chambers, modes, realised = [], [], [], []
-        for w in moves:
+        last = cells - 1
+        realised = list(moves)
+        pilots = [0.0] * len(realised)
+        for k, w in enumerate(realised):
             x = pp * inv
-            i = 0 if x <= 0.0 else (cells - 1 if x >= cells else int(x))
+            i = 0 if x <= 0.0 else (last if x >= cells else int(x))
             f = x - i
             cs = cap_s[i] + f * (cap_s[i + 1] - cap_s[i])
             if w > cs:
-                w = cs
+                w = realised[k] = cs
             else:
                 ce = cap_e[i] + f * (cap_e[i + 1] - cap_e[i])
                 if w < -ce:
-                    w = -ce
-            pp1 = pp + (1.0 - phi) * w + phi * s
-            pp1 = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
-            lead = 0.5 * (pp + pp1) - (pb + drift_step)
+                    w = realised[k] = -ce
+            pp1 = pp + keep * w + phi * s
+            pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
+            pilots[k] = pp
+            s = eps * s + gain * w
+        return realised, pilots
+
+    def _chamber_path(self, pp: float, pb: float, drift: float, pilots: Sequence[float]
+                      ) -> tuple[list[float], list[int]]:
+        """The chamber p_b(k+1..) behind the pilot path and the relay mode of every
+        sample: :meth:`RelayChamberModel.step` with one sub-step, inlined (the same
+        arithmetic; it is the innermost loop of the MPC)."""
+        chamber = self.chamber
+        inv, cells, ac, cc, rc, ae, ce, re = chamber.lag_table(1)
+        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
+        bc, be = chamber.charge_band, chamber.exhaust_band
+        full_c, full_e = dc + bc, de + be
+        drift_step = drift * chamber.sample_time_s
+        chambers = [0.0] * len(pilots)
+        modes = [CLOSED] * len(pilots)
+        for k, pp1 in enumerate(pilots):
+            pb += drift_step
+            lead = 0.5 * (pp + pp1) - pb
             if lead > dc:
-                modes.append(CHARGE_FULL if lead >= full_c else CHARGE)
-                pb = step(pb, pp, pp1, 1, drift)
+                modes[k] = CHARGE_FULL if lead >= full_c else CHARGE
             elif lead < -de:
-                modes.append(EXHAUST_FULL if lead <= -full_e else EXHAUST)
-                pb = step(pb, pp, pp1, 1, drift)
+                modes[k] = EXHAUST_FULL if lead <= -full_e else EXHAUST
             else:
-                modes.append(CLOSED)
-                pb += drift_step
-            s = eps * s + (1.0 - eps) * w
+                chambers[k] = pb
+                pp = pp1
+                continue
+            dq = pp1 - pp
+            lead = pp + 0.5 * dq - pb
+            if lead > dc or lead < -de:
+                x = pb * inv
+                if x <= 0.0:
+                    i, f = 0, 0.0
+                elif x >= cells:
+                    i, f = cells - 1, 1.0
+                else:
+                    i = int(x)
+                    f = x - i
+                if lead > dc:
+                    if lead - dc >= bc:
+                        pb += bc * (rc[i] + f * (rc[i + 1] - rc[i]))
+                    else:
+                        a = ac[i] + f * (ac[i + 1] - ac[i])
+                        pb = (a * pb + (1.0 - a) * (pp - dc)
+                              + (cc[i] + f * (cc[i + 1] - cc[i])) * dq)
+                elif lead + de <= -be:
+                    pb -= be * (re[i] + f * (re[i + 1] - re[i]))
+                else:
+                    a = ae[i] + f * (ae[i + 1] - ae[i])
+                    pb = (a * pb + (1.0 - a) * (pp + de)
+                          + (ce[i] + f * (ce[i + 1] - ce[i])) * dq)
+            chambers[k] = pb
             pp = pp1
-            realised.append(w)
-            pilots.append(pp)
-            chambers.append(pb)
-        return _Plan(name, realised, pilots, chambers, modes)
+        return chambers, modes
 
     def _score(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]) -> float:
+        """J of the module docstring on the plan's nonlinear prediction; one pass over
+        the horizon: tracking, the worst overshoot, the moves and the solenoid openings
+        (every move of at least half the smallest pulse in another direction than the
+        move before, from the one open now)."""
         prm = self.params
         cost = 0.0
         worst = 0.0
+        moves_sq = 0
         allow = prm.overshoot_allowance_bar
-        for pb, ri, si in zip(plan.chamber, r, sigma):
+        small = 0.5 * min(self._smallest_pulses)
+        last = self._last_direction
+        openings = 0
+        for pb, ri, si, w in zip(plan.chamber, r, sigma, plan.moves):
             e = pb - ri
             cost += e * e
             if si:
                 v = si * e - allow
                 if v > worst:
                     worst = v
-        cost += prm.move_weight_per_bar2 * sum(w * w for w in plan.moves)
+            moves_sq += w * w
+            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
+            if d and d != last:
+                openings += 1
+            last = d
+        cost += prm.move_weight_per_bar2 * moves_sq
         rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
         cost += prm.terminal_weight * (rest - r[-1]) ** 2
         cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
-        cost += prm.switching_cost * self._openings(plan.moves)
+        cost += prm.switching_cost * openings
         plan.cost = cost
         return cost
-
-    def _openings(self, moves: Sequence[float]) -> int:
-        """How often the plan opens a solenoid (from the one open now): every move of
-        at least half the smallest pulse in another direction than the move before."""
-        small = 0.5 * min(self._smallest_pulses)
-        last = self._last_direction
-        count = 0
-        for w in moves:
-            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
-            if d and d != last:
-                count += 1
-            last = d
-        return count
 
     # ------------------------------------------------------------------------- QP
     def _qp_plan(self, x0: tuple[float, float, float], r: np.ndarray, sigma: np.ndarray,
                  sched_pilot: Sequence[float], sched_chamber: Sequence[float],
-                 modes: Sequence[int], name: str) -> _Plan:
+                 qp_modes: Sequence[int], name: str) -> _Plan:
         """The QP of the module docstring on the schedule (state at the start of each
-        sample) and the modes given, simulated on the nonlinear model."""
+        sample) and the modes as the QP models them (:meth:`_qp_modes`: every sample in
+        the inlet's or the exhaust's band), simulated on the nonlinear model."""
         import quadprog
 
         pp0, s0, pb0, drift = x0
         nm = self.n_moves
         prm = self.params
-        chamber, stage = self.chamber, self.pilot
-        modes_arr = np.array(self._qp_modes(modes, sched_pilot, sched_chamber))
-        a, c, off, incr = chamber.coefficient_arrays(sched_chamber, modes_arr)
+        chamber = self.chamber
+        charge = np.array(qp_modes) == CHARGE
+        a, c, off = chamber.band_coefficient_arrays(sched_chamber, charge)
         # the drift goes through the lag where a port is in its band (step's order): all
         # samples are modelled in a band (_qp_modes)
-        incr = incr + drift * chamber.sample_time_s * a
+        incr = drift * chamber.sample_time_s * a
         mp, mp_before = self._pilot_matrix, self._pilot_before
         cp = pp0 + self._carry_gain * s0
         cp_before = pp0 + self._carry_before * s0
@@ -397,68 +457,78 @@ class PilotMpc:
         v_mat = g[:, None] * mp_before + c[:, None] * mp
         v_const = g * cp_before + c * cp - (1.0 - a) * off + incr
         log_a = np.cumsum(np.log(a))
-        phi_mat = np.tril(np.exp(np.subtract.outer(log_a, log_a)))
+        phi_mat = np.where(self._tril_mask, np.exp(np.subtract.outer(log_a, log_a)), 0.0)
         mb = phi_mat @ v_mat
         cb = phi_mat @ v_const + np.exp(log_a) * pb0
         # cost: tracking, moves, terminal rest pressure (RelayChamberModel.equilibrium on
         # the side of the dead band the last sample is modelled on)
         tc, te = chamber.time_constants(sched_chamber[-1])
-        t_row = mp[-1]
-        if modes_arr[-1] == CHARGE:
+        if qp_modes[-1] == CHARGE:
             t_const = cp[-1] - chamber.charge_deadband + min(drift, 0.0) * tc
         else:
             t_const = cp[-1] + chamber.exhaust_deadband + max(drift, 0.0) * te
         n = nm + 2
         hess = np.zeros((n, n))
         grad = np.zeros(n)
-        qt = prm.terminal_weight
-        hess[:nm, :nm] = 2.0 * (mb.T @ mb + qt * np.outer(t_row, t_row)) + self._move_penalty
-        grad[:nm] = 2.0 * (mb.T @ (cb - r) + qt * t_row * (t_const - r[-1]))
+        hess[:nm, :nm] = 2.0 * (mb.T @ mb + self._terminal_outer) + self._move_penalty
+        hess[:nm, :nm] += self._regularisation
+        grad[:nm] = 2.0 * (mb.T @ (cb - r) + self._terminal_row * (t_const - r[-1]))
         hess[nm, nm] = hess[nm + 1, nm + 1] = 2.0 * prm.slack_quadratic_weight
         grad[nm] = grad[nm + 1] = prm.slack_linear_weight
-        rows, bounds = [], []
-        # no overshoot: sigma (p_b - r) <= eps_os + s_os
-        guarded = np.flatnonzero(sigma)
-        if guarded.size:
-            sg = sigma[guarded]
-            rows.append(np.hstack([-sg[:, None] * mb[guarded], np.ones((guarded.size, 1)),
-                                   np.zeros((guarded.size, 1))]))
-            bounds.append(sg * (cb[guarded] - r[guarded]) - prm.overshoot_allowance_bar)
-        # relay in its proportional band, by the mode of the sample
-        lead_mat, lead_const = mp - mb, cp - cb
-        for mode_value, sign, limit in (
-                (CHARGE, -1.0, chamber.charge_band + chamber.charge_deadband),
-                (EXHAUST, 1.0, chamber.exhaust_band + chamber.exhaust_deadband)):
-            idx = np.flatnonzero(modes_arr == mode_value)
-            if idx.size:
-                rows.append(np.hstack([sign * lead_mat[idx], np.zeros((idx.size, 1)),
-                                       np.ones((idx.size, 1))]))
-                bounds.append(-sign * lead_const[idx] - limit)
-        # what the solenoids can do from the (linearised) pilot at each block's start:
-        # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
-        starts = self._block_start
-        p_bar = np.array([pp0] + [sched_pilot[i0] for i0 in starts[1:]])
-        caps = np.array([stage.capacity(v) + stage.capacity_slope(v) for v in p_bar])
-        p_rows = mp_before[starts]
-        p_const = cp_before[starts] - p_bar
-        cap = np.zeros((2 * nm, n))
-        eye = np.eye(nm)
-        cap[:nm, :nm] = -eye + caps[:, 2:3] * p_rows
-        cap[nm:, :nm] = eye + caps[:, 3:4] * p_rows
-        rows.append(cap)
-        bounds.append(np.concatenate([-(caps[:, 0] + caps[:, 2] * p_const),
-                                      -(caps[:, 1] + caps[:, 3] * p_const)]))
-        rows.append(self._slack_rows)
-        bounds.append(np.zeros(2))
-        cmat = np.ascontiguousarray(np.vstack(rows).T)
-        hess[:nm, :nm] += 1e-10 * np.eye(nm)
+        rows, bounds = self._qp_constraints(x0, r, sigma, sched_pilot, charge, mb, cb, cp,
+                                            cp_before)
         try:
-            z = quadprog.solve_qp(hess, -grad, cmat, np.concatenate(bounds), 0)[0]
+            z = quadprog.solve_qp(hess, -grad, rows.T, bounds, 0)[0]
         except ValueError:
             z = np.zeros(n)  # infeasible only by rounding: do nothing this sample
         self._qp_solves += 1
-        moves = [float(z[j]) for j in self._block_of]
-        return self._simulate(x0, moves, name)
+        return self._simulate(x0, z[self._block_of_index].tolist(), name)
+
+    def _qp_constraints(self, x0, r: np.ndarray, sigma: np.ndarray,
+                        sched_pilot: Sequence[float], charge: np.ndarray, mb: np.ndarray,
+                        cb: np.ndarray, cp: np.ndarray, cp_before: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """The QP's inequality rows (C z >= b, z = moves and the two slacks) and bounds,
+        in one preallocated array: no overshoot, the relay in its band, the solenoids'
+        capacity, the slacks' signs."""
+        pp0, s0 = x0[0], x0[1]
+        nm = self.n_moves
+        prm, chamber, stage = self.params, self.chamber, self.pilot
+        guarded = np.flatnonzero(sigma)
+        ng = guarded.size
+        charged, exhausted = np.flatnonzero(charge), np.flatnonzero(~charge)
+        nc = charged.size
+        nb = ng + self.P
+        rows = np.zeros((nb + 2 * nm + 2, nm + 2))
+        bounds = np.zeros(nb + 2 * nm + 2)
+        # no overshoot: sigma (p_b - r) <= eps_os + s_os
+        if ng:
+            sg = sigma[guarded]
+            rows[:ng, :nm] = -sg[:, None] * mb[guarded]
+            rows[:ng, nm] = 1.0
+            bounds[:ng] = sg * (cb[guarded] - r[guarded]) - prm.overshoot_allowance_bar
+        # relay in its proportional band, by the mode of the sample (inlet rows first)
+        lead_mat, lead_const = self._pilot_matrix - mb, cp - cb
+        rows[ng:nb, nm + 1] = 1.0
+        rows[ng:ng + nc, :nm] = -lead_mat[charged]
+        bounds[ng:ng + nc] = lead_const[charged] - (
+            chamber.charge_band + chamber.charge_deadband)
+        rows[ng + nc:nb, :nm] = lead_mat[exhausted]
+        bounds[ng + nc:nb] = -lead_const[exhausted] - (
+            chamber.exhaust_band + chamber.exhaust_deadband)
+        # what the solenoids can do from the (linearised) pilot at each block's start:
+        # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
+        p_bar = [pp0] + [sched_pilot[i0] for i0 in self._block_start[1:]]
+        caps = np.array([stage.capacity_with_slope(v) for v in p_bar])
+        p_rows = self._block_start_rows
+        p_const = pp0 + self._carry_before_starts * s0 - p_bar
+        eye = self._move_eye
+        rows[nb:nb + nm, :nm] = -eye + caps[:, 2:3] * p_rows
+        rows[nb + nm:nb + 2 * nm, :nm] = eye + caps[:, 3:4] * p_rows
+        bounds[nb:nb + nm] = -(caps[:, 0] + caps[:, 2] * p_const)
+        bounds[nb + nm:nb + 2 * nm] = -(caps[:, 1] + caps[:, 3] * p_const)
+        rows[nb + 2 * nm, nm] = rows[nb + 2 * nm + 1, nm + 1] = 1.0
+        return rows, bounds
 
     # ------------------------------------------------------------------------ step
     def step(self, estimate, reference_now: float, preview: Sequence[float] = ()
@@ -501,7 +571,7 @@ class PilotMpc:
                 # the previous plan, carried on: a plan stays the choice until a better one
                 # is found, so the valve does not alternate between strategies
                 plans.append(self._simulate(x0, self._plan.moves[1:] + [0.0], "carry_on"))
-            plans.extend(self._qp_plans(x0, r, sigma))
+            plans.extend(self._qp_plans(x0, r_list, r, sigma))
         self._expected_reference = r_list
         best = None
         for plan in plans:
@@ -567,7 +637,11 @@ class PilotMpc:
         moves = []
         pp = pp0
         second = False  # the move is the second pulse of a pair: exactly the rest
-        for _ in range(self.P):
+        for k in range(self.P):
+            if need == 0.0:
+                # at the goal: every move from here on is 0
+                moves += [0.0] * (self.P - k)
+                break
             cs, ce = stage.capacity(pp)
             w = cs if need > cs else (-ce if need < -ce else need)
             if w != 0.0 and not second:
@@ -588,7 +662,8 @@ class PilotMpc:
             pp += w
         return moves
 
-    def _qp_plans(self, x0, r: np.ndarray, sigma: np.ndarray) -> list[_Plan]:
+    def _qp_plans(self, x0, r_list: list[float], r: np.ndarray, sigma: np.ndarray
+                  ) -> list[_Plan]:
         """QP plans on the previous plan's schedule and on the reference's direction.
 
         A schedule is the state at the start of each sample of the horizon: the previous
@@ -609,23 +684,26 @@ class PilotMpc:
         # reference (a jump, the end of a hold) or there is none
         expected = self._expected_reference
         surprised = modes is None or expected is None or any(
-            abs(a - b) > 1e-9 for a, b in zip(r[:-1], expected[1:]))
+            abs(a - b) > 1e-9 for a, b in zip(r_list[:-1], expected[1:]))
         toward = None
         if surprised:
-            toward = [CHARGE if ri >= pb else EXHAUST for ri, pb in zip(r, sched_b)]
+            toward = [CHARGE if ri >= pb else EXHAUST for ri, pb in zip(r_list, sched_b)]
         for name, m in (("qp", modes), ("qp_toward", toward)):
-            if m is None or (name == "qp_toward" and modes is not None
-                             and self._qp_modes(m, sched_p, sched_b)
-                             == self._qp_modes(modes, sched_p, sched_b)):
+            if m is None:
                 continue
-            plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+            qp_modes = self._qp_modes(m, sched_p, sched_b)
+            # (the schedule may be the re-scheduled one of the "qp" plan here)
+            if name == "qp_toward" and modes is not None and qp_modes == self._qp_modes(
+                    modes, sched_p, sched_b):
+                continue
+            plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, qp_modes, name)
             for _ in range(self.params.relinearize):
                 new_p, new_b = [pp0] + plan.pilot[:-1], [pb0] + plan.chamber[:-1]
-                if self._qp_modes(plan.modes, new_p, new_b) == self._qp_modes(
-                        m, sched_p, sched_b):
+                new_modes = self._qp_modes(plan.modes, new_p, new_b)
+                if new_modes == qp_modes:
                     break
-                m, sched_p, sched_b = plan.modes, new_p, new_b
-                plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+                sched_p, sched_b, qp_modes = new_p, new_b, new_modes
+                plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, qp_modes, name)
             plans.append(plan)
         return plans
 
@@ -655,7 +733,7 @@ class PilotMpc:
         w0 = plan.moves[0]
         if w0 == 0.0:
             return [plan]
-        small_s, small_e = self.pilot.minimum_pulse(x0[0])
+        small_s, small_e = self._smallest_pulses   # at x0's pilot
         smallest = small_s if w0 > 0.0 else small_e
         if abs(w0) >= smallest:
             return [plan]

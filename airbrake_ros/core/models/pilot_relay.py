@@ -183,6 +183,16 @@ class PilotStage:
         cs, ce = self._cap_s, self._cap_e
         return cs[i] + f * (cs[i + 1] - cs[i]), ce[i] + f * (ce[i + 1] - ce[i])
 
+    def capacity_with_slope(self, pilot_gauge_bar: float
+                            ) -> tuple[float, float, float, float]:
+        """:meth:`capacity` and :meth:`capacity_slope` from one table look-up:
+        (charge, exhaust, d charge / d pilot, d exhaust / d pilot)."""
+        i, f = self._cell(pilot_gauge_bar)
+        cs, ce = self._cap_s, self._cap_e
+        g = self._grid_step
+        return (cs[i] + f * (cs[i + 1] - cs[i]), ce[i] + f * (ce[i + 1] - ce[i]),
+                (cs[i + 1] - cs[i]) / g, (ce[i + 1] - ce[i]) / g)
+
     def capacity_table(self) -> tuple[float, int, list[float], list[float]]:
         """(1/spacing, cells, charge, exhaust) of :meth:`capacity`, for hot loops."""
         return 1.0 / self._grid_step, _GRID_POINTS - 1, self._cap_s, self._cap_e
@@ -303,6 +313,7 @@ class RelayChamberModel:
         self.exhaust_band = params.exhaust_band_bar
         self._lag_tables: dict[int, tuple] = {}
         self._lag_arrays: tuple | None = None
+        self._band_arrays: tuple | None = None
 
     def time_constants(self, chamber_bar: float) -> tuple[float, float]:
         """(tau_c, tau_e) at ``chamber_bar``: linear between design points, the end
@@ -375,7 +386,7 @@ class RelayChamberModel:
         """
         if mode == CLOSED:
             return 1.0, 0.0, 0.0, 0.0
-        inv, cells, ac, cc, rc, ae, ce, re = self._lag_table(1)
+        inv, cells, ac, cc, rc, ae, ce, re = self.lag_table(1)
         x = chamber_bar * inv
         i = 0 if x <= 0.0 else (cells - 1 if x >= cells else int(x))
         f = min(max(x - i, 0.0), 1.0)
@@ -397,7 +408,7 @@ class RelayChamberModel:
 
         table = self._lag_arrays
         if table is None:
-            inv, cells, *columns = self._lag_table(1)
+            inv, cells, *columns = self.lag_table(1)
             table = self._lag_arrays = (inv, cells, *(np.array(c) for c in columns))
         inv, cells, ac, cc, rc, ae, ce, re = table
         pb = np.asarray(chamber_bar, dtype=float)
@@ -420,7 +431,30 @@ class RelayChamberModel:
                                       0.0))
         return a, c, offset, increment
 
-    def _lag_table(self, substeps: int) -> tuple:
+    def band_coefficient_arrays(self, chamber_bar, charge) -> tuple:
+        """:meth:`coefficient_arrays` where every sample is in a proportional band, the
+        inlet's where ``charge`` (a bool array) is true, the exhaust's elsewhere (the
+        MPC's QP models every sample so): (a, c, offset) arrays, the increment being 0.
+        The same arithmetic, from one look-up in a stacked table."""
+        import numpy as np
+
+        table = self._band_arrays
+        if table is None:
+            inv, cells, ac, cc, _rc, ae, ce, _re = self.lag_table(1)
+            # rows 0..cells: the inlet's (a, c); rows cells+1..: the exhaust's
+            stacked = np.array([list(ac) + list(ae), list(cc) + list(ce)]).T.copy()
+            table = self._band_arrays = (inv, cells, stacked)
+        inv, cells, stacked = table
+        x = np.clip(np.asarray(chamber_bar, dtype=float) * inv, 0.0, float(cells))
+        i = np.minimum(x.astype(int), cells - 1)
+        f = x - i
+        row = np.where(charge, i, i + (cells + 1))
+        low = stacked[row]
+        value = low + f[:, None] * (stacked[row + 1] - low)
+        offset = np.where(charge, self.charge_deadband, -self.exhaust_deadband)
+        return value[:, 0], value[:, 1], offset
+
+    def lag_table(self, substeps: int) -> tuple:
         """The lag's per-sub-step coefficients on a uniform pressure grid (cached):
         (1/spacing, cells, a_c, c_c, r_c, a_e, c_e, r_e) with a = exp(-h/tau),
         c = 1 - (tau/h)(1 - a) and r = h/tau (the saturated step over the band)."""
@@ -448,7 +482,7 @@ class RelayChamberModel:
         saturation, the mode taken at the middle of each sub-step), the lag's
         coefficients interpolated on a 1 mbar grid of the chamber pressure, plus the drift
         ``disturbance_bar_per_s`` (the estimator's heat-exchange state)."""
-        table = self._lag_tables.get(substeps) or self._lag_table(substeps)
+        table = self._lag_tables.get(substeps) or self.lag_table(substeps)
         inv, cells, ac, cc, rc, ae, ce, re = table
         pb = chamber_bar
         dc, de = self.charge_deadband, self.exhaust_deadband

@@ -10,7 +10,9 @@
   augmented 3-state model); target p99 < 50 us;
 * ``shipped_gs_mpc``: one controller sample of ``config/gs_mpc.yaml`` (the pilot-relay
   estimator and MPC with the reference preview) on the nonlinear plant over several
-  scenarios of the envelope suite; target p99 < 1 ms (issue 11);
+  scenarios of the envelope suite; target p99 < 1 ms (issue 11); wall and thread CPU
+  time (CPU time does not count the preemptions of a loaded machine), the ratio p99 / 1 ms,
+  and the same figures by the number of QPs the sample solved;
 * ``gain_scheduled``: one gain-scheduled sample with three MPC + Kalman pairs
   (2/3/4 bar, Table 2 horizons, closed form), reference sweeping across the design points.
 
@@ -43,6 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import time
 
@@ -190,7 +193,39 @@ def bench_shipped(n: int, warmup: int) -> dict:
         c = np.array(cpu[warmup:]) / 1e3
         out.update(cpu_p50_us=float(np.percentile(c, 50)), cpu_p99_us=float(
             np.percentile(c, 99)), cpu_max_us=float(c.max()))
+        target = TARGETS_US["shipped_gs_mpc"]
+        out["p99_target_ratio"] = out["p99_us"] / target
+        out["cpu_p99_target_ratio"] = out["cpu_p99_us"] / target
+        out["by_qp_solves"] = by_qp_solves(np.array(qp_solves[warmup:]), t, c)
     return out
+
+
+def by_qp_solves(solves: np.ndarray, wall_us: np.ndarray, cpu_us: np.ndarray) -> dict:
+    """The samples grouped by how many QPs they solved (0: holds, landings, venting):
+    share, wall and CPU p50 / p99 of each group (where the p99 of the whole comes from)."""
+    out = {}
+    for k in sorted(set(solves.tolist())):
+        m = solves == k
+        out[str(k)] = {"share": float(m.mean()),
+                       "p50_us": float(np.percentile(wall_us[m], 50)),
+                       "p99_us": float(np.percentile(wall_us[m], 99)),
+                       "cpu_p50_us": float(np.percentile(cpu_us[m], 50)),
+                       "cpu_p99_us": float(np.percentile(cpu_us[m], 99))}
+    return out
+
+
+def print_shipped(r: dict) -> None:
+    """The shipped controller's wall and CPU percentiles, the target ratio and the
+    breakdown by the number of QPs per sample."""
+    print(f"shipped_gs_mpc wall p50 {r['p50_us']:.1f} us, p99 {r['p99_us']:.1f} us "
+          f"(p99 / 1 ms = {r['p99_target_ratio']:.2f}), max {r['max_us']:.1f} us")
+    print(f"shipped_gs_mpc CPU time (no preemption): p50 {r['cpu_p50_us']:.1f} us, "
+          f"p99 {r['cpu_p99_us']:.1f} us (p99 / 1 ms = {r['cpu_p99_target_ratio']:.2f}), "
+          f"max {r['cpu_max_us']:.1f} us; at most {r['qp_solves_max']} QPs in a sample")
+    print(f"  {'QPs':>4}{'share %':>9}{'wall p50':>10}{'p99':>8}{'CPU p50':>10}{'p99':>8}  (us)")
+    for k, g in r["by_qp_solves"].items():
+        print(f"  {k:>4}{100 * g['share']:>9.1f}{g['p50_us']:>10.0f}{g['p99_us']:>8.0f}"
+              f"{g['cpu_p50_us']:>10.0f}{g['cpu_p99_us']:>8.0f}")
 
 
 def bench_kalman(n: int, warmup: int) -> dict:
@@ -376,6 +411,7 @@ def main() -> None:
     parser.add_argument("--only", nargs="+", choices=list(BENCHES),
                         help="run only these benchmarks")
     args = parser.parse_args()
+    load_before = os.getloadavg()
     results = {name: bench(args.iterations, args.warmup)
                for name, bench in BENCHES.items() if not args.only or name in args.only}
     pc = None if args.no_python_control else bench_python_control(args.pc_steps,
@@ -397,13 +433,14 @@ def main() -> None:
               f"{o['iterations_p99']:.0f}/{o['iterations_max']}, statuses {o['statuses']}, "
               f"steps using the pressure slack {o['steps_with_pressure_slack']}")
     if "cpu_p99_us" in results.get("shipped_gs_mpc", {}):
-        r = results["shipped_gs_mpc"]
-        print(f"shipped_gs_mpc CPU time (no preemption): p50 {r['cpu_p50_us']:.1f} us, "
-              f"p99 {r['cpu_p99_us']:.1f} us, max {r['cpu_max_us']:.1f} us; "
-              f"at most {r['qp_solves_max']} QPs in a sample")
+        print_shipped(results["shipped_gs_mpc"])
     if pc is not None:
         print_python_control(pc)
+    load_after = os.getloadavg()
+    print(f"load average (1 min) {load_before[0]:.1f} before, {load_after[0]:.1f} after: "
+          "timings on a loaded machine are the machine's as much as the controller's")
     print(json.dumps({"benchmark": "controllers", "python": platform.python_version(),
+                      "load_average_1min": [load_before[0], load_after[0]],
                       "machine": platform.machine(), "iterations": args.iterations,
                       "results": results, "python_control": pc}))
 

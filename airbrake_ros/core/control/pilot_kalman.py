@@ -105,6 +105,8 @@ class PilotRelayEstimator:
         self.pilot = pilot
         self.chamber = chamber
         self.params = params if params is not None else PilotKalmanParameters()
+        # the lag's table of the time update, built now rather than in the first sample
+        chamber.lag_table(self.params.prediction_substeps)
         self.reset(0.0)
 
     def reset(self, y_measured: float) -> None:

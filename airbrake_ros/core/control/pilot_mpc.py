@@ -245,11 +245,27 @@ class PilotMpc:
         self._block_of_index = np.array(self._block_of)
         self._block_start_rows = self._pilot_before[self._block_start]
         self._carry_before_starts = self._carry_before[self._block_start]
-        self._regularisation = 1e-10 * np.eye(nm)
-        self._move_eye = np.eye(nm)
         self._tril_mask = np.tri(P, dtype=bool)
+        # the QP's matrices with their constant entries: the slacks' weights, the
+        # regularisation, the slack columns of the constraint rows (C z >= b row-wise:
+        # P no-overshoot rows, P relay-band rows, 2 M capacity rows, the 2 slacks >= 0)
+        self._move_penalty = self._move_penalty + 1e-10 * np.eye(nm)
+        self._hessian_template = np.zeros((nm + 2, nm + 2))
+        self._hessian_template[nm, nm] = self._hessian_template[nm + 1, nm + 1] = (
+            2.0 * prm.slack_quadratic_weight)
+        self._gradient_template = np.zeros(nm + 2)
+        self._gradient_template[nm:] = prm.slack_linear_weight
+        self._rows_template = np.zeros((2 * P + 2 * nm + 2, nm + 2))
+        self._rows_template[:P, nm] = 1.0
+        self._rows_template[P:2 * P, nm + 1] = 1.0
+        self._rows_template[-2, nm] = self._rows_template[-1, nm + 1] = 1.0
+        self._bounds_template = np.zeros(2 * P + 2 * nm + 2)
+        self._capacity_eye = np.vstack([-np.eye(nm), np.eye(nm)])
+        self._capacity_rows = np.vstack([self._block_start_rows, self._block_start_rows])
         # the look-up tables of the hot loops, built now rather than in the first sample
         chamber.lag_table(1)
+        _inv, _cells, cap_s, cap_e = pilot.capacity_table()
+        self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
         self.reset()
 
     # ------------------------------------------------------------------------ state
@@ -290,20 +306,26 @@ class PilotMpc:
                     break
         return r
 
-    def _overshoot_guard(self, r: np.ndarray, pb0: float) -> np.ndarray:
+    def _overshoot_guard(self, r: Sequence[float], pb0: float) -> list[float]:
         """sigma of the no-overshoot constraint per sample: the side of the reference the
         chamber approaches from, where the reference is ``overshoot_guard_bar`` away or
         more -- and on to the end of an approach already guarded: a chamber that has
         come within the guard of a hold has not passed it yet."""
-        gap = r - pb0
         guard = self.params.overshoot_guard_bar
-        sigma = np.where(gap > guard, 1.0, np.where(gap < -guard, -1.0, 0.0))
         held_value, held_side = self._guarded
-        if held_side:
-            same = (r == held_value) & (sigma == 0.0) & (np.sign(gap) == held_side)
-            sigma[same] = held_side
-        end = float(r[-1])
-        side = float(sigma[-1])
+        sigma = []
+        for ri in r:
+            gap = ri - pb0
+            if gap > guard:
+                sigma.append(1.0)
+            elif gap < -guard:
+                sigma.append(-1.0)
+            elif held_side and ri == held_value and (gap > 0.0) - (gap < 0.0) == held_side:
+                sigma.append(held_side)
+            else:
+                sigma.append(0.0)
+        end = r[-1]
+        side = sigma[-1]
         self._guarded = (end, side) if side else (held_value if end == held_value
                                                   else None, 0.0)
         return sigma
@@ -329,7 +351,15 @@ class PilotMpc:
         last = cells - 1
         realised = list(moves)
         pilots = [0.0] * len(realised)
+        # a zero move is within any capacity (both >= 0): no look-up
+        check_zero = not self._capacities_nonnegative
         for k, w in enumerate(realised):
+            if w == 0.0 and not check_zero:
+                pp1 = pp + keep * w + phi * s
+                pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
+                pilots[k] = pp
+                s = eps * s + gain * w
+                continue
             x = pp * inv
             i = 0 if x <= 0.0 else (last if x >= cells else int(x))
             f = x - i
@@ -442,10 +472,16 @@ class PilotMpc:
 
         pp0, s0, pb0, drift = x0
         nm = self.n_moves
-        prm = self.params
         chamber = self.chamber
-        charge = np.array(qp_modes) == CHARGE
-        a, c, off = chamber.band_coefficient_arrays(sched_chamber, charge)
+        charge = [m == CHARGE for m in qp_modes]
+        a_list, c_list = chamber.band_coefficients(sched_chamber, charge)
+        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
+        lim_c = chamber.charge_band + dc
+        lim_e = chamber.exhaust_band + de
+        # per sample: a, c, the relay offset, the side of the band constraint, its limit
+        a, c, off, side, limit = np.array([
+            a_list, c_list, [dc if up else -de for up in charge],
+            [-1.0 if up else 1.0 for up in charge], [lim_c if up else lim_e for up in charge]])
         # the drift goes through the lag where a port is in its band (step's order): all
         # samples are modelled in a band (_qp_modes)
         incr = drift * chamber.sample_time_s * a
@@ -456,78 +492,76 @@ class PilotMpc:
         g = 1.0 - a - c
         v_mat = g[:, None] * mp_before + c[:, None] * mp
         v_const = g * cp_before + c * cp - (1.0 - a) * off + incr
-        log_a = np.cumsum(np.log(a))
-        phi_mat = np.where(self._tril_mask, np.exp(np.subtract.outer(log_a, log_a)), 0.0)
+        phi_mat, decay = self._transition(a)
         mb = phi_mat @ v_mat
-        cb = phi_mat @ v_const + np.exp(log_a) * pb0
+        cb = phi_mat @ v_const + decay * pb0
         # cost: tracking, moves, terminal rest pressure (RelayChamberModel.equilibrium on
         # the side of the dead band the last sample is modelled on)
         tc, te = chamber.time_constants(sched_chamber[-1])
-        if qp_modes[-1] == CHARGE:
-            t_const = cp[-1] - chamber.charge_deadband + min(drift, 0.0) * tc
+        if charge[-1]:
+            t_const = float(cp[-1]) - dc + min(drift, 0.0) * tc
         else:
-            t_const = cp[-1] + chamber.exhaust_deadband + max(drift, 0.0) * te
-        n = nm + 2
-        hess = np.zeros((n, n))
-        grad = np.zeros(n)
+            t_const = float(cp[-1]) + de + max(drift, 0.0) * te
+        hess = self._hessian_template.copy()
+        grad = self._gradient_template.copy()
         hess[:nm, :nm] = 2.0 * (mb.T @ mb + self._terminal_outer) + self._move_penalty
-        hess[:nm, :nm] += self._regularisation
-        grad[:nm] = 2.0 * (mb.T @ (cb - r) + self._terminal_row * (t_const - r[-1]))
-        hess[nm, nm] = hess[nm + 1, nm + 1] = 2.0 * prm.slack_quadratic_weight
-        grad[nm] = grad[nm + 1] = prm.slack_linear_weight
-        rows, bounds = self._qp_constraints(x0, r, sigma, sched_pilot, charge, mb, cb, cp,
-                                            cp_before)
+        grad[:nm] = 2.0 * (mb.T @ (cb - r) + self._terminal_row * (t_const - float(r[-1])))
+        rows, bounds = self._qp_constraints(x0, r, sigma, sched_pilot, side, limit, mb, cb,
+                                            cp)
         try:
-            z = quadprog.solve_qp(hess, -grad, rows.T, bounds, 0)[0]
+            z = quadprog.solve_qp(hess, -grad, np.ascontiguousarray(rows.T), bounds, 0)[0]
         except ValueError:
-            z = np.zeros(n)  # infeasible only by rounding: do nothing this sample
+            z = np.zeros(nm + 2)  # infeasible only by rounding: do nothing this sample
         self._qp_solves += 1
         return self._simulate(x0, z[self._block_of_index].tolist(), name)
 
+    def _transition(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """phi[i, j] = a_{j+1} ... a_i (i >= j, else 0) and the products a_0 ... a_i:
+        ratios of the cumulative product (one division instead of P^2 exponentials),
+        through logarithms only where the product would underflow (a long horizon of
+        fast lags)."""
+        decay = np.multiply.accumulate(a)
+        if decay[-1] > 1e-250:
+            return np.where(self._tril_mask, np.divide.outer(decay, decay), 0.0), decay
+        log_a = np.add.accumulate(np.log(a))
+        return (np.where(self._tril_mask, np.exp(np.subtract.outer(log_a, log_a)), 0.0),
+                np.exp(log_a))
+
     def _qp_constraints(self, x0, r: np.ndarray, sigma: np.ndarray,
-                        sched_pilot: Sequence[float], charge: np.ndarray, mb: np.ndarray,
-                        cb: np.ndarray, cp: np.ndarray, cp_before: np.ndarray
+                        sched_pilot: Sequence[float], side: np.ndarray, limit: np.ndarray,
+                        mb: np.ndarray, cb: np.ndarray, cp: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
         """The QP's inequality rows (C z >= b, z = moves and the two slacks) and bounds,
-        in one preallocated array: no overshoot, the relay in its band, the solenoids'
-        capacity, the slacks' signs."""
+        in one array whose constant entries are built once: per sample the no-overshoot
+        row (sigma 0: the redundant s_os >= -eps_os) and the relay-band row, the
+        solenoids' capacities per block, the slacks' signs."""
         pp0, s0 = x0[0], x0[1]
-        nm = self.n_moves
-        prm, chamber, stage = self.params, self.chamber, self.pilot
-        guarded = np.flatnonzero(sigma)
-        ng = guarded.size
-        charged, exhausted = np.flatnonzero(charge), np.flatnonzero(~charge)
-        nc = charged.size
-        nb = ng + self.P
-        rows = np.zeros((nb + 2 * nm + 2, nm + 2))
-        bounds = np.zeros(nb + 2 * nm + 2)
+        nm, P = self.n_moves, self.P
+        stage = self.pilot
+        rows = self._rows_template.copy()
+        bounds = self._bounds_template.copy()
         # no overshoot: sigma (p_b - r) <= eps_os + s_os
-        if ng:
-            sg = sigma[guarded]
-            rows[:ng, :nm] = -sg[:, None] * mb[guarded]
-            rows[:ng, nm] = 1.0
-            bounds[:ng] = sg * (cb[guarded] - r[guarded]) - prm.overshoot_allowance_bar
-        # relay in its proportional band, by the mode of the sample (inlet rows first)
-        lead_mat, lead_const = self._pilot_matrix - mb, cp - cb
-        rows[ng:nb, nm + 1] = 1.0
-        rows[ng:ng + nc, :nm] = -lead_mat[charged]
-        bounds[ng:ng + nc] = lead_const[charged] - (
-            chamber.charge_band + chamber.charge_deadband)
-        rows[ng + nc:nb, :nm] = lead_mat[exhausted]
-        bounds[ng + nc:nb] = -lead_const[exhausted] - (
-            chamber.exhaust_band + chamber.exhaust_deadband)
+        rows[:P, :nm] = -sigma[:, None] * mb
+        bounds[:P] = sigma * (cb - r) - self.params.overshoot_allowance_bar
+        # relay in its proportional band, by the mode of the sample:
+        # p_p - p_b <= B_c + delta_c + s_band (inlet), p_b - p_p <= B_e + delta_e + s_band
+        rows[P:2 * P, :nm] = side[:, None] * (self._pilot_matrix - mb)
+        bounds[P:2 * P] = -side * (cp - cb) - limit
         # what the solenoids can do from the (linearised) pilot at each block's start:
         # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
-        p_bar = [pp0] + [sched_pilot[i0] for i0 in self._block_start[1:]]
-        caps = np.array([stage.capacity_with_slope(v) for v in p_bar])
-        p_rows = self._block_start_rows
-        p_const = pp0 + self._carry_before_starts * s0 - p_bar
-        eye = self._move_eye
-        rows[nb:nb + nm, :nm] = -eye + caps[:, 2:3] * p_rows
-        rows[nb + nm:nb + 2 * nm, :nm] = eye + caps[:, 3:4] * p_rows
-        bounds[nb:nb + nm] = -(caps[:, 0] + caps[:, 2] * p_const)
-        bounds[nb + nm:nb + 2 * nm] = -(caps[:, 1] + caps[:, 3] * p_const)
-        rows[nb + 2 * nm, nm] = rows[nb + 2 * nm + 1, nm + 1] = 1.0
+        carry = self._carry_before_starts
+        cs, ce, ds, de, p_const = [], [], [], [], []
+        for j, i0 in enumerate(self._block_start):
+            p_bar = sched_pilot[i0] if j else pp0
+            c_s, c_e, d_s, d_e = stage.capacity_with_slope(p_bar)
+            cs.append(c_s)
+            ce.append(c_e)
+            ds.append(d_s)
+            de.append(d_e)
+            p_const.append(pp0 + carry[j] * s0 - p_bar)
+        capacity, slope, offset = np.array([cs + ce, ds + de, p_const + p_const])
+        rows[2 * P:2 * P + 2 * nm, :nm] = self._capacity_eye + slope[:, None] * self._capacity_rows
+        bounds[2 * P:2 * P + 2 * nm] = -(capacity + slope * offset)
         return rows, bounds
 
     # ------------------------------------------------------------------------ step
@@ -550,10 +584,8 @@ class PilotMpc:
             self._learn_rest(pp0, pb0, s0)
         r_list = self.horizon_reference(float(reference_now), preview)
         self._reference_history = [float(reference_now)]
-        r = np.array(r_list)
         P = self.P
-        sigma = self._overshoot_guard(r, pb0)
-        sigma_list = sigma.tolist()
+        sigma_list = self._overshoot_guard(r_list, pb0)
         target = r_list[-1]
         if max(r_list) <= 0.0 and reference_now <= 0.0:
             return self._vent(x0, t0)
@@ -571,7 +603,8 @@ class PilotMpc:
                 # the previous plan, carried on: a plan stays the choice until a better one
                 # is found, so the valve does not alternate between strategies
                 plans.append(self._simulate(x0, self._plan.moves[1:] + [0.0], "carry_on"))
-            plans.extend(self._qp_plans(x0, r_list, r, sigma))
+            plans.extend(self._qp_plans(x0, r_list, np.array(r_list),
+                                        np.array(sigma_list)))
         self._expected_reference = r_list
         best = None
         for plan in plans:

@@ -313,7 +313,6 @@ class RelayChamberModel:
         self.exhaust_band = params.exhaust_band_bar
         self._lag_tables: dict[int, tuple] = {}
         self._lag_arrays: tuple | None = None
-        self._band_arrays: tuple | None = None
 
     def time_constants(self, chamber_bar: float) -> tuple[float, float]:
         """(tau_c, tau_e) at ``chamber_bar``: linear between design points, the end
@@ -431,28 +430,28 @@ class RelayChamberModel:
                                       0.0))
         return a, c, offset, increment
 
-    def band_coefficient_arrays(self, chamber_bar, charge) -> tuple:
-        """:meth:`coefficient_arrays` where every sample is in a proportional band, the
-        inlet's where ``charge`` (a bool array) is true, the exhaust's elsewhere (the
-        MPC's QP models every sample so): (a, c, offset) arrays, the increment being 0.
-        The same arithmetic, from one look-up in a stacked table."""
-        import numpy as np
-
-        table = self._band_arrays
-        if table is None:
-            inv, cells, ac, cc, _rc, ae, ce, _re = self.lag_table(1)
-            # rows 0..cells: the inlet's (a, c); rows cells+1..: the exhaust's
-            stacked = np.array([list(ac) + list(ae), list(cc) + list(ce)]).T.copy()
-            table = self._band_arrays = (inv, cells, stacked)
-        inv, cells, stacked = table
-        x = np.clip(np.asarray(chamber_bar, dtype=float) * inv, 0.0, float(cells))
-        i = np.minimum(x.astype(int), cells - 1)
-        f = x - i
-        row = np.where(charge, i, i + (cells + 1))
-        low = stacked[row]
-        value = low + f[:, None] * (stacked[row + 1] - low)
-        offset = np.where(charge, self.charge_deadband, -self.exhaust_deadband)
-        return value[:, 0], value[:, 1], offset
+    def band_coefficients(self, chamber_bar: Sequence[float], charge: Sequence[bool]
+                          ) -> tuple[list[float], list[float]]:
+        """(a, c) of :meth:`coefficients` for every sample of a schedule in a
+        proportional band, the inlet's where ``charge`` is true, the exhaust's elsewhere
+        (the offset is delta_c or -delta_e, the increment 0): the form the MPC's QP
+        models every sample in, as lists, without a numpy call per column."""
+        inv, cells, ac, cc, _rc, ae, ce, _re = self.lag_table(1)
+        last = cells - 1
+        a_out, c_out = [], []
+        for pb, up in zip(chamber_bar, charge):
+            x = pb * inv
+            if x <= 0.0:
+                i, f = 0, 0.0
+            elif x >= cells:
+                i, f = last, 1.0
+            else:
+                i = int(x)
+                f = x - i
+            ta, tc = (ac, cc) if up else (ae, ce)
+            a_out.append(ta[i] + f * (ta[i + 1] - ta[i]))
+            c_out.append(tc[i] + f * (tc[i + 1] - tc[i]))
+        return a_out, c_out
 
     def lag_table(self, substeps: int) -> tuple:
         """The lag's per-sub-step coefficients on a uniform pressure grid (cached):

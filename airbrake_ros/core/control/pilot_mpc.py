@@ -593,16 +593,21 @@ class PilotMpc:
         up = target > pb0
         pilot_goal = target + chamber.charge_deadband if up else (
             target - chamber.exhaust_deadband)
-        plans.append(self._simulate(x0, self._landing_moves(pp0, s0, pilot_goal), "land"))
+        landing = self._landing_moves(pp0, s0, pilot_goal)
+        # a plan without a move is "hold" again (same prediction and cost; "hold", first,
+        # wins the tie): not simulated twice
+        if any(landing):
+            plans.append(self._simulate(x0, landing, "land"))
         band = prm.hold_band_bar
         at_hold = (all(v == target for v in r_list) and abs(target - pb0) <= band
                    and abs(chamber.equilibrium(pp0, pb0, drift) - target) <= band
                    and abs(s0) < 1e-3)
         if not at_hold:
-            if self._plan is not None:
+            carried = self._plan.moves[1:] + [0.0] if self._plan is not None else None
+            if carried is not None and any(carried):
                 # the previous plan, carried on: a plan stays the choice until a better one
                 # is found, so the valve does not alternate between strategies
-                plans.append(self._simulate(x0, self._plan.moves[1:] + [0.0], "carry_on"))
+                plans.append(self._simulate(x0, carried, "carry_on"))
             plans.extend(self._qp_plans(x0, r_list, np.array(r_list),
                                         np.array(sigma_list)))
         self._expected_reference = r_list

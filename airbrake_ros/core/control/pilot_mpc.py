@@ -524,8 +524,10 @@ class PilotMpc:
         if decay[-1] > 1e-250:
             return np.where(self._tril_mask, np.divide.outer(decay, decay), 0.0), decay
         log_a = np.add.accumulate(np.log(a))
-        return (np.where(self._tril_mask, np.exp(np.subtract.outer(log_a, log_a)), 0.0),
-                np.exp(log_a))
+        # i >= j: log_a[i] - log_a[j] <= 0; the upper triangle (masked) clipped to 0 so
+        # that it does not overflow
+        exponent = np.minimum(np.subtract.outer(log_a, log_a), 0.0)
+        return np.where(self._tril_mask, np.exp(exponent), 0.0), np.exp(log_a)
 
     def _qp_constraints(self, x0, r: np.ndarray, sigma: np.ndarray,
                         sched_pilot: Sequence[float], side: np.ndarray, limit: np.ndarray,

@@ -236,7 +236,36 @@ class PilotMpc:
         self._carry_gain = phi * (1.0 - eps ** (i + 1)) / (1.0 - eps)
         self._carry_before = np.r_[0.0, self._carry_gain[:-1]]
         self._move_penalty = 2.0 * prm.move_weight_per_bar2 * np.diag(lengths)
-        self._slack_rows = np.hstack([np.zeros((2, self.n_moves)), np.eye(2)])
+        # what the QP's set-up needs of the parameters alone, built once (section 11.5 of
+        # doc/mpc.md: the set-up is most of a QP plan's time)
+        nm = self.n_moves
+        t_row = self._pilot_matrix[-1]
+        self._terminal_outer = prm.terminal_weight * np.outer(t_row, t_row)
+        self._terminal_row = prm.terminal_weight * t_row
+        self._block_of_index = np.array(self._block_of)
+        self._block_start_rows = self._pilot_before[self._block_start]
+        self._carry_before_starts = self._carry_before[self._block_start]
+        self._tril_mask = np.tri(P, dtype=bool)
+        # the QP's matrices with their constant entries: the slacks' weights, the
+        # regularisation, the slack columns of the constraint rows (C z >= b row-wise:
+        # P no-overshoot rows, P relay-band rows, 2 M capacity rows, the 2 slacks >= 0)
+        self._move_penalty = self._move_penalty + 1e-10 * np.eye(nm)
+        self._hessian_template = np.zeros((nm + 2, nm + 2))
+        self._hessian_template[nm, nm] = self._hessian_template[nm + 1, nm + 1] = (
+            2.0 * prm.slack_quadratic_weight)
+        self._gradient_template = np.zeros(nm + 2)
+        self._gradient_template[nm:] = prm.slack_linear_weight
+        self._rows_template = np.zeros((2 * P + 2 * nm + 2, nm + 2))
+        self._rows_template[:P, nm] = 1.0
+        self._rows_template[P:2 * P, nm + 1] = 1.0
+        self._rows_template[-2, nm] = self._rows_template[-1, nm + 1] = 1.0
+        self._bounds_template = np.zeros(2 * P + 2 * nm + 2)
+        self._capacity_eye = np.vstack([-np.eye(nm), np.eye(nm)])
+        self._capacity_rows = np.vstack([self._block_start_rows, self._block_start_rows])
+        # the look-up tables of the hot loops, built now rather than in the first sample
+        chamber.lag_table(1)
+        _inv, _cells, cap_s, cap_e = pilot.capacity_table()
+        self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
         self.reset()
 
     # ------------------------------------------------------------------------ state
@@ -277,20 +306,26 @@ class PilotMpc:
                     break
         return r
 
-    def _overshoot_guard(self, r: np.ndarray, pb0: float) -> np.ndarray:
+    def _overshoot_guard(self, r: Sequence[float], pb0: float) -> list[float]:
         """sigma of the no-overshoot constraint per sample: the side of the reference the
         chamber approaches from, where the reference is ``overshoot_guard_bar`` away or
         more -- and on to the end of an approach already guarded: a chamber that has
         come within the guard of a hold has not passed it yet."""
-        gap = r - pb0
         guard = self.params.overshoot_guard_bar
-        sigma = np.where(gap > guard, 1.0, np.where(gap < -guard, -1.0, 0.0))
         held_value, held_side = self._guarded
-        if held_side:
-            same = (r == held_value) & (sigma == 0.0) & (np.sign(gap) == held_side)
-            sigma[same] = held_side
-        end = float(r[-1])
-        side = float(sigma[-1])
+        sigma = []
+        for ri in r:
+            gap = ri - pb0
+            if gap > guard:
+                sigma.append(1.0)
+            elif gap < -guard:
+                sigma.append(-1.0)
+            elif held_side and ri == held_value and (gap > 0.0) - (gap < 0.0) == held_side:
+                sigma.append(held_side)
+            else:
+                sigma.append(0.0)
+        end = r[-1]
+        side = sigma[-1]
         self._guarded = (end, side) if side else (held_value if end == held_value
                                                   else None, 0.0)
         return sigma
@@ -299,96 +334,157 @@ class PilotMpc:
     def _simulate(self, x0: tuple, moves: Sequence[float], name: str) -> _Plan:
         """The nonlinear prediction of ``moves`` (capacity-clipped) from
         ``x0 = (p_p, s, p_b, d)``, and the relay mode of every sample."""
-        pp, s, pb, drift = x0
-        stage, chamber = self.pilot, self.chamber
+        realised, pilots = self._pilot_path(x0[0], x0[1], moves)
+        chambers, modes = self._chamber_path(x0[0], x0[2], x0[3], pilots)
+        return _Plan(name, realised, pilots, chambers, modes)
+
+    def _pilot_path(self, pp: float, s: float, moves: Sequence[float]
+                    ) -> tuple[list[float], list[float]]:
+        """The moves as the solenoids realise them (clipped to their capacity at the
+        pilot pressure) and the pilot p_p(k+1..) they make (the pilot does not depend on
+        the chamber)."""
+        stage = self.pilot
         phi, eps = stage.carry, stage.carry_decay
+        keep, gain = 1.0 - phi, 1.0 - eps
         top = stage.supply_gauge_bar
         inv, cells, cap_s, cap_e = stage.capacity_table()
-        step = chamber.step
-        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
-        full_c, full_e = dc + chamber.charge_band, de + chamber.exhaust_band
-        drift_step = drift * chamber.sample_time_s
-        pilots, chambers, modes, realised = [], [], [], []
-        for w in moves:
+        last = cells - 1
+        realised = list(moves)
+        pilots = [0.0] * len(realised)
+        # a zero move is within any capacity (both >= 0): no look-up
+        check_zero = not self._capacities_nonnegative
+        for k, w in enumerate(realised):
+            if w == 0.0 and not check_zero:
+                pp1 = pp + keep * w + phi * s
+                pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
+                pilots[k] = pp
+                s = eps * s + gain * w
+                continue
             x = pp * inv
-            i = 0 if x <= 0.0 else (cells - 1 if x >= cells else int(x))
+            i = 0 if x <= 0.0 else (last if x >= cells else int(x))
             f = x - i
             cs = cap_s[i] + f * (cap_s[i + 1] - cap_s[i])
             if w > cs:
-                w = cs
+                w = realised[k] = cs
             else:
                 ce = cap_e[i] + f * (cap_e[i + 1] - cap_e[i])
                 if w < -ce:
-                    w = -ce
-            pp1 = pp + (1.0 - phi) * w + phi * s
-            pp1 = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
-            lead = 0.5 * (pp + pp1) - (pb + drift_step)
+                    w = realised[k] = -ce
+            pp1 = pp + keep * w + phi * s
+            pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
+            pilots[k] = pp
+            s = eps * s + gain * w
+        return realised, pilots
+
+    def _chamber_path(self, pp: float, pb: float, drift: float, pilots: Sequence[float]
+                      ) -> tuple[list[float], list[int]]:
+        """The chamber p_b(k+1..) behind the pilot path and the relay mode of every
+        sample: :meth:`RelayChamberModel.step` with one sub-step, inlined (the same
+        arithmetic; it is the innermost loop of the MPC)."""
+        chamber = self.chamber
+        inv, cells, ac, cc, rc, ae, ce, re = chamber.lag_table(1)
+        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
+        bc, be = chamber.charge_band, chamber.exhaust_band
+        full_c, full_e = dc + bc, de + be
+        drift_step = drift * chamber.sample_time_s
+        chambers = [0.0] * len(pilots)
+        modes = [CLOSED] * len(pilots)
+        for k, pp1 in enumerate(pilots):
+            pb += drift_step
+            lead = 0.5 * (pp + pp1) - pb
             if lead > dc:
-                modes.append(CHARGE_FULL if lead >= full_c else CHARGE)
-                pb = step(pb, pp, pp1, 1, drift)
+                modes[k] = CHARGE_FULL if lead >= full_c else CHARGE
             elif lead < -de:
-                modes.append(EXHAUST_FULL if lead <= -full_e else EXHAUST)
-                pb = step(pb, pp, pp1, 1, drift)
+                modes[k] = EXHAUST_FULL if lead <= -full_e else EXHAUST
             else:
-                modes.append(CLOSED)
-                pb += drift_step
-            s = eps * s + (1.0 - eps) * w
+                chambers[k] = pb
+                pp = pp1
+                continue
+            dq = pp1 - pp
+            lead = pp + 0.5 * dq - pb
+            if lead > dc or lead < -de:
+                x = pb * inv
+                if x <= 0.0:
+                    i, f = 0, 0.0
+                elif x >= cells:
+                    i, f = cells - 1, 1.0
+                else:
+                    i = int(x)
+                    f = x - i
+                if lead > dc:
+                    if lead - dc >= bc:
+                        pb += bc * (rc[i] + f * (rc[i + 1] - rc[i]))
+                    else:
+                        a = ac[i] + f * (ac[i + 1] - ac[i])
+                        pb = (a * pb + (1.0 - a) * (pp - dc)
+                              + (cc[i] + f * (cc[i + 1] - cc[i])) * dq)
+                elif lead + de <= -be:
+                    pb -= be * (re[i] + f * (re[i + 1] - re[i]))
+                else:
+                    a = ae[i] + f * (ae[i + 1] - ae[i])
+                    pb = (a * pb + (1.0 - a) * (pp + de)
+                          + (ce[i] + f * (ce[i + 1] - ce[i])) * dq)
+            chambers[k] = pb
             pp = pp1
-            realised.append(w)
-            pilots.append(pp)
-            chambers.append(pb)
-        return _Plan(name, realised, pilots, chambers, modes)
+        return chambers, modes
 
     def _score(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]) -> float:
+        """J of the module docstring on the plan's nonlinear prediction; one pass over
+        the horizon: tracking, the worst overshoot, the moves and the solenoid openings
+        (every move of at least half the smallest pulse in another direction than the
+        move before, from the one open now)."""
         prm = self.params
         cost = 0.0
         worst = 0.0
+        moves_sq = 0
         allow = prm.overshoot_allowance_bar
-        for pb, ri, si in zip(plan.chamber, r, sigma):
+        small = 0.5 * min(self._smallest_pulses)
+        last = self._last_direction
+        openings = 0
+        for pb, ri, si, w in zip(plan.chamber, r, sigma, plan.moves):
             e = pb - ri
             cost += e * e
             if si:
                 v = si * e - allow
                 if v > worst:
                     worst = v
-        cost += prm.move_weight_per_bar2 * sum(w * w for w in plan.moves)
+            moves_sq += w * w
+            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
+            if d and d != last:
+                openings += 1
+            last = d
+        cost += prm.move_weight_per_bar2 * moves_sq
         rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
         cost += prm.terminal_weight * (rest - r[-1]) ** 2
         cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
-        cost += prm.switching_cost * self._openings(plan.moves)
+        cost += prm.switching_cost * openings
         plan.cost = cost
         return cost
-
-    def _openings(self, moves: Sequence[float]) -> int:
-        """How often the plan opens a solenoid (from the one open now): every move of
-        at least half the smallest pulse in another direction than the move before."""
-        small = 0.5 * min(self._smallest_pulses)
-        last = self._last_direction
-        count = 0
-        for w in moves:
-            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
-            if d and d != last:
-                count += 1
-            last = d
-        return count
 
     # ------------------------------------------------------------------------- QP
     def _qp_plan(self, x0: tuple[float, float, float], r: np.ndarray, sigma: np.ndarray,
                  sched_pilot: Sequence[float], sched_chamber: Sequence[float],
-                 modes: Sequence[int], name: str) -> _Plan:
+                 qp_modes: Sequence[int], name: str) -> _Plan:
         """The QP of the module docstring on the schedule (state at the start of each
-        sample) and the modes given, simulated on the nonlinear model."""
+        sample) and the modes as the QP models them (:meth:`_qp_modes`: every sample in
+        the inlet's or the exhaust's band), simulated on the nonlinear model."""
         import quadprog
 
         pp0, s0, pb0, drift = x0
         nm = self.n_moves
-        prm = self.params
-        chamber, stage = self.chamber, self.pilot
-        modes_arr = np.array(self._qp_modes(modes, sched_pilot, sched_chamber))
-        a, c, off, incr = chamber.coefficient_arrays(sched_chamber, modes_arr)
+        chamber = self.chamber
+        charge = [m == CHARGE for m in qp_modes]
+        a_list, c_list = chamber.band_coefficients(sched_chamber, charge)
+        dc, de = chamber.charge_deadband, chamber.exhaust_deadband
+        lim_c = chamber.charge_band + dc
+        lim_e = chamber.exhaust_band + de
+        # per sample: a, c, the relay offset, the side of the band constraint, its limit
+        a, c, off, side, limit = np.array([
+            a_list, c_list, [dc if up else -de for up in charge],
+            [-1.0 if up else 1.0 for up in charge], [lim_c if up else lim_e for up in charge]])
         # the drift goes through the lag where a port is in its band (step's order): all
         # samples are modelled in a band (_qp_modes)
-        incr = incr + drift * chamber.sample_time_s * a
+        incr = drift * chamber.sample_time_s * a
         mp, mp_before = self._pilot_matrix, self._pilot_before
         cp = pp0 + self._carry_gain * s0
         cp_before = pp0 + self._carry_before * s0
@@ -396,69 +492,79 @@ class PilotMpc:
         g = 1.0 - a - c
         v_mat = g[:, None] * mp_before + c[:, None] * mp
         v_const = g * cp_before + c * cp - (1.0 - a) * off + incr
-        log_a = np.cumsum(np.log(a))
-        phi_mat = np.tril(np.exp(np.subtract.outer(log_a, log_a)))
+        phi_mat, decay = self._transition(a)
         mb = phi_mat @ v_mat
-        cb = phi_mat @ v_const + np.exp(log_a) * pb0
+        cb = phi_mat @ v_const + decay * pb0
         # cost: tracking, moves, terminal rest pressure (RelayChamberModel.equilibrium on
         # the side of the dead band the last sample is modelled on)
         tc, te = chamber.time_constants(sched_chamber[-1])
-        t_row = mp[-1]
-        if modes_arr[-1] == CHARGE:
-            t_const = cp[-1] - chamber.charge_deadband + min(drift, 0.0) * tc
+        if charge[-1]:
+            t_const = float(cp[-1]) - dc + min(drift, 0.0) * tc
         else:
-            t_const = cp[-1] + chamber.exhaust_deadband + max(drift, 0.0) * te
-        n = nm + 2
-        hess = np.zeros((n, n))
-        grad = np.zeros(n)
-        qt = prm.terminal_weight
-        hess[:nm, :nm] = 2.0 * (mb.T @ mb + qt * np.outer(t_row, t_row)) + self._move_penalty
-        grad[:nm] = 2.0 * (mb.T @ (cb - r) + qt * t_row * (t_const - r[-1]))
-        hess[nm, nm] = hess[nm + 1, nm + 1] = 2.0 * prm.slack_quadratic_weight
-        grad[nm] = grad[nm + 1] = prm.slack_linear_weight
-        rows, bounds = [], []
+            t_const = float(cp[-1]) + de + max(drift, 0.0) * te
+        hess = self._hessian_template.copy()
+        grad = self._gradient_template.copy()
+        hess[:nm, :nm] = 2.0 * (mb.T @ mb + self._terminal_outer) + self._move_penalty
+        grad[:nm] = 2.0 * (mb.T @ (cb - r) + self._terminal_row * (t_const - float(r[-1])))
+        rows, bounds = self._qp_constraints(x0, r, sigma, sched_pilot, side, limit, mb, cb,
+                                            cp)
+        try:
+            z = quadprog.solve_qp(hess, -grad, np.ascontiguousarray(rows.T), bounds, 0)[0]
+        except ValueError:
+            z = np.zeros(nm + 2)  # infeasible only by rounding: do nothing this sample
+        self._qp_solves += 1
+        return self._simulate(x0, z[self._block_of_index].tolist(), name)
+
+    def _transition(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """phi[i, j] = a_{j+1} ... a_i (i >= j, else 0) and the products a_0 ... a_i:
+        ratios of the cumulative product (one division instead of P^2 exponentials),
+        through logarithms only where the product would underflow (a long horizon of
+        fast lags)."""
+        decay = np.multiply.accumulate(a)
+        if decay[-1] > 1e-250:
+            return np.where(self._tril_mask, np.divide.outer(decay, decay), 0.0), decay
+        log_a = np.add.accumulate(np.log(a))
+        # i >= j: log_a[i] - log_a[j] <= 0; the upper triangle (masked) clipped to 0 so
+        # that it does not overflow
+        exponent = np.minimum(np.subtract.outer(log_a, log_a), 0.0)
+        return np.where(self._tril_mask, np.exp(exponent), 0.0), np.exp(log_a)
+
+    def _qp_constraints(self, x0, r: np.ndarray, sigma: np.ndarray,
+                        sched_pilot: Sequence[float], side: np.ndarray, limit: np.ndarray,
+                        mb: np.ndarray, cb: np.ndarray, cp: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """The QP's inequality rows (C z >= b, z = moves and the two slacks) and bounds,
+        in one array whose constant entries are built once: per sample the no-overshoot
+        row (sigma 0: the redundant s_os >= -eps_os) and the relay-band row, the
+        solenoids' capacities per block, the slacks' signs."""
+        pp0, s0 = x0[0], x0[1]
+        nm, P = self.n_moves, self.P
+        stage = self.pilot
+        rows = self._rows_template.copy()
+        bounds = self._bounds_template.copy()
         # no overshoot: sigma (p_b - r) <= eps_os + s_os
-        guarded = np.flatnonzero(sigma)
-        if guarded.size:
-            sg = sigma[guarded]
-            rows.append(np.hstack([-sg[:, None] * mb[guarded], np.ones((guarded.size, 1)),
-                                   np.zeros((guarded.size, 1))]))
-            bounds.append(sg * (cb[guarded] - r[guarded]) - prm.overshoot_allowance_bar)
-        # relay in its proportional band, by the mode of the sample
-        lead_mat, lead_const = mp - mb, cp - cb
-        for mode_value, sign, limit in (
-                (CHARGE, -1.0, chamber.charge_band + chamber.charge_deadband),
-                (EXHAUST, 1.0, chamber.exhaust_band + chamber.exhaust_deadband)):
-            idx = np.flatnonzero(modes_arr == mode_value)
-            if idx.size:
-                rows.append(np.hstack([sign * lead_mat[idx], np.zeros((idx.size, 1)),
-                                       np.ones((idx.size, 1))]))
-                bounds.append(-sign * lead_const[idx] - limit)
+        rows[:P, :nm] = -sigma[:, None] * mb
+        bounds[:P] = sigma * (cb - r) - self.params.overshoot_allowance_bar
+        # relay in its proportional band, by the mode of the sample:
+        # p_p - p_b <= B_c + delta_c + s_band (inlet), p_b - p_p <= B_e + delta_e + s_band
+        rows[P:2 * P, :nm] = side[:, None] * (self._pilot_matrix - mb)
+        bounds[P:2 * P] = -side * (cp - cb) - limit
         # what the solenoids can do from the (linearised) pilot at each block's start:
         # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
-        starts = self._block_start
-        p_bar = np.array([pp0] + [sched_pilot[i0] for i0 in starts[1:]])
-        caps = np.array([stage.capacity(v) + stage.capacity_slope(v) for v in p_bar])
-        p_rows = mp_before[starts]
-        p_const = cp_before[starts] - p_bar
-        cap = np.zeros((2 * nm, n))
-        eye = np.eye(nm)
-        cap[:nm, :nm] = -eye + caps[:, 2:3] * p_rows
-        cap[nm:, :nm] = eye + caps[:, 3:4] * p_rows
-        rows.append(cap)
-        bounds.append(np.concatenate([-(caps[:, 0] + caps[:, 2] * p_const),
-                                      -(caps[:, 1] + caps[:, 3] * p_const)]))
-        rows.append(self._slack_rows)
-        bounds.append(np.zeros(2))
-        cmat = np.ascontiguousarray(np.vstack(rows).T)
-        hess[:nm, :nm] += 1e-10 * np.eye(nm)
-        try:
-            z = quadprog.solve_qp(hess, -grad, cmat, np.concatenate(bounds), 0)[0]
-        except ValueError:
-            z = np.zeros(n)  # infeasible only by rounding: do nothing this sample
-        self._qp_solves += 1
-        moves = [float(z[j]) for j in self._block_of]
-        return self._simulate(x0, moves, name)
+        carry = self._carry_before_starts
+        cs, ce, ds, de, p_const = [], [], [], [], []
+        for j, i0 in enumerate(self._block_start):
+            p_bar = sched_pilot[i0] if j else pp0
+            c_s, c_e, d_s, d_e = stage.capacity_with_slope(p_bar)
+            cs.append(c_s)
+            ce.append(c_e)
+            ds.append(d_s)
+            de.append(d_e)
+            p_const.append(pp0 + carry[j] * s0 - p_bar)
+        capacity, slope, offset = np.array([cs + ce, ds + de, p_const + p_const])
+        rows[2 * P:2 * P + 2 * nm, :nm] = self._capacity_eye + slope[:, None] * self._capacity_rows
+        bounds[2 * P:2 * P + 2 * nm] = -(capacity + slope * offset)
+        return rows, bounds
 
     # ------------------------------------------------------------------------ step
     def step(self, estimate, reference_now: float, preview: Sequence[float] = ()
@@ -480,10 +586,8 @@ class PilotMpc:
             self._learn_rest(pp0, pb0, s0)
         r_list = self.horizon_reference(float(reference_now), preview)
         self._reference_history = [float(reference_now)]
-        r = np.array(r_list)
         P = self.P
-        sigma = self._overshoot_guard(r, pb0)
-        sigma_list = sigma.tolist()
+        sigma_list = self._overshoot_guard(r_list, pb0)
         target = r_list[-1]
         if max(r_list) <= 0.0 and reference_now <= 0.0:
             return self._vent(x0, t0)
@@ -491,17 +595,23 @@ class PilotMpc:
         up = target > pb0
         pilot_goal = target + chamber.charge_deadband if up else (
             target - chamber.exhaust_deadband)
-        plans.append(self._simulate(x0, self._landing_moves(pp0, s0, pilot_goal), "land"))
+        landing = self._landing_moves(pp0, s0, pilot_goal)
+        # a plan without a move is "hold" again (same prediction and cost; "hold", first,
+        # wins the tie): not simulated twice
+        if any(landing):
+            plans.append(self._simulate(x0, landing, "land"))
         band = prm.hold_band_bar
         at_hold = (all(v == target for v in r_list) and abs(target - pb0) <= band
                    and abs(chamber.equilibrium(pp0, pb0, drift) - target) <= band
                    and abs(s0) < 1e-3)
         if not at_hold:
-            if self._plan is not None:
+            carried = self._plan.moves[1:] + [0.0] if self._plan is not None else None
+            if carried is not None and any(carried):
                 # the previous plan, carried on: a plan stays the choice until a better one
                 # is found, so the valve does not alternate between strategies
-                plans.append(self._simulate(x0, self._plan.moves[1:] + [0.0], "carry_on"))
-            plans.extend(self._qp_plans(x0, r, sigma))
+                plans.append(self._simulate(x0, carried, "carry_on"))
+            plans.extend(self._qp_plans(x0, r_list, np.array(r_list),
+                                        np.array(sigma_list)))
         self._expected_reference = r_list
         best = None
         for plan in plans:
@@ -567,7 +677,11 @@ class PilotMpc:
         moves = []
         pp = pp0
         second = False  # the move is the second pulse of a pair: exactly the rest
-        for _ in range(self.P):
+        for k in range(self.P):
+            if need == 0.0:
+                # at the goal: every move from here on is 0
+                moves += [0.0] * (self.P - k)
+                break
             cs, ce = stage.capacity(pp)
             w = cs if need > cs else (-ce if need < -ce else need)
             if w != 0.0 and not second:
@@ -588,7 +702,8 @@ class PilotMpc:
             pp += w
         return moves
 
-    def _qp_plans(self, x0, r: np.ndarray, sigma: np.ndarray) -> list[_Plan]:
+    def _qp_plans(self, x0, r_list: list[float], r: np.ndarray, sigma: np.ndarray
+                  ) -> list[_Plan]:
         """QP plans on the previous plan's schedule and on the reference's direction.
 
         A schedule is the state at the start of each sample of the horizon: the previous
@@ -609,23 +724,26 @@ class PilotMpc:
         # reference (a jump, the end of a hold) or there is none
         expected = self._expected_reference
         surprised = modes is None or expected is None or any(
-            abs(a - b) > 1e-9 for a, b in zip(r[:-1], expected[1:]))
+            abs(a - b) > 1e-9 for a, b in zip(r_list[:-1], expected[1:]))
         toward = None
         if surprised:
-            toward = [CHARGE if ri >= pb else EXHAUST for ri, pb in zip(r, sched_b)]
+            toward = [CHARGE if ri >= pb else EXHAUST for ri, pb in zip(r_list, sched_b)]
         for name, m in (("qp", modes), ("qp_toward", toward)):
-            if m is None or (name == "qp_toward" and modes is not None
-                             and self._qp_modes(m, sched_p, sched_b)
-                             == self._qp_modes(modes, sched_p, sched_b)):
+            if m is None:
                 continue
-            plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+            qp_modes = self._qp_modes(m, sched_p, sched_b)
+            # (the schedule may be the re-scheduled one of the "qp" plan here)
+            if name == "qp_toward" and modes is not None and qp_modes == self._qp_modes(
+                    modes, sched_p, sched_b):
+                continue
+            plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, qp_modes, name)
             for _ in range(self.params.relinearize):
                 new_p, new_b = [pp0] + plan.pilot[:-1], [pb0] + plan.chamber[:-1]
-                if self._qp_modes(plan.modes, new_p, new_b) == self._qp_modes(
-                        m, sched_p, sched_b):
+                new_modes = self._qp_modes(plan.modes, new_p, new_b)
+                if new_modes == qp_modes:
                     break
-                m, sched_p, sched_b = plan.modes, new_p, new_b
-                plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, m, name)
+                sched_p, sched_b, qp_modes = new_p, new_b, new_modes
+                plan = self._qp_plan(x0, r, sigma, sched_p, sched_b, qp_modes, name)
             plans.append(plan)
         return plans
 
@@ -655,7 +773,7 @@ class PilotMpc:
         w0 = plan.moves[0]
         if w0 == 0.0:
             return [plan]
-        small_s, small_e = self.pilot.minimum_pulse(x0[0])
+        small_s, small_e = self._smallest_pulses   # at x0's pilot
         smallest = small_s if w0 > 0.0 else small_e
         if abs(w0) >= smallest:
             return [plan]

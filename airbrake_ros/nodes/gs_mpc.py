@@ -70,8 +70,8 @@ class GsMpcNode(ControlLoopNode):
     trigger_topic = topics.STATE_ESTIMATE
     trigger_type = StateEstimate
 
-    def __init__(self):
-        super().__init__("gs_mpc")
+    def __init__(self, **node_options):
+        super().__init__("gs_mpc", **node_options)
         self._settings = self.declare_set(GsMpcSettings)
         self._load_designs = declare_designs(self, on_mpc_tuning=self._on_mpc_tuning,
                                              declare_set=self.declare_set)

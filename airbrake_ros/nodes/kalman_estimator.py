@@ -53,8 +53,8 @@ from airbrake_ros.ros.qos import CONTROL_QOS
 
 
 class KalmanEstimatorNode(ManagedNode):
-    def __init__(self):
-        super().__init__("kalman_estimator")
+    def __init__(self, **node_options):
+        super().__init__("kalman_estimator", **node_options)
         self._loop = self.declare_set(ControlLoopSettings)
         self._load_designs = declare_designs(self, on_filter_tuning=self._on_filter_tuning,
                                              declare_set=self.declare_set)
@@ -96,7 +96,10 @@ class KalmanEstimatorNode(ManagedNode):
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(self.loop.diagnostics_period_s, self._publish_diagnostics,
                           clock=stamps.steady_clock())
-        self._reference: FluidPressure | None = None
+        # by stamp: the reference generator publishes the next sample's ahead
+        self._references = stamps.StampedInbox()
+        self._previews = stamps.StampedInbox()
+        self._reference: FluidPressure | None = None      # those of the sample estimated
         self._preview: ReferencePreview | None = None
         self._restart()
         self._steps = 0
@@ -131,12 +134,20 @@ class KalmanEstimatorNode(ManagedNode):
         self.get_logger().info(f"filter tuning changed: {params}")
 
     def _on_reference(self, msg: FluidPressure) -> None:
-        self._reference = msg
+        self._references.add(msg)
         self._drain()
 
     def _on_preview(self, msg: ReferencePreview) -> None:
-        self._preview = msg
+        self._previews.add(msg)
         self._drain()
+
+    def _inputs_for(self, sample: FluidPressure):
+        """(reference, preview) of a sample: synchronized, those of its stamp (None: not
+        in yet); else the newest."""
+        if not self._sync:
+            return self._references.newest, self._previews.newest
+        t = stamps.stamp_ns(sample.header.stamp)
+        return self._references.for_sample(t), self._previews.for_sample(t)
 
     def _on_supply(self, msg: FluidPressure) -> None:
         supply = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
@@ -183,11 +194,8 @@ class KalmanEstimatorNode(ManagedNode):
             return True
         if not self._predicted:
             return False  # the command answering the previous sample is not in yet
-        t = stamps.stamp_ns(sample.header.stamp)
-        if self._reference is None or stamps.stamp_ns(self._reference.header.stamp) < t:
-            return False
-        return not self.pilot_relay or (
-            self._preview is not None and stamps.stamp_ns(self._preview.header.stamp) >= t)
+        reference, preview = self._inputs_for(sample)
+        return reference is not None and (not self.pilot_relay or preview is not None)
 
     def _drain(self) -> None:
         while self.active and self._pending and self._ready(self._pending[0]):
@@ -200,6 +208,11 @@ class KalmanEstimatorNode(ManagedNode):
         atm = self.loop.atmospheric_pressure_pa
         y = (sample.fluid_pressure - atm) / PA_PER_BAR
         first = self._last_stamp_ns is None
+        reference, preview = self._inputs_for(sample)
+        if reference is not None:
+            self._reference = reference
+        if preview is not None:
+            self._preview = preview
         msg = self._estimate_pilot_relay(y, first) if self.pilot_relay else \
             self._estimate_second_order(y, first)
         self._last_stamp_ns = stamps.stamp_ns(sample.header.stamp)

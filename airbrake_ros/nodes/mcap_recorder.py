@@ -110,8 +110,8 @@ def set_realtime_priority(priority: int) -> str:
 
 
 class McapRecorderNode(Node):
-    def __init__(self):
-        super().__init__("mcap_recorder")
+    def __init__(self, **node_options):
+        super().__init__("mcap_recorder", **node_options)
         s = self.settings = ros_params.declare(self, RecorderSettings)
         ros_params.reject_unknown_overrides(self)
         # the graph's names are resolved: so are the wanted ones (``-r __ns:=`` moves both)

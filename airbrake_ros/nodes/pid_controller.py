@@ -22,8 +22,8 @@ from airbrake_ros.ros.executor import run
 class PidControllerNode(ControlLoopNode):
     controller_name = "pid"
 
-    def __init__(self):
-        super().__init__("pid_controller")
+    def __init__(self, **node_options):
+        super().__init__("pid_controller", **node_options)
         self._gains = self.declare_set(PidParameters, dynamic=True, on_change=self._on_gains)
         ros_params.reject_unknown_overrides(self)
 

@@ -98,8 +98,8 @@ class SimulatorSettings(ParameterSet):
 
 
 class PlantSimNode(ManagedNode):
-    def __init__(self):
-        super().__init__("plant_sim")
+    def __init__(self, **node_options):
+        super().__init__("plant_sim", **node_options)
         self._settings = self.declare_set(SimulatorSettings)
         self._plant_params = self.declare_set(PlantParameters)
         # the safe state and the command timeout are tuned while it runs (post-set)
@@ -322,9 +322,9 @@ class PlantSimNode(ManagedNode):
 
     def _publish_sample(self, stamp_ns: int | None = None) -> None:
         plant = self.plant
-        if stamp_ns is None:
+        lockstep = stamp_ns is None
+        if lockstep:
             stamp_ns = round(plant.time_s * 1e9)
-            self._pub_clock.publish(Clock(clock=stamps.to_time_msg(stamp_ns)))
         self._sample_stamp_ns = stamp_ns
         self.gate.observe_sample(stamp_ns)
         self._sample_wall_ns = self.get_clock().now().nanoseconds
@@ -334,6 +334,10 @@ class PlantSimNode(ManagedNode):
         self._pub_pressure.publish(FluidPressure(
             header=Header(stamp=stamp, frame_id="brake_chamber"), fluid_pressure=measured,
             variance=noise * noise))
+        if lockstep:
+            # after the sample, which the loop waits for: the reference generator has
+            # published this tick's reference a period ahead (lockstep_lead_s)
+            self._pub_clock.publish(Clock(clock=stamp))
         self._samples += 1
         if (self._samples - 1) % self.settings.state_publish_every:
             return

@@ -45,8 +45,8 @@ class PrbsExciterNode(ControlLoopNode):
     controller_name = "prbs"
     uses_reference_topic = False
 
-    def __init__(self):
-        super().__init__("prbs_exciter")
+    def __init__(self, **node_options):
+        super().__init__("prbs_exciter", **node_options)
         self.excitation = ros_params.declare(self, ExcitationSettings)
         self.prbs_params = ros_params.declare(self, PrbsParameters)
         ros_params.reject_unknown_overrides(self)

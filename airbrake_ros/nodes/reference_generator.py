@@ -3,8 +3,12 @@
 The scenario (holds, ramps, sine segments or a CSV profile) is a parameter file, see
 ``config/scenarios/``; the profile itself is :class:`airbrake_ros.core.reference.ReferenceProfile`.
 Under ``use_sim_time`` it answers every ``/clock`` tick with the reference at that time
-(stamped with it), which the lockstep bench needs to be deterministic; otherwise a wall
-timer publishes every ``publish_period_s``. Scenario time is the clock time minus
+(stamped with it), which the lockstep bench needs to be deterministic, and with it the
+reference one ``lockstep_lead_s`` (a control period) later: the scenario is scripted, so
+the controllers find the next sample's reference waiting when the sample comes, and this
+node's hop is off the loop's critical path (issue 14, doc/performance.md; they take the
+reference of the sample's own stamp). Otherwise a wall timer publishes every
+``publish_period_s``. Scenario time is the clock time minus
 ``scenario_start_time_s`` (sim time), or the time since the start (wall: at once, or when
 ``~/start`` is called with ``autostart`` false).
 
@@ -52,14 +56,19 @@ class ReferenceSettings(AtmosphereParameters):
     preview_period_s: float = param(
         0.01, "spacing of the preview's samples (the controllers' sample time)",
         low=0.0001, high=10.0)
+    lockstep_lead_s: float = param(
+        0.01, "sim time: with the reference of each /clock tick, also publish the one "
+        "this much later (one control period: the controllers find the next sample's "
+        "reference waiting, which takes this node off the loop's critical path; "
+        "doc/performance.md); 0 = the tick's alone", low=0.0, high=1.0)
     scale: float = param(1.0, "factor on the profile's gauge pressures (0.5: the scenario "
                          "at half its pressures); changeable while running", low=0.0,
                          high=2.0)
 
 
 class ReferenceGeneratorNode(Node):
-    def __init__(self):
-        super().__init__("reference_generator")
+    def __init__(self, **node_options):
+        super().__init__("reference_generator", **node_options)
         self.settings = ros_params.declare(self, ReferenceSettings, dynamic=("scale",),
                                            on_change=self._on_settings)
         scenario = ros_params.declare(self, ScenarioParameters)
@@ -74,6 +83,7 @@ class ReferenceGeneratorNode(Node):
         self._pub_preview = self.create_publisher(ReferencePreview, topics.REFERENCE_PREVIEW,
                                                   CONTROL_QOS)
         self._start_ns = None
+        self._ahead_ns = -1     # sim time: the stamp published ahead at the last tick
         if self.get_parameter("use_sim_time").value:
             self.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
         else:
@@ -93,17 +103,24 @@ class ReferenceGeneratorNode(Node):
         stamp = stamps.to_time_msg(stamp_ns)
         period = self.settings.preview_period_s
         times = preview_times(scenario_t_s, period, self.settings.preview_samples)
+        # the reference first: a PID waits for it alone, the preview only an estimator
+        self._pub.publish(FluidPressure(
+            header=Header(stamp=stamp, frame_id="reference"),
+            fluid_pressure=value, variance=0.0))
         self._pub_preview.publish(ReferencePreview(
             header=Header(stamp=stamp, frame_id="reference"), period_s=period,
             pressure_pa=[scale * self.profile(t) + atm if moving else value
                          for t in times]))
-        self._pub.publish(FluidPressure(
-            header=Header(stamp=stamp, frame_id="reference"),
-            fluid_pressure=value, variance=0.0))
 
     def _on_clock(self, msg: Clock) -> None:
         t_ns = stamps.stamp_ns(msg.clock)
-        self._publish(t_ns, t_ns * 1e-9 - self.settings.scenario_start_time_s)
+        start_s = self.settings.scenario_start_time_s
+        if t_ns != self._ahead_ns:     # not published ahead: the first, a repeated or a
+            self._publish(t_ns, t_ns * 1e-9 - start_s)    # skipped tick
+        lead_ns = round(self.settings.lockstep_lead_s * 1e9)
+        if lead_ns > 0:
+            self._ahead_ns = t_ns + lead_ns
+            self._publish(self._ahead_ns, self._ahead_ns * 1e-9 - start_s)
 
     def _on_start(self, request, response):
         self._started = True

@@ -6,7 +6,8 @@ reference_gauge_pa, measured_gauge_pa)``, a call into the core. This class
 * subscribes to the chamber pressure and the reference; each pressure sample triggers one
   control step, so the command answers a definite sample (its ``header.stamp``);
 * with ``synchronize_reference`` (the default under ``use_sim_time``) waits for the
-  reference sample of the same stamp, which makes a lockstep run deterministic;
+  reference sample of the same stamp and answers with that one (the reference generator
+  publishes the next period's ahead), which makes a lockstep run deterministic;
 * answers a re-published sample (same stamp) with the command already computed for it, so
   that a lost command never makes the controller integrate the same sample twice; a
   controller triggered by another message (``gs_mpc``, by the estimate) also watches the
@@ -111,8 +112,8 @@ class ControlLoopNode(ManagedNode):
     trigger_topic = topics.CHAMBER_PRESSURE
     trigger_type = FluidPressure
 
-    def __init__(self, node_name: str):
-        super().__init__(node_name)
+    def __init__(self, node_name: str, **node_options):
+        super().__init__(node_name, **node_options)
         self._loop = self.declare_set(ControlLoopSettings, dynamic=("reference_timeout_s",),
                                       on_change=self._on_loop_settings)
         self._envelope = self.declare_set(EnvelopeParameters)
@@ -158,7 +159,8 @@ class ControlLoopNode(ManagedNode):
         self._realtime = False
         self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
                                      on_change=self._on_valve_watch)
-        self._reference: FluidPressure | None = None
+        self._reference: FluidPressure | None = None     # the newest
+        self._references = stamps.StampedInbox()          # by stamp (synchronized)
         self._pending: FluidPressure | None = None
         self._last_stamp_ns = -1
         self._last_command: ValveCommand | None = None
@@ -279,17 +281,21 @@ class ControlLoopNode(ManagedNode):
 
     def _on_reference(self, msg: FluidPressure) -> None:
         self._reference = msg
+        self._references.add(msg)
         if self.active and self._pending is not None and self._reference_ready(self._pending):
             pending, self._pending = self._pending, None
             self._step(pending)
 
-    def _reference_ready(self, sample: FluidPressure) -> bool:
-        if self._reference is None:
-            return False
+    def _reference_for(self, sample: FluidPressure) -> FluidPressure | None:
+        """The reference a sample is answered with: synchronized, the one of its stamp
+        (the reference generator may have published the next one already); else the
+        newest."""
         if not self._sync:
-            return True
-        return (stamps.stamp_ns(self._reference.header.stamp)
-                >= stamps.stamp_ns(sample.header.stamp))
+            return self._reference
+        return self._references.for_sample(stamps.stamp_ns(sample.header.stamp))
+
+    def _reference_ready(self, sample: FluidPressure) -> bool:
+        return self._reference_for(sample) is not None
 
     def _on_pressure(self, msg: FluidPressure) -> None:
         if not self.active:
@@ -321,10 +327,11 @@ class ControlLoopNode(ManagedNode):
         measured_abs = self.measured_pressure_pa(sample)
         measured = measured_abs - atm
         reference = self.fixed_reference_gauge_pa()
-        if reference is None and self._reference is not None:
-            age_s = (t_ns - stamps.stamp_ns(self._reference.header.stamp)) * 1e-9
+        reference_msg = self._reference_for(sample) if reference is None else None
+        if reference_msg is not None:
+            age_s = (t_ns - stamps.stamp_ns(reference_msg.header.stamp)) * 1e-9
             if age_s <= self.loop.reference_timeout_s:
-                reference = self.reference_gauge_pa(self._reference.fluid_pressure - atm)
+                reference = self.reference_gauge_pa(reference_msg.fluid_pressure - atm)
         reference = self._within_envelope(reference)
         start = time.perf_counter()
         if reference is None or not self.in_command:

@@ -4,7 +4,8 @@
 executor :func:`make_executor` chooses until SIGINT/SIGTERM, and cleans up; a bad
 parameter ends the process with exit code 2 and one line, not a traceback. A managed node
 (:mod:`airbrake_ros.ros.managed`) configures and activates itself before the spin unless
-its ``lifecycle_autostart`` is false.
+its ``lifecycle_autostart`` is false. :func:`run_composed` does the same for several
+nodes in one process and one executor (``bench_container``, ``airbrake bench --compose``).
 
 SIGINT and SIGTERM only set a flag that the spin loop reads between its waits: neither
 rclpy's handler (which chains to Python's KeyboardInterrupt) nor Python's own may raise
@@ -30,21 +31,27 @@ from airbrake_ros.core.parameters import ParameterError
 from airbrake_ros.ros import dds_transport
 
 
-def make_executor(node: Node):
-    """A SingleThreadedExecutor; ``AIRBRAKE_EXECUTOR=events`` selects the EventsExecutor.
+def make_executor(node: Node | None = None):
+    """rclpy's EventsExecutor; ``AIRBRAKE_EXECUTOR=single`` selects the
+    SingleThreadedExecutor.
 
-    The EventsExecutor has lower latency and CPU use (shared notes; bench/
-    bench_realtime_loop.py), but in rclpy 7.1.x its ``spin()`` keeps a core at 100 % and
-    ignores SIGINT (with or without timers), so :func:`run` drives it with ``spin_once``;
-    it is experimental and rejects subscription callbacks that take the message info, so
-    it is not the default.
+    The SingleThreadedExecutor rebuilds its wait set in Python at every ``spin_once``
+    (every subscription, timer, service, client and QoS event handler of the node, about
+    20 event handlers alone on a controller): in a lockstep PID period that was 3.9 ms of
+    CPU in the controller and 3.2 ms in the plant against 1.5 and 1.7 ms with the
+    EventsExecutor, whose queue of ready entities lives in C++ (doc/performance.md).
+    Its ``spin()`` in rclpy 7.1 keeps a core busy and ignores SIGINT, so :func:`run`
+    drives it with ``spin_once(timeout)``, which blocks in its events queue (0.3 % CPU
+    at idle, measured) and returns to look at the stop flag. It does not pass the
+    message info to subscription callbacks (none of ours takes it).
     """
-    if os.environ.get("AIRBRAKE_EXECUTOR", "single") == "events":
+    if os.environ.get("AIRBRAKE_EXECUTOR", "events") == "single":
+        executor = SingleThreadedExecutor()
+    else:
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
-    else:
-        executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    if node is not None:
+        executor.add_node(node)
     return executor
 
 
@@ -54,20 +61,34 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     A bad parameter ends the process with code 2 and one line that names the parameter and
     the accepted range, not a traceback.
     """
+    return run_composed([node_factory], sys.argv if args is None else args)
+
+
+def run_composed(node_factories: list[Callable[[], Node]],
+                 args: list[str] | None = None, names: list[str] | None = None) -> int:
+    """:func:`run` of several nodes in one process and one executor (a component
+    container: ``bench_container``); ``args`` are the process's global ROS arguments
+    (each factory gives its node its own), ``names`` name the nodes in an error. They are
+    created in order, and closed and destroyed in the reverse order."""
     dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
-    rclpy.init(args=sys.argv if args is None else args,
+    rclpy.init(args=[] if args is None else args,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
-    node = None
+    nodes: list[Node] = []
     code = 0
     try:
-        node = node_factory()
-        start = getattr(node, "start_lifecycle", None)   # a managed node (ros/managed.py)
-        if callable(start):
-            start()
-        _spin(make_executor(node), stop)
+        for factory in node_factories:
+            nodes.append(factory())
+            start = getattr(nodes[-1], "start_lifecycle", None)   # ros/managed.py
+            if callable(start):
+                start()
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        _profiled(_spin, executor, stop)
     except ParameterError as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
+        where = f"{names[len(nodes)]}: " if names and len(nodes) < len(names) else ""
+        print(f"error: {where}{exc}", file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -78,7 +99,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         # Ctrl-C in a terminal reaches every process of its group, and ros2 launch then
         # sends SIGINT again: a second one must not break the clean-up (closing a bag)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if callable(close):
                 close()
@@ -100,8 +121,9 @@ class _StopRequest:
 
 
 #: How long the executor waits for work before it looks at the stop flag: the latency of
-#: a Ctrl-C. ``spin()`` is this same loop with no timeout (it rebuilds its wait set per
-#: call too), so the timeout costs nothing while messages flow.
+#: a Ctrl-C. The EventsExecutor's ``spin_once`` blocks in its queue until an event or
+#: this timeout (the SingleThreadedExecutor's ``spin()`` is this same loop), so the
+#: timeout costs nothing while messages flow.
 _STOP_POLL_S = 0.1
 
 
@@ -110,6 +132,22 @@ def _spin(executor, stop: _StopRequest) -> None:
     # spin_once with a timeout blocks in the events queue and sees the flag as well.
     while not stop.requested and rclpy.ok():
         executor.spin_once(timeout_sec=_STOP_POLL_S)
+
+
+def _profiled(fn, *args):
+    """``fn(*args)``, under cProfile when ``AIRBRAKE_PROFILE_DIR`` names a directory: the
+    spin of every node process goes to ``<dir>/<executable>.<pid>.prof`` at its end
+    (``airbrake bench`` passes the environment on; doc/performance.md)."""
+    directory = os.environ.get("AIRBRAKE_PROFILE_DIR")
+    if not directory:
+        return fn(*args)
+    import cProfile
+    prof = cProfile.Profile()
+    try:
+        return prof.runcall(fn, *args)
+    finally:
+        name = os.path.basename(sys.argv[0])
+        prof.dump_stats(os.path.join(directory, f"{name}.{os.getpid()}.prof"))
 
 
 def _shut_down_meanwhile() -> bool:

@@ -50,6 +50,7 @@ setup(
             'gs_mpc = airbrake_ros.nodes.gs_mpc:main',
             'bag_player = airbrake_ros.nodes.bag_player:main',
             'live_view = airbrake_ros.nodes.live_view:main',
+            'bench_container = airbrake_ros.nodes.bench_container:main',
             'airbrake = airbrake_ros.cli.main:main',
         ],
     },

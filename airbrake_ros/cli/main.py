@@ -27,7 +27,8 @@ def _experiment(args: argparse.Namespace, controller: str, out: Path,
         params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
         domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
-        namespace=args.namespace, log=lambda m: print(m, flush=True))
+        namespace=args.namespace, compose=args.compose,
+        log=lambda m: print(m, flush=True))
 
 
 def run_bench(args: argparse.Namespace) -> int:
@@ -213,6 +214,11 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
     bench.add_argument("--namespace", default="/",
                        help="run every node, topic and service under this namespace (two "
                             "benches in one domain), e.g. /bench2")
+    bench.add_argument("--compose", action="store_true",
+                       help="load the loop's nodes into one process (bench_container, "
+                            "one executor; the recorder stays its own process): faster, "
+                            "for campaigns; separate processes are the default and the "
+                            "reference for timing")
     bench.add_argument("--overwrite", action="store_true",
                        help="replace a bag already in --out")
     bench.add_argument("--startup-timeout-s", type=float, default=60.0,

@@ -42,6 +42,13 @@ VALVE_SIDE = ("plant_sim", "can_bridge")
 #: (:func:`session_arguments`).
 MANAGED = VALVE_SIDE + ("pid_controller", "kalman_estimator", "gs_mpc", "prbs_exciter")
 RECORDER = "mcap_recorder"
+#: ``airbrake bench --compose``: the loop's nodes in one process of this module
+#: (``bench_container``, one executor), the recorder in its own.
+CONTAINER = "bench_container"
+CONTAINER_MODULE = "airbrake_ros.nodes.bench_container"
+#: The executables the container can load (its ``NODE_CLASSES``; the CAN bench's are not).
+COMPOSABLE = ("plant_sim", "pid_controller", "reference_generator", "kalman_estimator",
+              "gs_mpc", "prbs_exciter", "mcap_recorder")
 
 
 @dataclass
@@ -106,3 +113,15 @@ def standalone_arguments(spec: NodeSpec, owner: str, lockstep: bool) -> list[str
     if spec.executable == "reference_generator" and not lockstep:
         return ["-p", "autostart:=true"]
     return []
+
+
+def container_arguments(specs: list[NodeSpec], params_files, lockstep: bool,
+                        namespace: str = "/") -> list[str]:
+    """The command line of a ``bench_container`` holding ``specs``: per node
+    ``--node EXE --ros-args`` and the arguments it would get as its own process."""
+    args: list[str] = []
+    for spec in specs:
+        args += ["--node", spec.executable, "--ros-args",
+                 *node_arguments(spec, params_files, lockstep, namespace),
+                 *session_arguments(spec)]
+    return args

@@ -26,7 +26,12 @@ from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
-from airbrake_ros.runner.bench_nodes import CONTROLLER_TOPICS, CONTROLLERS, bench_nodes
+from airbrake_ros.runner.bench_nodes import (
+    COMPOSABLE,
+    CONTROLLER_TOPICS,
+    CONTROLLERS,
+    bench_nodes,
+)
 from airbrake_ros.runner.session import BenchError, choose_domain_id, run_session
 from airbrake_ros.runner.valve_side import ValveSide
 from airbrake_ros.system import config as config_files
@@ -81,13 +86,16 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
                    clock: str = "lockstep", params_files=(), domain_id: int | None = None,
                    overwrite: bool = False, startup_timeout_s: float = 60.0,
                    timeout_factor: float = 20.0, namespace: str = "/",
+                   compose: bool = False,
                    log: Callable[[str], None] = print) -> ExperimentResult:
     """Run ``scenario`` with ``controller`` on the ``bench`` valve side and analyse it.
 
     ``clock``: ``lockstep`` (the plant advances when every node has answered) or
     ``realtime``; the CAN bench is always realtime. ``namespace``: the bench's nodes and
-    names under it (two benches in one domain). Raises :class:`BenchError` when the
-    bench cannot be brought up or the run does not complete.
+    names under it (two benches in one domain). ``compose``: the nodes in one process
+    (``bench_container``; the recorder in its own), for campaigns. Raises
+    :class:`BenchError` when the bench cannot be brought up or the run does not
+    complete.
     """
     if controller not in CONTROLLERS:
         raise BenchError(f"unknown controller '{controller}'; known: "
@@ -107,6 +115,10 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
         f"({duration_s:.1f} s), controller {controller}")
     with valve.running(out / "logs"):        # starts/stops the CAN bench's loopback hub
         nodes = bench_nodes(controller, valve, clock)
+        alone = [n.executable for n in nodes if n.executable not in COMPOSABLE]
+        if compose and alone:
+            raise BenchError(f"--compose: {', '.join(alone)} cannot be loaded into the "
+                             "container (the sim bench's nodes can)")
         session = run_session(
             nodes, out=out, bag_dir=bag_dir, params_files=files, lockstep=lockstep,
             duration_s=duration_s,
@@ -114,9 +126,9 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
             + list(CONTROLLER_TOPICS[controller]),
             start_service="plant_sim/start" if lockstep else "reference_generator/start",
             domain_id=domain, valve_owner=controller, startup_timeout_s=startup_timeout_s,
-            timeout_factor=timeout_factor, namespace=namespace, log=log)
+            timeout_factor=timeout_factor, namespace=namespace, compose=compose, log=log)
     info = {"scenario": scenario, "controller": controller, "bench": valve.name,
-            "clock_mode": clock, "domain_id": domain, "namespace": namespace,
+            "clock_mode": clock, "composed": compose, "domain_id": domain, "namespace": namespace,
             "supply_pressure_gauge_bar": plant_params.supply_pressure_gauge_pa / PA_PER_BAR,
             "params_files": files}
     if session.interrupted:

@@ -75,6 +75,15 @@ class ProcessGroup:
         --net=...`` to run it in another network namespace) and ``env`` (instead of the
         group's) for a node that runs elsewhere."""
         argv = [*(prefix or ()), find_executable(executable), "--ros-args", *ros_args]
+        return self._start(name, argv, env)
+
+    def start_module(self, name: str, module: str, args: list[str]) -> NodeProcess:
+        """Start ``python -m module args`` with this interpreter (a program that is
+        not a console script, such as the node container)."""
+        return self._start(name, [sys.executable, "-m", module, *args], None)
+
+    def _start(self, name: str, argv: list[str], env: dict[str, str] | None
+               ) -> NodeProcess:
         node = NodeProcess(name=name, argv=argv, log_path=self.log_dir / f"{name}.log")
         node._log = open(node.log_path, "ab")
         node.process = subprocess.Popen(

@@ -36,9 +36,12 @@ from typing import TYPE_CHECKING
 
 from airbrake_ros.bag.reader import BagReadError, load_metadata
 from airbrake_ros.runner.bench_nodes import (
+    CONTAINER,
+    CONTAINER_MODULE,
     MANAGED,
     VALVE_SIDE,
     NodeSpec,
+    container_arguments,
     node_arguments,
     recorder_node,
     session_arguments,
@@ -106,11 +109,12 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 start_service: str, domain_id: int, valve_owner: str,
                 startup_timeout_s: float = 60.0, timeout_factor: float = 20.0,
                 recorder_args: list[str] | None = None, namespace: str = "/",
-                log=print) -> SessionResult:
+                compose: bool = False, log=print) -> SessionResult:
     """Run one experiment with ``valve_owner`` (a ``ValveCommand.controller`` name) in
     command of the valve, every node (and this session's own) in ``namespace``, whose
     services and topics ``start_service`` and ``recorded_topics`` name relative to it;
-    raises BenchError on failure (after stopping everything)."""
+    raises BenchError on failure (after stopping everything). ``compose``: the nodes in
+    one ``bench_container`` process (the recorder in its own)."""
     # rclpy only now: the CLI and the offline analysis import this module without ROS
     from airbrake_ros.ros.bench_monitor import BenchMonitor
 
@@ -123,7 +127,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     wall_s = 0.0
     try:
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
-                         namespace)
+                         namespace, compose)
         t_setup = time.monotonic()
         managed = [s for s in nodes if s.executable in MANAGED]
         for transition in ("configure", "activate"):
@@ -144,7 +148,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     except BenchError as exc:
         error = exc
     finally:
-        codes = group.stop([s.name for s in nodes])
+        codes = group.stop([CONTAINER] if compose else [s.name for s in nodes])
         time.sleep(0.3)  # let the recorder drain what the producers sent last
         codes.update(group.stop(["mcap_recorder"], grace_s=15.0))
         monitor.close()
@@ -162,13 +166,19 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
 
 def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
                      params_files: list[str], lockstep: bool,
-                     recorder_args: list[str] | None, namespace: str) -> None:
+                     recorder_args: list[str] | None, namespace: str,
+                     compose: bool = False) -> None:
     """The recorder first, then the nodes, each with the arguments of
-    :func:`~airbrake_ros.runner.bench_nodes.node_arguments`."""
-    for spec in [recorder_node(bag_dir, recorder_args or (), namespace)] + nodes:
+    :func:`~airbrake_ros.runner.bench_nodes.node_arguments` (``compose``: all of them in
+    one container process)."""
+    recorder = recorder_node(bag_dir, recorder_args or (), namespace)
+    for spec in [recorder] + ([] if compose else nodes):
         group.start(spec.name, spec.executable,
                     node_arguments(spec, params_files, lockstep, namespace)
                     + session_arguments(spec))
+    if compose:
+        group.start_module(CONTAINER, CONTAINER_MODULE,
+                           container_arguments(nodes, params_files, lockstep, namespace))
 
 
 def _transition(monitor: BenchMonitor, group: ProcessGroup, specs: list[NodeSpec],
@@ -185,7 +195,7 @@ def _transition(monitor: BenchMonitor, group: ProcessGroup, specs: list[NodeSpec
         _wait_for(future.done, timeout_s, f"{spec.name} to {transition}", monitor.spin,
                   group)
         if not future.result().success:
-            node = next(n for n in group.nodes if n.name == spec.name)
+            node = next(n for n in group.nodes if n.name in (spec.name, CONTAINER))
             raise BenchError(f"{spec.name} failed to {transition}:\n{group.tail(node)}")
 
 

@@ -1,0 +1,82 @@
+"""``airbrake bench --compose``: the loop's nodes in one ``bench_container`` process (one
+executor), the recorder in its own; the same experiment, sample for sample (issue 14)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from airbrake_ros.core.units import PA_PER_BAR
+
+
+def _run(*args, timeout=240):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_the_container_knows_the_nodes_the_runner_composes():
+    from airbrake_ros.nodes.bench_container import NODE_CLASSES, UsageError, parse
+    from airbrake_ros.runner.bench_nodes import COMPOSABLE
+
+    assert set(COMPOSABLE) == set(NODE_CLASSES)
+    assert parse(["--node", "plant_sim", "--ros-args", "-p", "a:=1", "--node",
+                  "pid_controller"]) == [("plant_sim", ["--ros-args", "-p", "a:=1"]),
+                                         ("pid_controller", [])]
+    for bad in ([], ["plant_sim"], ["--node", "can_bridge"], ["--node"]):
+        with pytest.raises(UsageError):
+            parse(bad)
+
+
+def test_a_bad_parameter_stops_the_container_naming_node_and_parameter(ros_domain_id):
+    from airbrake_ros.system.config import config_dir
+
+    scenario = str(config_dir() / "scenarios" / "step_4bar.yaml")
+    result = _run("-m", "airbrake_ros.nodes.bench_container",
+                  "--node", "reference_generator", "--ros-args", "--params-file", scenario,
+                  "--node", "pid_controller", "--ros-args", "-p", "kp_per_bar:=-1.0",
+                  timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "pid_controller: " in result.stderr and "kp_per_bar" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_composed_lockstep_run_equals_the_offline_loop(tmp_path, ros_domain_id):
+    import numpy as np
+
+    from airbrake_ros.analysis import record as experiment
+    from airbrake_ros.core.closed_loop import simulate
+    from airbrake_ros.core.control.pid import PidController, PidParameters
+    from airbrake_ros.core.parameters import load
+    from airbrake_ros.core.plant import PlantParameters
+    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+    from airbrake_ros.system.config import config_dir
+
+    exe = Path(sys.executable).parent / "airbrake"
+    result = subprocess.run([str(exe), "bench", "--scenario", "step_4bar", "--controller",
+                             "pid", "--compose", "--out", str(tmp_path), "--domain-id",
+                             str(ros_domain_id)], capture_output=True, text=True,
+                            timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    manifest = json.loads((tmp_path / "logs" / "processes.json").read_text())
+    assert {p["name"]: p["exit_code"] for p in manifest} == {"mcap_recorder": 0,
+                                                              "bench_container": 0}
+    assert json.loads((tmp_path / "metrics.json").read_text())["composed"] is True
+
+    files = [config_dir() / "plant.yaml", config_dir() / "pid.yaml",
+             config_dir() / "scenarios" / "step_4bar.yaml"]
+    plant = load(PlantParameters, files, "plant_sim")
+    pid = PidController(load(PidParameters, files, "pid_controller"))
+    profile = ReferenceProfile.from_parameters(
+        load(ScenarioParameters, files, "reference_generator"))
+    offline = simulate(plant, lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR),
+                       profile, profile.duration_s)
+    record = experiment.load_record(tmp_path / "bag", plant.atmospheric_pressure_pa)
+    n = min(record.t_s.size, offline.t_s.size)
+    assert n >= 300
+    np.testing.assert_allclose(record.t_s[:n], offline.t_s[:n], atol=1e-9)
+    np.testing.assert_allclose(record.pressure_pa[:n], offline.pressure_pa[:n], atol=1e-6)
+    m = min(record.u.size, n)  # the last sample's command may come after the stop
+    assert m >= n - 1
+    np.testing.assert_allclose(record.u[:m], offline.u[:m], atol=1e-12)

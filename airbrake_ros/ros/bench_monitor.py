@@ -22,7 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import stamps
-from airbrake_ros.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS
+from airbrake_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
 
 RECORDER = "mcap_recorder"
 
@@ -45,7 +45,9 @@ class BenchMonitor:
         self.clock_s = -1.0
         self._recorder: dict[str, str] = {}
         self._clients: dict[str, object] = {}
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, CLOCK_QOS)
+        # the latest tick only: the session reads the progress, it does not take part in
+        # the loop (a reliable reader of every tick lagged behind a fast loop)
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, PROGRESS_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
 

@@ -136,10 +136,13 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
     record = records.load_record(bag_dir, plant_params.atmospheric_pressure_pa, namespace)
     rows = records.analyse(record, plant_params)
     sim_s = float(record.t_s[-1] - record.t_s[0])
+    # the loop runs on until the valve side is deactivated after the end was seen: the
+    # real-time factor counts the scenario's time, which is what wall_s covers
+    looped_s = min(sim_s, duration_s)
     info.update({"samples": int(record.t_s.size), "simulated_s": sim_s,
                  "wall_s": session.wall_s,
                  # in realtime mode the plant runs before the start too: no meaningful factor
-                 "real_time_factor": (sim_s / session.wall_s
+                 "real_time_factor": (looped_s / session.wall_s
                                       if lockstep and session.wall_s > 0 else None)})
     records.write_metrics(out / "metrics.json", rows, info, record)
     records.plot(record, out / "plot.png",

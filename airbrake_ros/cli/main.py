@@ -27,7 +27,7 @@ def _experiment(args: argparse.Namespace, controller: str, out: Path,
         params_files=list(args.params_file) + [str(f) for f in extra_files or ()],
         domain_id=args.domain_id, overwrite=args.overwrite,
         startup_timeout_s=args.startup_timeout_s, timeout_factor=args.timeout_factor,
-        namespace=args.namespace, compose=args.compose,
+        namespace=args.namespace, compose=args.compose, rt_priority=args.rt_priority,
         log=lambda m: print(m, flush=True))
 
 
@@ -219,6 +219,10 @@ def _add_bench_arguments(bench: argparse.ArgumentParser) -> None:
                             "one executor; the recorder stays its own process): faster, "
                             "for campaigns; separate processes are the default and the "
                             "reference for timing")
+    bench.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                       help="--clock realtime: SCHED_FIFO at N (1-99) and locked memory "
+                            "for the loop's nodes, not the recorder (needs root or "
+                            "CAP_SYS_NICE; each node's log says what it got)")
     bench.add_argument("--overwrite", action="store_true",
                        help="replace a bag already in --out")
     bench.add_argument("--startup-timeout-s", type=float, default=60.0,

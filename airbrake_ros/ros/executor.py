@@ -29,6 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from airbrake_ros.core.parameters import ParameterError
 from airbrake_ros.ros import dds_transport
+from airbrake_ros.system import realtime
 
 
 def make_executor(node: Node | None = None):
@@ -71,6 +72,9 @@ def run_composed(node_factories: list[Callable[[], Node]],
     (each factory gives its node its own), ``names`` name the nodes in an error. They are
     created in order, and closed and destroyed in the reverse order."""
     dds_transport.configure()   # before rclpy.init (AIRBRAKE_DDS_TRANSPORT, doc/can.md)
+    scheduling = realtime.from_environment()    # AIRBRAKE_RT_PRIORITY, before DDS's threads
+    if scheduling:
+        print(scheduling, file=sys.stderr, flush=True)
     rclpy.init(args=[] if args is None else args,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()

@@ -86,14 +86,15 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
                    clock: str = "lockstep", params_files=(), domain_id: int | None = None,
                    overwrite: bool = False, startup_timeout_s: float = 60.0,
                    timeout_factor: float = 20.0, namespace: str = "/",
-                   compose: bool = False,
+                   compose: bool = False, rt_priority: int = 0,
                    log: Callable[[str], None] = print) -> ExperimentResult:
     """Run ``scenario`` with ``controller`` on the ``bench`` valve side and analyse it.
 
     ``clock``: ``lockstep`` (the plant advances when every node has answered) or
     ``realtime``; the CAN bench is always realtime. ``namespace``: the bench's nodes and
     names under it (two benches in one domain). ``compose``: the nodes in one process
-    (``bench_container``; the recorder in its own), for campaigns. Raises
+    (``bench_container``; the recorder in its own), for campaigns. ``rt_priority``
+    (realtime clock only): SCHED_FIFO and locked memory for the loop's nodes. Raises
     :class:`BenchError` when the bench cannot be brought up or the run does not
     complete.
     """
@@ -106,9 +107,12 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
     plant_params = load(PlantParameters, files, "plant_sim")
     duration_s = ReferenceProfile.from_parameters(
         load(ScenarioParameters, files, "reference_generator")).duration_s
-    bag_dir = _prepare_out(out, overwrite)
     clock = valve.clock_mode(clock)
     lockstep = clock == "lockstep"
+    if rt_priority and lockstep:
+        raise BenchError("--rt-priority needs --clock realtime: a lockstep loop never "
+                         "sleeps, and SCHED_FIFO would hold the cores")
+    bag_dir = _prepare_out(out, overwrite)
     domain = choose_domain_id(domain_id)
     namespace = topics.normalize_namespace(namespace)
     log(f"bench: domain {domain}, {clock} clock, scenario {scenario} "
@@ -126,9 +130,11 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
             + list(CONTROLLER_TOPICS[controller]),
             start_service="plant_sim/start" if lockstep else "reference_generator/start",
             domain_id=domain, valve_owner=controller, startup_timeout_s=startup_timeout_s,
-            timeout_factor=timeout_factor, namespace=namespace, compose=compose, log=log)
+            timeout_factor=timeout_factor, namespace=namespace, compose=compose,
+            rt_priority=rt_priority, log=log)
     info = {"scenario": scenario, "controller": controller, "bench": valve.name,
-            "clock_mode": clock, "composed": compose, "domain_id": domain, "namespace": namespace,
+            "clock_mode": clock, "composed": compose, "rt_priority": rt_priority,
+            "domain_id": domain, "namespace": namespace,
             "supply_pressure_gauge_bar": plant_params.supply_pressure_gauge_pa / PA_PER_BAR,
             "params_files": files}
     if session.interrupted:

@@ -77,10 +77,11 @@ class ProcessGroup:
         argv = [*(prefix or ()), find_executable(executable), "--ros-args", *ros_args]
         return self._start(name, argv, env)
 
-    def start_module(self, name: str, module: str, args: list[str]) -> NodeProcess:
+    def start_module(self, name: str, module: str, args: list[str], *,
+                     env: dict[str, str] | None = None) -> NodeProcess:
         """Start ``python -m module args`` with this interpreter (a program that is
         not a console script, such as the node container)."""
-        return self._start(name, [sys.executable, "-m", module, *args], None)
+        return self._start(name, [sys.executable, "-m", module, *args], env)
 
     def _start(self, name: str, argv: list[str], env: dict[str, str] | None
                ) -> NodeProcess:

@@ -47,6 +47,7 @@ from airbrake_ros.runner.bench_nodes import (
     session_arguments,
 )
 from airbrake_ros.runner.processes import ProcessGroup
+from airbrake_ros.system.realtime import RT_PRIORITY_ENV
 from airbrake_ros.system.ros_args import namespaced_params_files
 
 if TYPE_CHECKING:
@@ -109,12 +110,13 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 start_service: str, domain_id: int, valve_owner: str,
                 startup_timeout_s: float = 60.0, timeout_factor: float = 20.0,
                 recorder_args: list[str] | None = None, namespace: str = "/",
-                compose: bool = False, log=print) -> SessionResult:
+                compose: bool = False, rt_priority: int = 0, log=print) -> SessionResult:
     """Run one experiment with ``valve_owner`` (a ``ValveCommand.controller`` name) in
     command of the valve, every node (and this session's own) in ``namespace``, whose
     services and topics ``start_service`` and ``recorded_topics`` name relative to it;
     raises BenchError on failure (after stopping everything). ``compose``: the nodes in
-    one ``bench_container`` process (the recorder in its own)."""
+    one ``bench_container`` process (the recorder in its own). ``rt_priority``: SCHED_FIFO
+    at it and locked memory for every node but the recorder (``AIRBRAKE_RT_PRIORITY``)."""
     # rclpy only now: the CLI and the offline analysis import this module without ROS
     from airbrake_ros.ros.bench_monitor import BenchMonitor
 
@@ -127,7 +129,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     wall_s = 0.0
     try:
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
-                         namespace, compose)
+                         namespace, compose, rt_priority)
         t_setup = time.monotonic()
         managed = [s for s in nodes if s.executable in MANAGED]
         for transition in ("configure", "activate"):
@@ -167,18 +169,21 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
 def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,
                      params_files: list[str], lockstep: bool,
                      recorder_args: list[str] | None, namespace: str,
-                     compose: bool = False) -> None:
+                     compose: bool = False, rt_priority: int = 0) -> None:
     """The recorder first, then the nodes, each with the arguments of
     :func:`~airbrake_ros.runner.bench_nodes.node_arguments` (``compose``: all of them in
     one container process)."""
     recorder = recorder_node(bag_dir, recorder_args or (), namespace)
+    loop_env = dict(group.env, **{RT_PRIORITY_ENV: str(rt_priority)}) if rt_priority \
+        else None
     for spec in [recorder] + ([] if compose else nodes):
         group.start(spec.name, spec.executable,
                     node_arguments(spec, params_files, lockstep, namespace)
-                    + session_arguments(spec))
+                    + session_arguments(spec), env=None if spec is recorder else loop_env)
     if compose:
         group.start_module(CONTAINER, CONTAINER_MODULE,
-                           container_arguments(nodes, params_files, lockstep, namespace))
+                           container_arguments(nodes, params_files, lockstep, namespace),
+                           env=loop_env)
 
 
 def _transition(monitor: BenchMonitor, group: ProcessGroup, specs: list[NodeSpec],

@@ -32,3 +32,42 @@ def set_realtime_priority(priority: int) -> str | None:
     except (OSError, AttributeError) as exc:
         return f"SCHED_FIFO {priority} not available ({exc}); normal scheduling"
     return None
+
+
+#: mlockall flags (sys/mman.h): the pages mapped now and every one mapped later.
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: The environment variable that asks a node process for SCHED_FIFO and locked memory
+#: (``airbrake bench --rt-priority N`` sets it for the loop's nodes).
+RT_PRIORITY_ENV = "AIRBRAKE_RT_PRIORITY"
+
+
+def lock_memory() -> str | None:
+    """mlockall of this process's present and future pages (no page fault in the loop);
+    None or why it failed."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            return f"memory not locked ({os.strerror(ctypes.get_errno())})"
+    except (OSError, AttributeError) as exc:
+        return f"memory not locked ({exc})"
+    return None
+
+
+def from_environment(environ=os.environ) -> str | None:
+    """SCHED_FIFO and locked memory as ``AIRBRAKE_RT_PRIORITY`` asks: one line that says
+    what was done or what was not permitted, or None when nothing was asked."""
+    value = environ.get(RT_PRIORITY_ENV, "").strip()
+    if not value or value == "0":
+        return None
+    try:
+        priority = int(value)
+    except ValueError:
+        return f"realtime: {RT_PRIORITY_ENV}={value!r} is not a priority; normal scheduling"
+    if not 1 <= priority <= 99:
+        return f"realtime: {RT_PRIORITY_ENV}={priority} outside 1..99; normal scheduling"
+    problems = [p for p in (set_realtime_priority(priority), lock_memory()) if p]
+    if not problems:
+        return f"realtime: SCHED_FIFO {priority}, memory locked"
+    return "realtime: " + "; ".join(problems) + " (needs root or CAP_SYS_NICE and " \
+        "RLIMIT_MEMLOCK)"

@@ -68,7 +68,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pingpong import (Spawned, executor_label, host_cpu, loadavg,  # noqa: E402
                             ros_env, run_pingpong, stats_ms)
 
-from airbrake_ros import config_files  # noqa: E402
+from airbrake_ros.system import config as config_files  # noqa: E402
 from airbrake_ros.runner.processes import find_executable  # noqa: E402
 
 PERIOD_S = 0.01

@@ -174,8 +174,17 @@ def test_ctrl_c_stops_every_node(tmp_path):
 
     domain = 20 + (os.getpid() * 7 + 42) % 81
     exe = Path(sys.executable).parent / "airbrake"
+    # a long hold: lockstep runs as fast as the machine, and a scenario of seconds can
+    # be over before this test has discovered the bench and sent its SIGINT
+    long_hold = tmp_path / "long_hold.yaml"
+    long_hold.write_text("reference_generator:\n  ros__parameters:\n"
+                         "    segment_kinds: [hold, hold]\n"
+                         "    segment_values_gauge_bar: [0.0, 2.0]\n"
+                         "    segment_durations_s: [0.3, 600.0]\n")
+    out = tmp_path / "run"
     proc = subprocess.Popen([str(exe), "bench", "--scenario", "complex_profile",
-                             "--out", str(tmp_path), "--domain-id", str(domain)],
+                             "--params-file", str(long_hold), "--out", str(out),
+                             "--domain-id", str(domain)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 60
     for line in proc.stdout:  # wait until the experiment runs, then interrupt it
@@ -186,7 +195,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
     assert _samples_seen(domain, topics.CHAMBER_PRESSURE, 20, timeout_s=60) >= 20
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130
-    manifest = json.loads((tmp_path / "logs" / "processes.json").read_text())
+    manifest = json.loads((out / "logs" / "processes.json").read_text())
     assert len(manifest) == 4
     for p in manifest:
         assert p["exit_code"] is not None
@@ -194,7 +203,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
             "State:\tZ" in Path(f"/proc/{p['pid']}/status").read_text()
     # what was recorded up to the interruption is a closed, readable bag
     from airbrake_ros.bag.reader import bag_summary
-    assert bag_summary(tmp_path / "bag")["counts"][topics.resolve(topics.CHAMBER_PRESSURE)] > 10
+    assert bag_summary(out / "bag")["counts"][topics.resolve(topics.CHAMBER_PRESSURE)] > 10
 
 
 def test_realtime_mode_runs_the_same_experiment(tmp_path):

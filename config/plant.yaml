@@ -24,6 +24,7 @@ plant_sim:
     exhaust_solenoid_discharge_coefficient: 0.7 # anchors: sharp orifices 0.6-0.8
     # --- pilot chamber
     pilot_volume_m3: 5.0e-06                   # assumption: a few cm^3 above a 20 mm diaphragm (about 10 mm cavity height plus passages)
+    pilot_bleed_effective_area_m2: 0.0         # none: an ITV-class pilot holds its pressure with both solenoids closed (a bleed to atmosphere is a preset option, config/plant_paper_bench.yaml)
     # --- relay stage (pilot pressure above the diaphragm, output pressure below)
     relay_diaphragm_area_m2: 3.14e-04          # assumption: 20 mm effective diaphragm diameter
     spool_mass_kg: 0.015                       # assumption: diaphragm plate, stem and poppet, about 15 g

@@ -6,9 +6,10 @@ solenoids are driven directly by PWM) feeding a brake chamber. Built from first 
 because the authors' full model (their reference [26]) is not available; the equations,
 the integration scheme and the calibration are in ``doc/plant_model.md``.
 
-Structure (one flow law, :func:`orifice_mass_flow`, for all four orifices)::
+Structure (one flow law, :func:`orifice_mass_flow`, for every orifice)::
 
     supply --[supply solenoid]--> pilot chamber --[exhaust solenoid]--> atmosphere
+                                       |--[bleed orifice, always open; 0 by default]--> atm
                                        |  pilot pressure on top of the relay diaphragm
                                        v
                       spool (mass, spring, damper, end stops), chamber pressure below
@@ -104,6 +105,10 @@ class PlantParameters(AtmosphereParameters):
     pilot_volume_m3: float = param(
         5.0e-6, "pilot chamber volume (isothermal, constant)", low=0.0, high=1.0e-3,
         low_open=True)
+    pilot_bleed_effective_area_m2: float = param(
+        0.0, "effective area Cd*A of an always-open bleed orifice from the pilot chamber to "
+        "atmosphere (0: the pilot holds its pressure with both solenoids closed)",
+        low=0.0, high=1.0e-5)
 
     # --- relay stage (diaphragm + spool/poppet)
     relay_diaphragm_area_m2: float = param(
@@ -625,12 +630,13 @@ class ValvePlant:
             p.relay_inlet_discharge_coefficient * p.relay_inlet_area_m2,
             p.relay_exhaust_discharge_coefficient * p.relay_exhaust_area_m2,
             1.0 / (p.relay_inlet_full_opening_m - xov),
-            1.0 / (p.relay_exhaust_full_opening_m - xov))
+            1.0 / (p.relay_exhaust_full_opening_m - xov),
+            p.pilot_bleed_effective_area_m2)
 
     def _run(self, ds: float, de: float, n: int) -> None:
         (flow, sub, p1, p2, comp2, h, nsub, ps, ts, patm, tamb, kpil, cda_s_max, cda_e_max,
          dec_s, dec_e, avg_s, avg_e, ad, h_m, ks, den_sp, xs, xov, cda_in_max, cda_ex_max,
-         inv_in, inv_ex) = self._k
+         inv_in, inv_ex, cda_bleed) = self._k
         nsteps = n * nsub
 
         a_s, a_e, x, v = self._as, self._ae, self._x, self._v
@@ -638,7 +644,9 @@ class ValvePlant:
         for _ in range(nsteps):
             # 1. solenoids: exact exponential; mean opening over the step drives the flow
             cda_s = cda_s_max * (ds + (a_s - ds) * avg_s)
-            cda_e = cda_e_max * (de + (a_e - de) * avg_e)
+            # the bleed discharges to atmosphere like the exhaust solenoid, and the orifice
+            # law is linear in Cd*A: the two are one orifice of the summed area (exact)
+            cda_e = cda_e_max * (de + (a_e - de) * avg_e) + cda_bleed
             a_s = ds + (a_s - ds) * dec_s
             a_e = de + (a_e - de) * dec_e
             # 2. pilot chamber: isothermal mass balance, linearly-implicit Euler
@@ -731,7 +739,8 @@ class ValvePlant:
         das = (supply_duty - a_s) / p.supply_solenoid_time_constant_s
         dae = (exhaust_duty - a_e) / p.exhaust_solenoid_time_constant_s
         cda_s = p.supply_solenoid_discharge_coefficient * p.supply_solenoid_area_m2 * a_s
-        cda_e = p.exhaust_solenoid_discharge_coefficient * p.exhaust_solenoid_area_m2 * a_e
+        cda_e = (p.exhaust_solenoid_discharge_coefficient * p.exhaust_solenoid_area_m2 * a_e
+                 + p.pilot_bleed_effective_area_m2)
         qs = flow(cda_s, ps, ts, pp, tamb)[0]
         qx = flow(cda_e, pp, tamb, patm, tamb)[0]
         dpp = p.gas_constant_j_per_kg_k * tamb / p.pilot_volume_m3 * (qs - qx)

@@ -574,3 +574,48 @@ def test_snapshot_restore_copy_and_reset():
     assert plant.pilot_pressure_pa == PATM + 4 * BAR and plant.regime == 3
     with pytest.raises(ValueError):
         plant.reset(-1.0)
+
+
+# ------------------------------------------------------------------------ pilot bleed
+
+BLEED = dataclasses.replace(P, pilot_bleed_effective_area_m2=3.0e-8)
+
+
+def test_pilot_bleed_decays_at_the_choked_orifice_rate():
+    """With both solenoids closed, a pilot bleed of Cd*A to atmosphere empties the pilot
+    (isothermal, V constant): while choked, dp/dt = -(R T / V) * Cd*A * C* p / sqrt(T), an
+    exponential of rate R sqrt(T) C* Cd*A / V; then it tends to atmosphere, never below,
+    and the relay lets the chamber follow it down. Without a bleed the pilot holds."""
+    g, R, T = P.heat_capacity_ratio, P.gas_constant_j_per_kg_k, P.ambient_temperature_k
+    c_star = math.sqrt(g / R * (2.0 / (g + 1.0)) ** ((g + 1.0) / (g - 1.0)))
+    rate = R * math.sqrt(T) * c_star * BLEED.pilot_bleed_effective_area_m2 / P.pilot_volume_m3
+    plant = ValvePlant(BLEED)
+    plant.reset(PATM + 4 * BAR)
+    p0 = plant.pilot_pressure_pa
+    plant.advance(0.0, 0.0, 0.3)
+    assert plant.pilot_pressure_pa > PATM / critical_pressure_ratio()   # still choked
+    assert plant.pilot_pressure_pa == pytest.approx(p0 * math.exp(-rate * 0.3), rel=2e-3)
+    plant.advance(0.0, 0.0, 3.0)
+    assert PATM * (1 - 1e-9) <= plant.pilot_pressure_pa < PATM + 0.05 * BAR
+    assert plant.chamber_pressure_gauge_pa < 0.3 * BAR
+    held = ValvePlant(P)
+    held.reset(PATM + 4 * BAR)
+    held.advance(0.0, 0.0, 0.3)
+    assert held.pilot_pressure_pa == p0
+
+
+def test_pilot_bleed_integrator_against_scipy_reference():
+    segments = [(1.0, 0.0, 0.15), (0.0, 0.0, 0.3), (0.4, 0.0, 0.2), (0.0, 0.2, 0.1)]
+    plant = ValvePlant(BLEED)
+    ref = hybrid_reference(plant, segments, plant.dt_s)
+    ours = []
+    for ds, de, dur in segments:
+        for _ in range(round(dur / plant.dt_s)):
+            plant.step(ds, de)
+            ours.append(plant.snapshot().ode_vector())
+    ours = np.array(ours)
+    assert np.max(np.abs(ours[:, 4] - ref[:, 4])) < 0.005 * FULL_SCALE
+    assert np.max(np.abs(ours[:, 6] - ref[:, 6])) < 0.005 * FULL_SCALE
+    # the bleed mattered: the pilot fell during the closed hold
+    hold = slice(150, 450)
+    assert ref[hold, 4][-1] < ref[hold, 4][0] - 0.2 * BAR

@@ -8,20 +8,20 @@ lpv_model:
   output: {name: chamber_pressure_deviation, unit: bar}
   operating_points:
     - operating_point_gauge_bar: 2.0
-      theta1: 0.15598909795281715
-      theta2: -0.15414437609745915
-      theta3: -1.9948063930615474
-      theta4: 0.994797329508892
+      theta1: 0.15330144523677752
+      theta2: -0.15217360533570753
+      theta3: -1.9964240474738648
+      theta4: 0.9964446830408156
     - operating_point_gauge_bar: 3.0
-      theta1: 0.12578133280720588
-      theta2: -0.10587279471404809
-      theta3: -1.9031113280245515
-      theta4: 0.9023451588697303
+      theta1: 0.1448056081465008
+      theta2: -0.1343523439328029
+      theta3: -1.9540223571915578
+      theta4: 0.9537616742888537
     - operating_point_gauge_bar: 4.0
-      theta1: 0.17028327562478626
-      theta2: -0.16823289191677493
-      theta3: -1.9914860717669893
-      theta4: 0.9916836150424722
+      theta1: 0.1246752877030629
+      theta2: -0.10503250272741596
+      theta3: -1.916168220135468
+      theta4: 0.9174764025257295
   metadata:
     kp_per_bar: 0.3
     prbs_order: 10

@@ -2,17 +2,18 @@
 # preset (config/plant_paper_bench.yaml), as the paper tuned its own ("the PID controller,
 # which was tuned with the optimization parameters", section 5): on the paper's steps, by
 # airbrake paper-bench tune-pid (Nelder-Mead from config/pid_paper.yaml's gains, 70
-# evaluations; objective: IAE of every step plus 5 x the overshoot beyond 2 % of the step).
+# evaluations; objective: IAE of every step plus 5 x the overshoot beyond 2 % of the step;
+# re-tuned in session 5 for the preset with its pilot bleed: objective 3.74).
 # Same structure as config/pid_paper.yaml: output clamp, conditional integration, integral
 # separation, filtered derivative, none of the aids of config/pid.yaml.
 # doc/paper_reproduction.md.
 pid_controller:
   ros__parameters:
-    kp_per_bar: 0.5833                        # command per bar of error
-    ki_per_bar_s: 1.68                        # command per bar second
-    kd_s_per_bar: 0.05204                     # command second per bar
+    kp_per_bar: 0.620                         # command per bar of error
+    ki_per_bar_s: 1.396                       # command per bar second
+    kd_s_per_bar: 0.05786                     # command second per bar
     derivative_filter_time_constant_s: 0.0040 # s; as config/pid_paper.yaml
-    integral_band_bar: 1.057                  # integrate only within 1.06 bar of target
+    integral_band_bar: 0.9762                 # integrate only within 0.98 bar of target
     sample_time_s: 0.01                       # s; the sample time of the paper's models
     u_min: -1.0                               # valve command range
     u_max: 1.0

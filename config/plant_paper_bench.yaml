@@ -8,8 +8,9 @@
 #   airbrake identify --params-file config/plant_paper_bench.yaml ...
 # Fitted by airbrake paper-bench fit (Latin hypercube of 40 sets within e^0.8 of a
 # least-squares start, then the best kept; objective: pole errors at 3/4 bar in units of
-# 0.01 plus step-response NRMSEs in units of 10 %), under nice -n 10. What it reaches and
-# misses (poles within 0.03-0.07 of Table 1, step NRMSE 24-81 %; FMVSS 121 S5.3.3 apply
+# 0.01 plus step-response NRMSEs in units of 10 %), under nice -n 10; then the pilot bleed
+# added and scanned (session 5, objective 136 -> 108). What it reaches and misses (poles
+# within 0.024 / 0.009 of Table 1 at 3 / 4 bar, step NRMSE 20-91 %; FMVSS 121 S5.3.3 apply
 # met at 0.34 s, S5.3.4 release missed at 0.69 s): doc/paper_reproduction.md.
 plant_sim:
   ros__parameters:
@@ -18,6 +19,14 @@ plant_sim:
     # command, is above what the 0.8 PRBS identifies on the default plant). 3.4 cm^3 is a
     # 20 mm diaphragm over a ~8 mm cavity plus passages: an ITV-size pilot.
     pilot_volume_m3: 3.435e-06
+    # --- pilot bleed to atmosphere, always open (the default plant has none). Table 1's
+    # slow poles below 1 (0.987 / 0.972 at 10 ms) say the paper's valve does not hold its
+    # pilot with the command at zero. Cd*A = 0.012 mm^2: a 0.15 mm orifice at Cd 0.7 (or
+    # the equivalent leakage of the pilot's seats and seals); on 3.4 cm^3 the pilot decays
+    # with 1.4 s while the bleed is choked, and it consumes 0.7 L/min (ANR) at 4 bar.
+    # Scanned 1e-8 .. 3e-8 with the other values held: 1.2e-8 gives the lowest objective
+    # (4 bar poles within 0.009; the 3 bar slow pole stays at 1.005 for every bleed).
+    pilot_bleed_effective_area_m2: 1.2e-08
     # --- relay stage. Inlet as the default (12 mm^2, a 3.9 mm equivalent orifice, ~670 L/min
     # ANR); band slightly narrower (1.27 bar instead of 1.41). Exhaust smaller than the
     # default's quick-release port (20 mm^2 instead of 30: a 5 mm equivalent orifice, the

@@ -57,6 +57,9 @@ FIT_PARAMETERS: dict[str, tuple[float, float]] = {
     "relay_exhaust_area_m2": (3.0e-6, 5.0e-5),        # 2-8 mm equivalent orifice
     "chamber_full_stroke_volume_m3": (0.4e-3, 2.0e-3),  # type 16-36 chamber plus hose
     "chamber_dead_volume_m3": (0.05e-3, 0.35e-3),     # clearance, port and hose
+    # Cd*A of an always-open pilot bleed to atmosphere: 0.005-0.2 mm^2, a 0.1-0.6 mm
+    # orifice (0 on the default plant; the log-space search starts at the lower bound)
+    "pilot_bleed_effective_area_m2": (5.0e-9, 2.0e-7),
 }
 
 
@@ -170,8 +173,9 @@ def fit_preset(start: PlantParameters, paper_models: Sequence[SecondOrderModel],
     from scipy.optimize import least_squares
 
     bounds = np.log([FIT_PARAMETERS[n] for n in names]).T
-    x0 = np.clip(np.log([getattr(start, n) for n in names]), bounds[0] + 1e-9,
-                 bounds[1] - 1e-9)
+    with np.errstate(divide="ignore"):
+        x0 = np.clip(np.log([getattr(start, n) for n in names]), bounds[0] + 1e-9,
+                     bounds[1] - 1e-9)
     best: dict = {"cost": math.inf}
 
     def fun(x):
@@ -217,7 +221,8 @@ def sample_preset(start: PlantParameters, paper_models: Sequence[SecondOrderMode
     from scipy.stats import qmc
 
     bounds = np.log([FIT_PARAMETERS[n] for n in names]).T
-    x0 = np.log([getattr(start, n) for n in names])
+    with np.errstate(divide="ignore"):
+        x0 = np.clip(np.log([getattr(start, n) for n in names]), bounds[0], bounds[1])
     unit = qmc.LatinHypercube(d=len(names), seed=seed).random(samples)
     xs = np.clip(x0 + spread * (2.0 * unit - 1.0), bounds[0], bounds[1])
     plants = [start] + [with_values(start, dict(zip(names, np.exp(x).tolist()))) for x in xs]

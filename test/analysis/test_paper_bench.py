@@ -19,10 +19,11 @@ from airbrake_ros.system import config as config_files
 from airbrake_ros.system.lpv_file import load_paper_lpv
 
 #: Pole distance to Table 1 at 3 and 4 bar the preset keeps (doc/paper_reproduction.md,
-#: section 2: measured 0.030 and 0.069; the issue's goal of 0.01 is not reached).
-POLE_BOUND = {3.0: 0.04, 4.0: 0.08}
-#: Step-response NRMSE over 1 s the preset keeps per point (measured 81, 28, 24 %).
-NRMSE_BOUND = {2.0: 0.90, 3.0: 0.35, 4.0: 0.30}
+#: section 2: measured 0.0235 and 0.0093 with the pilot bleed; the issue's goal of 0.01 is
+#: met at 4 bar, not at 3 bar).
+POLE_BOUND = {3.0: 0.030, 4.0: 0.015}
+#: Step-response NRMSE over 1 s the preset keeps per point (measured 91, 20, 37 %).
+NRMSE_BOUND = {2.0: 0.97, 3.0: 0.25, 4.0: 0.42}
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +62,16 @@ def test_identified_poles_stay_near_table1(preset, paper, point):
     assert score.step_nrmse <= NRMSE_BOUND[point]
 
 
+def test_the_pilot_bleed_is_what_brings_the_4bar_poles_to_table1(preset, paper):
+    """Table 1's slow pole below 1 is a leak: the preset without its pilot bleed identifies
+    a complex pair next to 1 at 4 bar (measured 0.069 from Table 1), with it 0.009."""
+    from dataclasses import replace
+    assert preset.pilot_bleed_effective_area_m2 > 0.0
+    sealed = replace(preset, pilot_bleed_effective_area_m2=0.0)
+    model = pb.identify_preset(sealed, [4.0])[0]
+    assert pb.pole_errors(model, paper[4.0]).max() > 3 * POLE_BOUND[4.0]
+
+
 def test_the_2bar_step_response_stays_near_table1(preset, paper):
     model = pb.identify_preset(preset, [2.0])[0]
     assert pb.step_nrmse(model, paper[2.0]) <= NRMSE_BOUND[2.0]
@@ -97,7 +108,7 @@ def test_table2_gains_are_given_per_design_point():
 
 #: IAE per step (bar s) of the published GS-MPC on the paper's steps (doc section 3),
 #: kept within 15 %.
-MPC_IAE = (0.644, 0.564, 0.836, 0.694, 1.130, 0.700)
+MPC_IAE = (0.632, 0.576, 0.836, 0.649, 1.137, 0.701)
 IAE_MARGIN = 0.15
 
 
@@ -123,9 +134,9 @@ def test_published_controller_keeps_its_iae_per_step(steps):
 
 def test_published_controller_charges_faster_than_the_pid(steps):
     """Fig. 6's claim, step by step: the MPC charges faster at 2, 3 and 4 bar (measured
-    0.118 / 0.209 / 0.240 s against the PID's 0.180 / 0.573 / 0.372 s: the valve's fully-open
-    bound); it does not discharge faster (0.534 / 0.501 / 0.501 s against 0.501 / 0.486 /
-    0.456 s), but stays within 12 % of the PID there (doc/paper_reproduction.md)."""
+    0.120 / 0.209 / 0.240 s against the PID's 0.180 / 0.406 / 0.412 s: the valve's fully-open
+    bound); it does not discharge faster (0.529 / 0.501 / 0.500 s against 0.502 / 0.486 /
+    0.457 s), but stays within 12 % of the PID there (doc/paper_reproduction.md)."""
     pid, mpc = steps
     for row, p, m in zip(pb.faster_per_step(pid, mpc), pid, mpc):
         if p.direction == "charge":
@@ -136,20 +147,20 @@ def test_published_controller_charges_faster_than_the_pid(steps):
 
 
 def test_published_controller_overshoots_as_documented(steps):
-    """Eq. 15 unconstrained with Table 1's models: 48 / 19 / 11 % overshoot at 2 / 3 / 4 bar
-    (the PID 7 / 0 / 0 %): the price of the faster charge on this plant."""
+    """Eq. 15 unconstrained with Table 1's models: 47 / 18 / 11 % overshoot at 2 / 3 / 4 bar
+    (the PID 2 / 0 / 1 %): the price of the faster charge on this plant."""
     pid, mpc = steps
     charges = [(p, m) for p, m in zip(pid, mpc) if p.direction == "charge"]
-    for (p, m), documented in zip(charges, (48.1, 18.8, 10.9)):
+    for (p, m), documented in zip(charges, (46.6, 17.6, 10.5)):
         assert abs(m.overshoot_percent - documented) <= 5.0
         assert m.overshoot_percent > p.overshoot_percent
 
 
 def test_published_controller_limit_cycles_at_the_holds(runs):
     """What does not reproduce: Table 1's models have a tenth of the preset's first-sample
-    gain (theta1 0.015 against 0.13-0.17 identified), so Eq. 15 with R1 = I is far too
+    gain (theta1 0.015 against 0.12-0.15 identified), so Eq. 15 with R1 = I is far too
     aggressive here and the command chatters between the solenoids at every hold (measured
-    0.99 bar peak to peak; the PID 0.05 bar). Kept as a regression of the documented
+    0.96 bar peak to peak; the PID 0.07 bar). Kept as a regression of the documented
     finding: a fix would have to change this test on purpose."""
     from airbrake_ros.analysis.comparison import hold_ripple_bar
     _rows, records = runs

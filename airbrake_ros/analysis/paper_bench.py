@@ -15,8 +15,8 @@ paper's Table 1 (``config/lpv_paper.yaml``). The score (:func:`score_models`):
   below 10 %). At 2 bar that is the only goal: Table 1's 2 bar model has a pole at 1.0049
   that its four printed digits cannot pin down (paper README).
 
-:func:`fit_preset` searches a few physically meaningful plant parameters (pilot volume,
-relay bands and areas, chamber volume) for the smallest score; ``airbrake paper-bench``
+:func:`fit_preset` searches a few physically meaningful plant parameters (pilot volume and
+bleed, relay bands and areas, chamber volume) for the smallest score; ``airbrake paper-bench``
 runs it and prints the YAML values; doc/paper_reproduction.md gives the result.
 """
 

@@ -2,7 +2,7 @@
 (``config/plant_paper_bench.yaml``, issue 15; doc/paper_reproduction.md).
 
 The same first-principles plant as config/plant.yaml; a few of its parameters (pilot
-volume, relay bands and areas, chamber volumes: ``--names``, bounds in
+volume and bleed, relay bands and areas, chamber volumes: ``--names``, bounds in
 ``airbrake_ros.analysis.paper_bench.FIT_PARAMETERS``) are searched so that the paper's
 identification experiment (section 3.2, on the offline twin of the bench) gives back
 Table 1's poles at 3 and 4 bar and its step responses at 2, 3 and 4 bar::

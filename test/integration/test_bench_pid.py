@@ -182,19 +182,27 @@ def test_ctrl_c_stops_every_node(tmp_path):
                          "    segment_values_gauge_bar: [0.0, 2.0]\n"
                          "    segment_durations_s: [0.3, 600.0]\n")
     out = tmp_path / "run"
+    # SIGINT as a terminal's Ctrl-C delivers it: a test run started in the background of
+    # a non-interactive shell inherits SIGINT ignored, and so would the bench
     proc = subprocess.Popen([str(exe), "bench", "--scenario", "complex_profile",
                              "--params-file", str(long_hold), "--out", str(out),
                              "--domain-id", str(domain)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 60
-    for line in proc.stdout:  # wait until the experiment runs, then interrupt it
-        if "running" in line or time.monotonic() > deadline:
-            break
-    # interrupt once the loop has visibly run (not after a fixed sleep: on a loaded
-    # machine a lockstep period can take longer than any sleep chosen here)
-    assert _samples_seen(domain, topics.CHAMBER_PRESSURE, 20, timeout_s=60) >= 20
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 130
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:  # wait until the experiment runs, then interrupt it
+            if "running" in line or time.monotonic() > deadline:
+                break
+        # interrupt once the loop has visibly run (not after a fixed sleep: on a loaded
+        # machine a lockstep period can take longer than any sleep chosen here)
+        assert _samples_seen(domain, topics.CHAMBER_PRESSURE, 20, timeout_s=60) >= 20
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:      # a failed test leaves no bench running
+            proc.kill()
+            proc.wait()
     manifest = json.loads((out / "logs" / "processes.json").read_text())
     assert len(manifest) == 4
     for p in manifest:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from airbrake_ros.core.units import PA_PER_BAR
 
 
 def _run(*args, timeout=240):
@@ -45,12 +44,10 @@ def test_a_bad_parameter_stops_the_container_naming_node_and_parameter(ros_domai
 def test_composed_lockstep_run_equals_the_offline_loop(tmp_path, ros_domain_id):
     import numpy as np
 
+    from airbrake_ros.analysis import comparison
     from airbrake_ros.analysis import record as experiment
-    from airbrake_ros.core.closed_loop import simulate
-    from airbrake_ros.core.control.pid import PidController, PidParameters
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
-    from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
     from airbrake_ros.system.config import config_dir
 
     exe = Path(sys.executable).parent / "airbrake"
@@ -64,14 +61,9 @@ def test_composed_lockstep_run_equals_the_offline_loop(tmp_path, ros_domain_id):
                                                               "bench_container": 0}
     assert json.loads((tmp_path / "metrics.json").read_text())["composed"] is True
 
-    files = [config_dir() / "plant.yaml", config_dir() / "pid.yaml",
-             config_dir() / "scenarios" / "step_4bar.yaml"]
-    plant = load(PlantParameters, files, "plant_sim")
-    pid = PidController(load(PidParameters, files, "pid_controller"))
-    profile = ReferenceProfile.from_parameters(
-        load(ScenarioParameters, files, "reference_generator"))
-    offline = simulate(plant, lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR),
-                       profile, profile.duration_s)
+    # the twin of the same experiment (the shipped PID on the shipped plant)
+    plant = load(PlantParameters, [config_dir() / "plant.yaml"], "plant_sim")
+    offline, _rows = comparison.offline_run("pid", "step_4bar", plant)
     record = experiment.load_record(tmp_path / "bag", plant.atmospheric_pressure_pa)
     n = min(record.t_s.size, offline.t_s.size)
     assert n >= 300

@@ -233,10 +233,10 @@ class ControlLoopNode(ManagedNode):
 
     def _on_owner(self, msg: ValveOwner) -> None:
         becomes = msg.owner == self.controller_name and self._owner != self.controller_name
-        was_in_command = self.in_command and self._valve_armed is not None
+        was_in_command = self.in_command_said
         self._owner = msg.owner
         self._valve_armed = msg.armed
-        if self.in_command != was_in_command:
+        if self.in_command_said != was_in_command:
             # at once: a bench session waits for it before it starts the clock, or the
             # first samples of a lockstep run would get the safe command
             self._publish_diagnostics()
@@ -256,6 +256,12 @@ class ControlLoopNode(ManagedNode):
         (nothing said yet: as if they were)."""
         return self._valve_armed is None or (self._valve_armed
                                              and self._owner == self.controller_name)
+
+    @property
+    def in_command_said(self) -> bool:
+        """Whether the valve side has said that this controller is its armed owner (what
+        a bench session waits for before it starts the clock)."""
+        return self._valve_armed is not None and self.in_command
 
     def _on_sample_seen(self, msg: FluidPressure) -> None:
         t_ns = stamps.stamp_ns(msg.header.stamp)
@@ -410,7 +416,7 @@ class ControlLoopNode(ManagedNode):
                   "synchronize_reference": self._sync,
                   "references_refused_above_envelope": self._refused_references,
                   "valve_owner": self._owner, "valve_armed": bool(self._valve_armed),
-                  "in_command": self.in_command and self._valve_armed is not None,
+                  "in_command": self.in_command_said,
                   "handovers": self._handovers,
                   "skipped_stale_samples": self._skipped_samples,
                   "samples_while_inactive": self._inactive_samples,

@@ -47,17 +47,20 @@ class FaultProbe:
         # (stamp s, applied mode): when the valve side applied it, by its own clock
         self.state_stamps: list[tuple[float, int]] = []
         self.commands: list[tuple[float, str]] = []         # (wall s, controller)
+        # who is who, to find each message in the bag whatever the clocks say:
+        # (wall s, (controller, sequence)) and (wall s, the sample's stamp ns)
+        self.command_ids: list[tuple[float, tuple[str, int]]] = []
+        self.pressure_ids: list[tuple[float, int]] = []
         self.diags: list[tuple[float, str, int, str, dict]] = []
         n = self.node
-        n.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE,
-                              lambda m: self._add(self.pressures, m.fluid_pressure),
+        n.create_subscription(FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure,
                               CONTROL_QOS)
         n.create_subscription(FluidPressure, topics.REFERENCE_PRESSURE,
                               lambda m: self._add(self.references, m.fluid_pressure),
                               CONTROL_QOS)
         n.create_subscription(ValveState, topics.VALVE_STATE, self._on_state, CONTROL_QOS)
-        n.create_subscription(ValveCommand, topics.VALVE_COMMAND,
-                              lambda m: self._add(self.commands, m.controller), CONTROL_QOS)
+        n.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
+                              CONTROL_QOS)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag,
                               DIAGNOSTICS_QOS)
         # the commands of "another controller" promise nothing (the valve side does not
@@ -82,6 +85,18 @@ class FaultProbe:
     def _add(self, where: list, value) -> None:
         with self.lock:
             where.append((time.time(), value))
+
+    def _on_pressure(self, msg: FluidPressure) -> None:
+        now, stamp = time.time(), msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self.lock:
+            self.pressures.append((now, msg.fluid_pressure))
+            self.pressure_ids.append((now, stamp))
+
+    def _on_command(self, msg: ValveCommand) -> None:
+        now = time.time()
+        with self.lock:
+            self.commands.append((now, msg.controller))
+            self.command_ids.append((now, (msg.controller, int(msg.sequence))))
 
     def _on_state(self, msg: ValveState) -> None:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -108,6 +123,8 @@ class FaultProbe:
         with self.lock:
             return {"pressures": list(self.pressures), "references": list(self.references),
                     "states": list(self.states), "commands": list(self.commands),
+                    "command_ids": list(self.command_ids),
+                    "pressure_ids": list(self.pressure_ids),
                     "state_stamps": list(self.state_stamps),
                     "diags": list(self.diags)}
 

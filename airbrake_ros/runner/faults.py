@@ -29,6 +29,7 @@ import os
 import signal
 import subprocess
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -49,6 +50,7 @@ SETTLE_S = 4.0         # scenario time at which the fault comes (the loop settle
 AFTER_MIN_S = 3.0      # watched at least this long after the fault ended
 AFTER_MAX_S = 15.0     # ... and at most this long (a respawned node starts in 3-6 s here)
 AFTER_RECOVERED_S = 2.0  # ... and this long after the loop recovered (a later excursion)
+BAG_END_MARGIN_S = 0.05  # the probe's last messages may reach it before the recorder
 RECOVERED_BAR = 0.1    # the loop is back when the chamber is this close to the reference
 PERIOD_S = 0.01        # the control period
 GOAL_DETECT_MS = 3 * PERIOD_S * 1e3   # detected and safe within three control periods
@@ -585,12 +587,15 @@ def _settled(bench: Bench) -> str | None:
     return None
 
 
-def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
+def _bag_losses(bag: Path, row: dict, probe_seen: dict[str, list],
                 t_start: float) -> None:
     """The recording: complete, or what it lost (counted by the recorder); and a loss
-    nobody counted: fewer messages of a topic in the bag than the probe received while
-    the recorder reported none lost, from the scenario's start (the recorder had matched
-    every publisher then) to the bag's last message."""
+    nobody counted: messages the probe received, from the scenario's start (the recorder
+    had matched every publisher then) to shortly before the bag's last message, that are
+    not in the bag while the recorder reported none lost. Messages are matched by who they
+    are (a command's sender and sequence, a sample's stamp), not by arrival times: the
+    probe's and the recorder's clocks of one message differ by a fraction of a
+    millisecond, and a message at the window's edge would otherwise count as lost."""
     from airbrake_ros.bag.reader import BagReadError, bag_summary
     try:
         check_recording(bag)
@@ -610,19 +615,29 @@ def _bag_losses(bag: Path, row: dict, probe_arrivals: dict[str, list],
         return
     gaps = command_gaps(bag)   # a respawned sender's early commands, counted by sequence
     row["commands_missing_by_sequence"] = gaps.missing
-    first, last = max(summary["start_ns"] * 1e-9, t_start), summary["end_ns"] * 1e-9
+    first = max(summary["start_ns"] * 1e-9, t_start)
+    last = summary["end_ns"] * 1e-9 - BAG_END_MARGIN_S
     from airbrake_ros.bag.reader import read_messages
     silent = {}
-    for topic, times in probe_arrivals.items():
+    for topic, seen in probe_seen.items():
         name = "/" + topic.lstrip("/")
-        seen = sum(1 for t in times if first <= t <= last)
-        kept = sum(1 for m in read_messages(bag, [name]) if first <= m[2] * 1e-9 <= last)
+        expected = Counter(who for t, who in seen if first <= t <= last)
+        kept = Counter(_identity(name, m[3]) for m in read_messages(bag, [name]))
+        missing = sum((expected - kept).values())
         counted = lost + (gaps.missing if name.endswith("/" + topics.VALVE_COMMAND) else 0)
-        if seen - kept > counted and row["fault"] != "kill_recorder":
-            silent[name] = seen - kept - counted
+        if missing > counted and row["fault"] != "kill_recorder":
+            silent[name] = missing - counted
     row["silent_loss"] = sum(silent.values())
     if silent:
         row["silent_loss_by_topic"] = silent
+
+
+def _identity(topic: str, msg) -> tuple[str, int] | int:
+    """Who a recorded message is: as the probe names it (fault_probe.command_ids and
+    pressure_ids)."""
+    if topic.endswith("/" + topics.VALVE_COMMAND):
+        return (msg.controller, int(msg.sequence))
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def run_row(fault: str, situation: str, out: Path, domain: int,
@@ -665,8 +680,8 @@ def _run_on_bench(row: dict, out: Path, domain: int, log, bench_name: str,
         row.update(_analyse(bench, fault, t_fault, t_end, envelope, baseline))
         snap = bench.probe.snapshot()
         t_start = bench.t_start
-        arrivals = {topics.CHAMBER_PRESSURE: [t for t, _p in snap["pressures"]],
-                    topics.VALVE_COMMAND: [t for t, _c in snap["commands"]]}
+        arrivals = {topics.CHAMBER_PRESSURE: snap["pressure_ids"],
+                    topics.VALVE_COMMAND: snap["command_ids"]}
     finally:
         codes = bench.stop()
     _bag_losses(out / "bag", row, arrivals, t_start)

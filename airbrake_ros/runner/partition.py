@@ -9,7 +9,8 @@ that link only: every participant has a Fast DDS profile with the UDPv4 transpor
 (no shared memory, which would cross the namespaces through /dev/shm and hide the
 partition), its own veth address as the only interface, no multicast, and the two veth
 addresses as initial peers. The fault takes the valve host's end of the link down for
-2 s (``ip link set ... down``), then up again.
+2 s (the interface's IFF_UP flag cleared in process, as ``ip link set ... down``),
+then up again.
 
 The row runs in a child process inside the valve host's namespace (``nsenter --net``;
 ``python -m airbrake_ros.runner.faults --partition-child``):
@@ -24,9 +25,12 @@ row says so, with the error.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
+import socket
+import struct
 import subprocess
 import sys
 import time
@@ -172,10 +176,32 @@ def read_diags(path: Path) -> list:
     return out
 
 
+# <linux/sockios.h>: get and set an interface's flags (struct ifreq: name, short flags)
+SIOCGIFFLAGS, SIOCSIFFLAGS = 0x8913, 0x8914
+IFF_UP = 0x1
+_IFREQ = "16sh"
+
+
+def set_link_up(interface: str, up: bool) -> None:
+    """Set ``interface`` (of this process's network namespace) up or down, in process.
+
+    The ioctl takes 0.1-0.5 ms, where ``ip link set`` as a subprocess took 4-8 ms on the
+    quiet machine (81 ms at worst) between the campaign's fault stamp and the link going
+    down: that start-up was counted as detection time.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        name = interface.encode()
+        request = struct.pack(_IFREQ, name, 0)
+        flags = struct.unpack(_IFREQ, fcntl.ioctl(sock, SIOCGIFFLAGS, request)[:18])[1]
+        flags = flags | IFF_UP if up else flags & ~IFF_UP
+        fcntl.ioctl(sock, SIOCSIFFLAGS, struct.pack(_IFREQ, name, flags))
+
+
 def link_down(seconds: float) -> str:
-    """The fault: the valve host's end of the link down, then up again."""
+    """The fault: the valve host's end of the link down, then up again (the caller's
+    fault stamp is taken just before: the link is down within a millisecond of it)."""
     t0 = time.monotonic()
-    ip("link", "set", VALVE_IF, "down")
+    set_link_up(VALVE_IF, False)
     time.sleep(max(0.0, seconds - (time.monotonic() - t0)))
-    ip("link", "set", VALVE_IF, "up")
+    set_link_up(VALVE_IF, True)
     return f"link down {time.monotonic() - t0:.2f} s, then up"

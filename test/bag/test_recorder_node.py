@@ -161,10 +161,12 @@ def test_sigkill_at_any_moment_loses_at_most_a_tenth_of_a_second(tmp_path, ros_d
 
 
 def test_load_5000_per_second_none_missing(tmp_path, ros_domain_id):
-    """The issue's load test: 5 publishers, 5,000 messages per second in all, for 60 s."""
-    result = _bench().run_load(5000.0, 60.0, publishers=5, domain_id=ros_domain_id,
+    """The issue's load test, shortened: 5 publishers, 5,000 messages per second in all,
+    for 20 s (100,000 messages; the 60 s of the issue: bench/bench_recorder_load.py, whose
+    default it is, so that `make test` stays under its 15 minutes)."""
+    result = _bench().run_load(5000.0, 20.0, publishers=5, domain_id=ros_domain_id,
                                workdir=tmp_path, recorder_args=REALTIME)
-    assert result["sent"] == 300_000 and result["achieved_rate"] > 4000
+    assert result["sent"] == 100_000 and result["achieved_rate"] > 4000
     assert result["missing"] == 0 and result["duplicates"] == 0, result
     assert result["out_of_order"] == 0
     assert result["recorder_exit"] == 0

@@ -12,6 +12,7 @@ it releases), and a deactivated controller sends nothing.
 Domain: ``ROS_DOMAIN_ID`` of the environment when set, else 141.
 """
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -39,16 +40,22 @@ def _env() -> dict:
 
 
 def _ros2(env, *lines: str) -> list[tuple[str, int]]:
-    """Run ``ros2 <line>`` for each line in one shell: (output, exit code) of each."""
-    script = "\n".join(f"echo '>>> {i}'; {ROS2} {line} 2>&1; echo \"<<< rc=$?\""
-                       for i, line in enumerate(lines))
-    out = subprocess.run(["bash", "-c", script], env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, timeout=400).stdout
+    """Run ``ros2 <line>`` for every line at once: (output, exit code) of each.
+
+    Each call spins its own discovery for the spin time (a ``set`` twice): the calls of
+    one round are independent, so they wait side by side, not one after the other.
+    """
+    procs = [subprocess.Popen([str(ROS2), *shlex.split(line)], env=env, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+             for line in lines]
     answers = []
-    for i in range(len(lines)):
-        part = out.split(f">>> {i}\n", 1)[1]
-        text, rest = part.split("<<< rc=", 1)
-        answers.append((text, int(rest.split("\n", 1)[0])))
+    for proc in procs:
+        try:
+            out, _ = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        answers.append((out, proc.returncode))
     return answers
 
 
@@ -222,15 +229,18 @@ def test_managed_plant_and_pid_with_ros2_lifecycle(tmp_path):
                                 0.0).successful
         assert not op.pressures
 
-        lines = ["lifecycle get " + CLI,
-                 "lifecycle set " + CLI + " /plant_sim activate",
-                 "lifecycle set " + CLI + " /plant_sim configure",
-                 "lifecycle set " + CLI + " /pid_controller configure",
-                 "lifecycle set " + CLI + " /plant_sim activate",
-                 "lifecycle set " + CLI + " /pid_controller activate",
-                 "lifecycle list " + CLI + " /plant_sim"]
+        # three rounds of calls; the order within a node is the lifecycle's
+        rounds = [["lifecycle get " + CLI,
+                   "lifecycle set " + CLI + " /plant_sim activate"],
+                  ["lifecycle set " + CLI + " /plant_sim configure",
+                   "lifecycle set " + CLI + " /pid_controller configure"],
+                  ["lifecycle set " + CLI + " /pid_controller activate",
+                   "lifecycle set " + CLI + " /plant_sim activate"]]
         t_cli = time.monotonic()
-        answers = _ros2(env, *lines)
+        lines, answers = [], []
+        for calls in rounds:
+            lines += calls
+            answers += _ros2(env, *calls)
         cli_s = time.monotonic() - t_cli
         out = "\n".join(f"{line}: {a}" for line, a in zip(lines, answers))
         got = answers[0][0]
@@ -241,8 +251,6 @@ def test_managed_plant_and_pid_with_ros2_lifecycle(tmp_path):
         assert "Unknown transition requested" in answers[1][0], out
         for text, _rc in answers[2:6]:
             assert "Transitioning successful" in text, out
-        listed = answers[6][0]
-        assert "deactivate [4]" in listed and "shutdown [7]" in listed, out
         assert op.state("plant_sim") == "active" and op.state("pid_controller") == "active"
 
         # (1) the loop tracks the reference
@@ -292,7 +300,8 @@ def test_managed_plant_and_pid_with_ros2_lifecycle(tmp_path):
         op.spin_until(lambda: any(s.name.startswith("pid_controller")
                                   and "valve side" in s.message and t > t0
                                   for t, s in op.diags), 5, "pid's valve-side fault", procs)
-        print(f"\nros2 lifecycle: 7 calls in {cli_s:.1f} s; tracking {REFERENCE_BAR} bar "
+        print(f"\nros2 lifecycle: 6 calls in 3 rounds in {cli_s:.1f} s; tracking "
+              f"{REFERENCE_BAR} bar "
               f"after {tracked_s:.1f} s; deactivate of plant_sim: safe "
               f"state (hold) applied and stamped {applied_s * 1e3:.1f} ms after the call, "
               f"answered after {answered_s * 1e3:.1f} ms, inactive diagnostics received "
@@ -336,10 +345,12 @@ def test_managed_plant_and_pid_with_ros2_lifecycle(tmp_path):
                    for t, s in op.diags if t > t3), "plant_sim did not see the silence"
 
         # (4) ros2 lifecycle get reports the states
-        final = ["lifecycle get " + CLI, "lifecycle nodes " + CLI]
-        (got, _), (nodes, _) = _ros2(env, *final)
+        final = ["lifecycle get " + CLI, "lifecycle nodes " + CLI,
+                 "lifecycle list " + CLI + " /plant_sim"]
+        (got, _), (nodes, _), (listed, _) = _ros2(env, *final)
         assert "/plant_sim: active [3]" in got and "/pid_controller: inactive [2]" in got, got
         assert "/plant_sim" in nodes and "/pid_controller" in nodes, nodes
+        assert "deactivate [4]" in listed and "shutdown [7]" in listed, listed
         for proc in procs:
             assert proc.poll() is None
     finally:

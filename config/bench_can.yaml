@@ -7,7 +7,7 @@
 airbrake_bench:
   ros__parameters:
     valve: can
-    params_files: [can_bridge.yaml, valve_emulator.yaml]  # relative to config/, before the user's files
+    params_files: [can_bridge.yaml, valve_emulator.yaml, controllers_can.yaml]  # relative to config/, before the user's files; controllers_can.yaml: the command delay the controllers predict with
     start_can_hub: true         # python -m airbrake_ros.cli.can_hub on 127.0.0.1
     hub_port: 0                 # 0: any free port, passed to bridge and emulator as `port`
     hub_rt_priority: 20         # SCHED_FIFO (root; else normal, with a note in the log): the bus

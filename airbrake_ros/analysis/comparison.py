@@ -196,6 +196,21 @@ def controller_label(spec: str) -> str:
     return f"{name}:{Path(file).stem}" if file else name
 
 
+#: The controllers' parameter file of the CAN bench (``config/bench_can.yaml`` lists it in
+#: its ``params_files``): what the controllers know of the CAN loop (its command delay).
+CAN_CONTROLLERS_FILE = "controllers_can.yaml"
+#: Each offline controller's default parameter file (its node's).
+DEFAULT_FILES = {"pid": "pid.yaml", "gs_mpc": "gs_mpc.yaml"}
+
+
+def can_controller_files(name: str, files: Sequence[Path]) -> list[Path]:
+    """The parameter files of controller ``name`` on the CAN bench's twin: the CAN
+    bench's controller file, then the controller's own file (default or given), which may
+    override it (``command_delay_s: 0.0``: a controller that does not know the delay)."""
+    own = list(files) or [config_files.path(DEFAULT_FILES[name])]
+    return [config_files.path(CAN_CONTROLLERS_FILE)] + own
+
+
 def offline_run(controller: str | Callable[..., float], scenario: str,
                 plant: PlantParameters, *, noise_std_bar: float = 0.0, seed: int = 1,
                 can_path: CanPathModel | None = None
@@ -208,13 +223,16 @@ def offline_run(controller: str | Callable[..., float], scenario: str,
     ``preview_samples`` attribute it gets the reference preview too). ``can_path``: the
     loop of the CAN bench instead of the lockstep one (its latency, the pressure frames'
     resolution, the reference's phase: :class:`~airbrake_ros.core.can.path_model.
-    CanPathModel`).
+    CanPathModel`), a named controller with the CAN bench's controller file as well
+    (:func:`can_controller_files`: the controllers know the loop's delay).
     """
     from airbrake_ros.analysis import record as experiment
     ref = ReferenceProfile.from_parameters(load(
         ScenarioParameters, [config_files.scenario(scenario)], "reference_generator"))
     if isinstance(controller, str):
         name, files = controller_spec(controller)
+        if can_path is not None:
+            files = can_controller_files(name, files)
         law = OFFLINE_CONTROLLERS[name](files, plant=plant)
     else:
         law = controller

@@ -69,7 +69,8 @@ def offline_controller(param_files: Sequence[str | Path] = (), *,
         return pilot_relay_controller(
             valve, relay, sets[PilotMpcParameters], sets[PilotKalmanParameters],
             supply_gauge_pa=supply_gauge_pa,
-            pwm_deadband=DEFAULT_DEADBAND if pwm_deadband is None else pwm_deadband)
+            pwm_deadband=DEFAULT_DEADBAND if pwm_deadband is None else pwm_deadband,
+            command_delay_s=settings.command_delay_s)
     model, _path = load_model_parameter(settings.lpv_model_path)
     designs = build_designs(settings, model, sets[MpcParameters], sets[KalmanParameters])
     return GainScheduledMpc(designs, sets[SchedulingParameters], pwm_deadband=pwm_deadband)

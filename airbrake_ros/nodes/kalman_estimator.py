@@ -68,7 +68,9 @@ class KalmanEstimatorNode(ManagedNode):
         self.pilot_relay = self.declared.pilot_relay
         if self.pilot_relay:
             stage, chamber = self.declared.pilot_relay_models()
-            self.estimator = PilotRelayEstimator(stage, chamber, self.declared.pilot_kalman)
+            self.estimator = PilotRelayEstimator(
+                stage, chamber, self.declared.pilot_kalman,
+                command_delay_s=self.declared.settings.command_delay_s)
             self._weights = tuple(chamber.weights(0.0))
             what = (f"pilot-relay estimator, {len(chamber.points)} relay-chamber design "
                     "points")

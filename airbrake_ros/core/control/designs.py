@@ -76,6 +76,11 @@ class GainScheduleSettings(ParameterSet):
         [50.0, 60.0, 68.0], "P per design point (Table 2); overrides prediction_horizon")
     control_horizons: list = param(
         [10.0, 12.0, 14.0], "M per design point (Table 2); overrides control_horizon")
+    command_delay_s: float = param(
+        0.0, "pilot_relay: how long after its sample a command reaches the valve (the "
+        "previous command acts until then), in the estimator's and the MPC's prediction; "
+        "0 on the lockstep bench, the CAN path's median latency on the CAN bench "
+        "(config/controllers_can.yaml); at most one period (0.01 s)", low=0.0, high=0.01)
 
 
 def horizons_per_point(settings: GainScheduleSettings,
@@ -151,9 +156,13 @@ def build_pilot_relay(valve: PlantParameters, relay: RelayChamberParameters, *,
 def pilot_relay_controller(valve: PlantParameters, relay: RelayChamberParameters,
                            mpc: PilotMpcParameters, kalman: PilotKalmanParameters, *,
                            supply_gauge_pa: float | None = None,
-                           pwm_deadband: float = DEFAULT_DEADBAND) -> PilotRelayController:
-    """Estimator and MPC of the pilot-relay design in one object (the offline twin)."""
+                           pwm_deadband: float = DEFAULT_DEADBAND,
+                           command_delay_s: float = 0.0) -> PilotRelayController:
+    """Estimator and MPC of the pilot-relay design in one object (the offline twin);
+    ``command_delay_s``: :attr:`GainScheduleSettings.command_delay_s`."""
     stage, chamber = build_pilot_relay(valve, relay, supply_gauge_pa=supply_gauge_pa,
                                        pwm_deadband=pwm_deadband)
-    return PilotRelayController(PilotRelayEstimator(stage, chamber, kalman),
-                                PilotMpc(stage, chamber, mpc), pwm_deadband=pwm_deadband)
+    return PilotRelayController(
+        PilotRelayEstimator(stage, chamber, kalman, command_delay_s=command_delay_s),
+        PilotMpc(stage, chamber, mpc, command_delay_s=command_delay_s),
+        pwm_deadband=pwm_deadband)

@@ -28,6 +28,9 @@ same two steps as Eq. 16-18 make an extended Kalman filter:
       F = \\begin{bmatrix} 1 & 0 & 0 \\\\ 0 & 1 & T \\\\ 0 & 0 & 1 \\end{bmatrix}
       \\ \\text{(closed or fully open: the chamber does not feel the pilot)};
 
+  with a command delay d (the CAN path's sample-to-command latency, ``command_delay_s``)
+  the previous sample's duties act for the first d of the sample and the new ones for
+  the rest: the pilot's integration over the sample splits at d;
 * measurement update with :math:`C = [0\\ 1\\ 0]`: the gain
   :math:`M = P C^T (V + C P C^T)^{-1}` of Eq. 17 (filtered form, as
   ``core.control.kalman``), :math:`\\hat x \\leftarrow \\hat x + M (y_m - \\hat p_b)`.
@@ -70,6 +73,11 @@ class PilotKalmanParameters(ParameterSet):
         low=0.0, high=1.0)
     prediction_substeps: int = param(
         5, "sub-steps of the chamber's lag in the time update", low=1, high=100)
+    command_delay_noise_s: float = param(
+        0.0, "the spread (standard deviation) of the command delay about the one the "
+        "model takes: a command that acts sigma_d earlier or later changes the pilot by "
+        "sigma_d times the change of the pilot's rate it makes, added to w_p at every "
+        "change of the duties; 0: the delay is exact (lockstep)", low=0.0, high=0.01)
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,10 +109,14 @@ class PilotRelayEstimator:
     """Extended Kalman filter of the pilot and the chamber pressure (module docstring)."""
 
     def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
-                 params: PilotKalmanParameters | None = None):
+                 params: PilotKalmanParameters | None = None, *,
+                 command_delay_s: float = 0.0):
         self.pilot = pilot
         self.chamber = chamber
         self.params = params if params is not None else PilotKalmanParameters()
+        pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
+        #: d: a command acts from d after its sample (the previous one until then)
+        self.command_delay_s = float(command_delay_s)
         # the lag's table of the time update, built now rather than in the first sample
         chamber.lag_table(self.params.prediction_substeps)
         self.reset(0.0)
@@ -115,6 +127,7 @@ class PilotRelayEstimator:
         self.pilot_bar = self.chamber_bar = y
         self.drift_bar_per_s = 0.0
         self.supply_opening = self.exhaust_opening = 0.0
+        self._duties = (0.0, 0.0)   # the command acting at the sample (its first d)
         c = self.params.initial_covariance_bar2
         # P00, P01, P02, P11, P12, P22
         self._p = [c, 0.0, 0.0, c, 0.0, c]
@@ -141,10 +154,19 @@ class PilotRelayEstimator:
                              self.predicted_chamber_bar, innovation_bar)
 
     def predict(self, supply_duty: float, exhaust_duty: float) -> None:
-        """Time update to the next sample with the duties the solenoids were given."""
+        """Time update to the next sample with the duties the solenoids were given.
+
+        With a command delay d the previous duties act for d of the sample and these for
+        the rest (:meth:`PilotStage.advance_delayed`)."""
         pp0, pb0, d = self.pilot_bar, self.chamber_bar, self.drift_bar_per_s
-        pp1, self.supply_opening, self.exhaust_opening = self.pilot.advance(
-            pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
+        if self.command_delay_s > 0.0:
+            pp1, self.supply_opening, self.exhaust_opening = self.pilot.advance_delayed(
+                pp0, self.supply_opening, self.exhaust_opening, self._duties,
+                (supply_duty, exhaust_duty), self.command_delay_s)
+        else:
+            pp1, self.supply_opening, self.exhaust_opening = self.pilot.advance(
+                pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
+        previous, self._duties = self._duties, (supply_duty, exhaust_duty)
         chamber = self.chamber
         mode = chamber.mode(pp0, pb0)
         if mode in (CHARGE, EXHAUST):
@@ -161,9 +183,23 @@ class PilotRelayEstimator:
         f11 = g * p01 + a * p11 + h * p12
         f12 = g * p02 + a * p12 + h * p22
         prm = self.params
-        self._p = [p00 + prm.pilot_process_noise_bar2, f10, p02,
+        w_p = prm.pilot_process_noise_bar2
+        if prm.command_delay_noise_s > 0.0 and previous != self._duties:
+            w_p += self._timing_variance(pp0, previous, prm.command_delay_noise_s)
+        self._p = [p00 + w_p, f10, p02,
                    g * f10 + a * f11 + h * f12 + prm.chamber_process_noise_bar2, f12,
                    p22 + prm.drift_process_noise]
+
+    def _timing_variance(self, pilot_bar: float, previous: tuple[float, float],
+                         spread_s: float) -> float:
+        """The variance of the pilot change a command makes when it acts ``spread_s``
+        (one standard deviation) earlier or later than modelled: the jump of the
+        pilot's rate (bar/s, the solenoids' capacities times the duty changes) times the
+        spread, squared."""
+        cs, ce = self.pilot.capacity(pilot_bar)
+        ds, de = self._duties
+        jump = (cs * (ds - previous[0]) - ce * (de - previous[1])) / self.pilot.sample_time_s
+        return (jump * spread_s) ** 2
 
     @property
     def covariance(self) -> np.ndarray:

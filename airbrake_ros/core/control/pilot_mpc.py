@@ -84,6 +84,18 @@ not switch in it. One sample (the shipped value) opens the solenoid in the hold'
 sample, when the chamber cannot move yet (the solenoid's and the relay's lag); ramps and
 modulations are previewed over the whole horizon.
 
+Command delay
+-------------
+On the CAN path a command reaches the valve d after the sample it answers
+(``command_delay_s``: the path's median sample-to-command latency, about 2 ms of the
+10 ms period); until then the previous command still acts. The plan therefore starts
+where the valve will be when its first command takes effect: the estimate of the sample
+advanced over d with the previous command's duties (:meth:`PilotMpc.state_at_command`:
+the pilot stage's own integration, the relay-chamber lag over d), and predicts from
+there on the grid t_k + d + iT, on which every later command acts for a whole period
+(the estimator's time update splits the pilot's integration at d the same way). d = 0,
+the lockstep bench, is the plan from the sample itself.
+
 Offset-free holds
 -----------------
 A chamber at rest farther from the pilot than the relay's modelled dead band (the gas
@@ -210,10 +222,14 @@ class PilotMpc:
     """The gain-scheduled MPC on the pilot-relay model (module docstring)."""
 
     def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
-                 params: PilotMpcParameters | None = None):
+                 params: PilotMpcParameters | None = None, *,
+                 command_delay_s: float = 0.0):
         self.pilot = pilot
         self.params = params if params is not None else PilotMpcParameters()
         prm = self.params
+        pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
+        #: d: the command of a sample acts from d after it (section "Command delay")
+        self.command_delay_s = float(command_delay_s)
         # the MPC's own view of the relay (its dead band is learnt at rests; the
         # estimator keeps the identified one)
         self.chamber = copy.copy(chamber) if prm.rest_learning_rate > 0.0 else chamber
@@ -279,6 +295,7 @@ class PilotMpc:
         self._guarded: tuple = (None, 0.0)
         self._held_samples = 0
         self._last_chamber: float | None = None
+        self._applied_duties = (0.0, 0.0)   # the command acting until d into the sample
         self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
             self._identified_deadbands)
 
@@ -286,6 +303,22 @@ class PilotMpc:
         """Someone else (a safe command) decided this sample: forget the plan."""
         self._plan = None
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
+        self._applied_duties = duties_from_u(u, self.pilot.pwm_deadband)
+
+    def state_at_command(self, estimate) -> tuple[float, float, float, float]:
+        """(p_p, a_s, a_e, p_b) when this sample's command takes effect: the estimate of
+        the sample advanced over the command delay d with the previous command's duties
+        (the pilot stage's own integration, the relay-chamber lag over d); with d = 0 the
+        estimate itself."""
+        pp, pb = float(estimate.pilot_bar), float(estimate.chamber_bar)
+        a_s, a_e = float(estimate.supply_opening), float(estimate.exhaust_opening)
+        d = self.command_delay_s
+        if d <= 0.0:
+            return pp, a_s, a_e, pb
+        ds, de = self._applied_duties
+        pp_d, a_s, a_e = self.pilot.advance_for(pp, a_s, a_e, ds, de, d)
+        pb = self.chamber.advance(pb, pp, pp_d, d, float(estimate.drift_bar_per_s))
+        return pp_d, a_s, a_e, pb
 
     # -------------------------------------------------------------------- reference
     def horizon_reference(self, reference_now: float, preview: Sequence[float]) -> list[float]:
@@ -575,9 +608,10 @@ class PilotMpc:
         self._qp_solves = 0
         prm = self.params
         stage, chamber = self.pilot, self.chamber
-        pp0, pb0 = float(estimate.pilot_bar), float(estimate.chamber_bar)
+        # the plan starts when its first command acts (d after the sample)
+        pp0, a_s, a_e, pb0 = self.state_at_command(estimate)
         self._drift = drift = float(estimate.drift_bar_per_s)
-        s0 = stage.carry_state(pp0, estimate.supply_opening, estimate.exhaust_opening)
+        s0 = stage.carry_state(pp0, a_s, a_e)
         x0 = (pp0, s0, pb0, drift)
         self._smallest_pulses = stage.minimum_pulse(pp0)
         held = bool(self._reference_history) and self._reference_history[-1] == reference_now
@@ -627,6 +661,7 @@ class PilotMpc:
             duty = min(stage.duty_for_increment(pp0, w0), 1.0)
             u = duty if w0 > 0.0 else -duty
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
+        self._applied_duties = duties_from_u(u, stage.pwm_deadband)
         return PilotMpcResult(
             u=u, increment_bar=w0, candidate=best.name, cost=best.cost,
             predicted_pilot_bar=np.array(best.pilot),
@@ -661,6 +696,7 @@ class PilotMpc:
         plan = self._simulate(x0, [-1.0e9] * self.P, "vent")
         self._plan = None
         self._last_direction = -1
+        self._applied_duties = (0.0, 1.0)
         self._expected_reference = None
         return PilotMpcResult(
             u=-1.0, increment_bar=plan.moves[0], candidate="vent", cost=0.0,

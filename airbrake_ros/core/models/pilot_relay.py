@@ -128,16 +128,49 @@ class PilotStage:
         solenoid lags whose mean opening drives the flow, linearly-implicit Euler of the
         pilot mass balance, on the plant's integration sub-steps.
         """
-        a_s, a_e = supply_opening, exhaust_opening
-        ds, de = supply_duty, exhaust_duty
+        return self._integrate(pilot_gauge_bar, supply_opening, exhaust_opening,
+                               supply_duty, exhaust_duty, self._n)
+
+    def delay_substeps(self, delay_s: float) -> int:
+        """The integration sub-steps of the plant in ``delay_s`` (0 <= delay_s <= T):
+        how long a command is late, on the grid the plant applies commands on."""
+        delay = float(delay_s)
+        if not 0.0 <= delay <= self.sample_time_s + 1e-12:
+            raise ValueError(f"command delay {delay_s!r} s is not within one sample "
+                             f"(0 to {self.sample_time_s} s)")
+        return min(round(delay / self._h), self._n)
+
+    def advance_for(self, pilot_gauge_bar: float, supply_opening: float,
+                    exhaust_opening: float, supply_duty: float, exhaust_duty: float,
+                    duration_s: float) -> tuple[float, float, float]:
+        """:meth:`advance` over ``duration_s`` (up to one sample) instead of a sample."""
+        return self._integrate(pilot_gauge_bar, supply_opening, exhaust_opening,
+                               supply_duty, exhaust_duty, self.delay_substeps(duration_s))
+
+    def advance_delayed(self, pilot_gauge_bar: float, supply_opening: float,
+                        exhaust_opening: float, previous_duties: tuple[float, float],
+                        duties: tuple[float, float], delay_s: float
+                        ) -> tuple[float, float, float]:
+        """One sample whose command reaches the valve ``delay_s`` after the sample (the
+        CAN path's sample-to-command latency): the previous command's duties act for the
+        delay d, the new ones for T - d. The integration over the sample splits at d; with
+        d = 0 this is :meth:`advance`."""
+        n = self.delay_substeps(delay_s)
+        pp, a_s, a_e = self._integrate(pilot_gauge_bar, supply_opening, exhaust_opening,
+                                       previous_duties[0], previous_duties[1], n)
+        return self._integrate(pp, a_s, a_e, duties[0], duties[1], self._n - n)
+
+    def _integrate(self, pilot_gauge_bar: float, a_s: float, a_e: float, ds: float,
+                   de: float, substeps: int) -> tuple[float, float, float]:
+        """``substeps`` integration sub-steps of the plant at constant duties."""
         pp = pilot_gauge_bar * PA_PER_BAR + self._atm
-        if ds == 0.0 and de == 0.0 and a_s < 1e-12 and a_e < 1e-12:
+        if substeps <= 0 or (ds == 0.0 and de == 0.0 and a_s < 1e-12 and a_e < 1e-12):
             return pilot_gauge_bar, a_s, a_e
         flow, h, k = self._flow, self._h, self._kpil
         ps, ts, tamb, atm = self._ps, self._ts, self._tamb, self._atm
         cs_max, ce_max = self._cda_s, self._cda_e
         dec_s, dec_e, avg_s, avg_e = self._dec_s, self._dec_e, self._avg_s, self._avg_e
-        for _ in range(self._n):
+        for _ in range(substeps):
             cda_s = cs_max * (ds + (a_s - ds) * avg_s)
             cda_e = ce_max * (de + (a_e - de) * avg_e)
             a_s = ds + (a_s - ds) * dec_s
@@ -473,6 +506,31 @@ class RelayChamberModel:
             table = (1.0 / spacing, cells, *columns)
             self._lag_tables[substeps] = table
         return table
+
+    def advance(self, chamber_bar: float, pilot_start_bar: float, pilot_end_bar: float,
+                duration_s: float, disturbance_bar_per_s: float = 0.0) -> float:
+        """The chamber pressure ``duration_s`` later (a part of a sample: the delay of a
+        command), the pilot ramping linearly from ``pilot_start_bar`` to
+        ``pilot_end_bar`` over it: one sub-step of :meth:`step`'s arithmetic, of that
+        length, with the lag's coefficients computed at the chamber pressure."""
+        h = float(duration_s)
+        pb = chamber_bar + disturbance_bar_per_s * h
+        if h <= 0.0:
+            return chamber_bar
+        dc, de = self.charge_deadband, self.exhaust_deadband
+        dq = pilot_end_bar - pilot_start_bar
+        lead = pilot_start_bar + 0.5 * dq - pb
+        if lead > dc or lead < -de:
+            tc, te = self.time_constants(pb)
+            tau, offset, band = (tc, dc, self.charge_band) if lead > dc else (
+                te, -de, self.exhaust_band)
+            if abs(lead) - abs(offset) >= band:
+                pb += math.copysign(band * h / tau, lead)
+            else:
+                a = math.exp(-h / tau)
+                pb = (a * pb + (1.0 - a) * (pilot_start_bar - offset)
+                      + (1.0 - tau / h * (1.0 - a)) * dq)
+        return pb
 
     def step(self, chamber_bar: float, pilot_start_bar: float, pilot_end_bar: float,
              substeps: int = 1, disturbance_bar_per_s: float = 0.0) -> float:

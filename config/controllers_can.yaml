@@ -2,10 +2,12 @@
 # offline twin `airbrake compare --suite S --twin-can-latency`): a command reaches the
 # valve about 2 ms after the sample it answers (the CAN path's sample-to-command latency,
 # median 2.1 ms, p99 4.8 ms, applied on the emulator's 1 ms grid: core/can/path_model.py),
-# so the previous command still acts for the first 2 ms of every period. The GS-MPC's
-# estimator and MPC predict with that delay (doc/mpc.md, section 12). Listed in
-# bench_can.yaml's params_files: after the controllers' own files, before the user's.
-# Both nodes must see the same model: the key is repeated in both sections.
+# so the previous command still acts for the first 2 ms of every period, and its spread
+# makes every command's length uncertain by about a millisecond. The GS-MPC's estimator
+# and MPC predict with that delay and that spread; the PID trims its holds sooner
+# (doc/mpc.md, section 12). Listed in bench_can.yaml's params_files: after the
+# controllers' own files, before the user's; the twin loads it first, then the
+# controller's own file. Both GS-MPC nodes must see the same delay: it is in both sections.
 kalman_estimator:
   ros__parameters:
     command_delay_s: 0.002
@@ -15,3 +17,8 @@ kalman_estimator:
 gs_mpc:
   ros__parameters:
     command_delay_s: 0.002
+pid_controller:
+  ros__parameters:
+    hold_settle_s: 0.12               # (0.2742 on the lockstep bench) the latency's spread
+                                      # leaves the pilot, and so the hold, off by up to
+                                      # 0.2 bar after a charge: trim it sooner (doc/mpc.md 12)

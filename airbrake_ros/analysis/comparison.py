@@ -204,11 +204,15 @@ DEFAULT_FILES = {"pid": "pid.yaml", "gs_mpc": "gs_mpc.yaml"}
 
 
 def can_controller_files(name: str, files: Sequence[Path]) -> list[Path]:
-    """The parameter files of controller ``name`` on the CAN bench's twin: the CAN
-    bench's controller file, then the controller's own file (default or given), which may
-    override it (``command_delay_s: 0.0``: a controller that does not know the delay)."""
-    own = list(files) or [config_files.path(DEFAULT_FILES[name])]
-    return [config_files.path(CAN_CONTROLLERS_FILE)] + own
+    """The parameter files of controller ``name`` on the CAN bench's twin, in the CAN
+    bench's order (its node's file, the CAN file, the user's): the default file, then the
+    CAN bench's controller file over it; a file of its own given instead of the default
+    comes last and may override the CAN file (``command_delay_s: 0.0``: a controller that
+    does not know the delay)."""
+    can = config_files.path(CAN_CONTROLLERS_FILE)
+    if files:
+        return [can] + list(files)
+    return [config_files.path(DEFAULT_FILES[name]), can]
 
 
 def offline_run(controller: str | Callable[..., float], scenario: str,

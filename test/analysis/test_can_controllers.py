@@ -4,6 +4,7 @@ the lockstep bench do not (doc/mpc.md, section 12)."""
 from airbrake_ros.analysis import comparison
 from airbrake_ros.analysis.twin import offline_controller
 from airbrake_ros.core.control.designs import GainScheduleSettings
+from airbrake_ros.core.control.pid import PidParameters
 from airbrake_ros.core.control.pilot_kalman import PilotKalmanParameters
 from airbrake_ros.core.parameters import load
 from airbrake_ros.runner.valve_side import BenchSelection
@@ -37,4 +38,10 @@ def test_the_twin_of_the_can_bench_builds_the_delay_aware_controller(tmp_path):
         "", "    command_delay_s: 0.0", ""]))
     unaware = offline_controller(comparison.can_controller_files("gs_mpc", [own]))
     assert unaware.mpc.command_delay_s == 0.0
-    assert comparison.can_controller_files("pid", [])[-1] == config_files.path("pid.yaml")
+    # the CAN file over the node's own default file, as on the CAN bench
+    pid_can = load(PidParameters, comparison.can_controller_files("pid", []), "pid_controller")
+    pid_can_file = load(PidParameters, [config_files.path(comparison.CAN_CONTROLLERS_FILE)],
+                        "pid_controller")
+    pid_lockstep = load(PidParameters, [config_files.path("pid.yaml")], "pid_controller")
+    assert pid_can.hold_settle_s == pid_can_file.hold_settle_s != pid_lockstep.hold_settle_s
+    assert pid_can.feedforward_gain == pid_lockstep.feedforward_gain

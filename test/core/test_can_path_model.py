@@ -52,7 +52,9 @@ def test_the_latency_slows_the_pid_loop_and_zero_latency_is_the_lockstep_loop(pl
     lockstep, rows = comparison.offline_run("pid", "step_4bar", plant)
     none = build(CanPathModel, {"median_latency_s": 0.0, "p99_latency_s": 0.0,
                                 "pressure_resolution_pa": 0.0, "reference_phase": False})
-    same, _ = comparison.offline_run("pid", "step_4bar", plant, can_path=none)
+    # the same PID: its own file over the CAN bench's controller file (which would give it
+    # the CAN loop's hold settle time, comparison.can_controller_files)
+    same, _ = comparison.offline_run("pid:pid.yaml", "step_4bar", plant, can_path=none)
     np.testing.assert_array_equal(same.u, lockstep.u)
     late = build(CanPathModel, {"median_latency_s": 0.008, "p99_latency_s": 0.009})
     delayed, delayed_rows = comparison.offline_run("pid", "step_4bar", plant, can_path=late)

@@ -11,6 +11,16 @@ PY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
 .DEFAULT_GOAL := test
+
+# `make test` in two runs: the ROS-free tests (the core's mathematics, the twin, the
+# scoreboards, the architecture checks: no DDS, no timing) on both cores with
+# pytest-xdist, a file per worker; then everything else one test at a time, alone on the
+# machine, as the DDS and realtime tests need.
+ROS_FREE_TESTS := test/core test/analysis test/test_architecture.py test/test_cli.py \
+	test/test_comparison.py test/test_fault_goals.py test/test_fault_losses.py \
+	test/test_lifecycle_order.py test/test_lpv_file.py test/test_lpv_tables.py \
+	test/test_realtime_env.py test/test_robustness_campaign.py test/test_stamped_inbox.py \
+	test/test_suite.py
 .PHONY: env demo test lint clean distclean
 
 env:
@@ -28,7 +38,10 @@ test: env
 test: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 test: export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 test:
-	$(PY) -m pytest test -q
+	rc=0; \
+	$(PY) -m pytest -q -n 2 --dist loadfile $(ROS_FREE_TESTS) || rc=$$?; \
+	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_FREE_TESTS)) || rc=$$?; \
+	exit $$rc
 
 # The architecture checks alone (also part of `make test`): import contracts and lint.
 lint: env

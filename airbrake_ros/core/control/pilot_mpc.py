@@ -246,6 +246,7 @@ class PilotMpc:
         self._block_start_rows = self._pilot_before[self._block_start]
         self._carry_before_starts = self._carry_before[self._block_start]
         self._tril_mask = np.tri(P, dtype=bool)
+        self._tril_float = np.tri(P)
         # the QP's matrices with their constant entries: the slacks' weights, the
         # regularisation, the slack columns of the constraint rows (C z >= b row-wise:
         # P no-overshoot rows, P relay-band rows, 2 M capacity rows, the 2 slacks >= 0)
@@ -260,11 +261,21 @@ class PilotMpc:
         self._rows_template[P:2 * P, nm + 1] = 1.0
         self._rows_template[-2, nm] = self._rows_template[-1, nm + 1] = 1.0
         self._bounds_template = np.zeros(2 * P + 2 * nm + 2)
+        self._bounds_template[:P] = -prm.overshoot_allowance_bar
         self._capacity_eye = np.vstack([-np.eye(nm), np.eye(nm)])
         self._capacity_rows = np.vstack([self._block_start_rows, self._block_start_rows])
-        # the look-up tables of the hot loops, built now rather than in the first sample
-        chamber.lag_table(1)
-        _inv, _cells, cap_s, cap_e = pilot.capacity_table()
+        # the look-up tables of the hot loops, built now rather than in the first sample,
+        # with each cell's step to the next grid point (the interpolations' differences)
+        _inv, _cells, *lag_columns = chamber.lag_table(1)
+        self._lag_steps = tuple([b - a for a, b in zip(col, col[1:])] for col in lag_columns)
+        self._pilot_constants_of: tuple | None = None
+        self._mode_constants_of: dict[tuple, tuple] = {}
+        _inv, cap_cells, cap_s, cap_e = pilot.capacity_table()
+        # each cell's step to the next grid point (the interpolations' differences)
+        self._capacity_steps = ([b - a for a, b in zip(cap_s, cap_s[1:])],
+                                [b - a for a, b in zip(cap_e, cap_e[1:])])
+        # PilotStage.capacity_with_slope's grid (the stage's own spacing), for the QP
+        self._capacity_grid = (cap_cells, pilot.supply_gauge_bar / cap_cells, cap_s, cap_e)
         self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
         self.reset()
 
@@ -277,6 +288,7 @@ class PilotMpc:
         self._drift = 0.0
         self._expected_reference: list[float] | None = None
         self._guarded: tuple = (None, 0.0)
+        self._any_guarded = False      # this sample's overshoot guard is on somewhere
         self._held_samples = 0
         self._last_chamber: float | None = None
         self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
@@ -348,13 +360,15 @@ class PilotMpc:
         keep, gain = 1.0 - phi, 1.0 - eps
         top = stage.supply_gauge_bar
         inv, cells, cap_s, cap_e = stage.capacity_table()
+        step_s, step_e = self._capacity_steps
         last = cells - 1
         realised = list(moves)
         pilots = [0.0] * len(realised)
-        # a zero move is within any capacity (both >= 0): no look-up
-        check_zero = not self._capacities_nonnegative
+        # with both capacities >= 0 a zero move is within them (no look-up), a move
+        # up can only exceed the inlet's, a move down only the exhaust's
+        nonnegative = self._capacities_nonnegative
         for k, w in enumerate(realised):
-            if w == 0.0 and not check_zero:
+            if w == 0.0 and nonnegative:
                 pp1 = pp + keep * w + phi * s
                 pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
                 pilots[k] = pp
@@ -363,13 +377,22 @@ class PilotMpc:
             x = pp * inv
             i = 0 if x <= 0.0 else (last if x >= cells else int(x))
             f = x - i
-            cs = cap_s[i] + f * (cap_s[i + 1] - cap_s[i])
-            if w > cs:
-                w = realised[k] = cs
-            else:
-                ce = cap_e[i] + f * (cap_e[i + 1] - cap_e[i])
+            if w > 0.0 and nonnegative:
+                cs = cap_s[i] + f * step_s[i]
+                if w > cs:
+                    w = realised[k] = cs
+            elif w < 0.0 and nonnegative:
+                ce = cap_e[i] + f * step_e[i]
                 if w < -ce:
                     w = realised[k] = -ce
+            else:
+                cs = cap_s[i] + f * step_s[i]
+                if w > cs:
+                    w = realised[k] = cs
+                else:
+                    ce = cap_e[i] + f * step_e[i]
+                    if w < -ce:
+                        w = realised[k] = -ce
             pp1 = pp + keep * w + phi * s
             pp = 0.0 if pp1 < 0.0 else (top if pp1 > top else pp1)
             pilots[k] = pp
@@ -383,6 +406,7 @@ class PilotMpc:
         arithmetic; it is the innermost loop of the MPC)."""
         chamber = self.chamber
         inv, cells, ac, cc, rc, ae, ce, re = chamber.lag_table(1)
+        sac, scc, src, sae, sce, sre = self._lag_steps
         dc, de = chamber.charge_deadband, chamber.exhaust_deadband
         bc, be = chamber.charge_band, chamber.exhaust_band
         full_c, full_e = dc + bc, de + be
@@ -413,17 +437,15 @@ class PilotMpc:
                     f = x - i
                 if lead > dc:
                     if lead - dc >= bc:
-                        pb += bc * (rc[i] + f * (rc[i + 1] - rc[i]))
+                        pb += bc * (rc[i] + f * src[i])
                     else:
-                        a = ac[i] + f * (ac[i + 1] - ac[i])
-                        pb = (a * pb + (1.0 - a) * (pp - dc)
-                              + (cc[i] + f * (cc[i + 1] - cc[i])) * dq)
+                        a = ac[i] + f * sac[i]
+                        pb = a * pb + (1.0 - a) * (pp - dc) + (cc[i] + f * scc[i]) * dq
                 elif lead + de <= -be:
-                    pb -= be * (re[i] + f * (re[i + 1] - re[i]))
+                    pb -= be * (re[i] + f * sre[i])
                 else:
-                    a = ae[i] + f * (ae[i + 1] - ae[i])
-                    pb = (a * pb + (1.0 - a) * (pp + de)
-                          + (ce[i] + f * (ce[i + 1] - ce[i])) * dq)
+                    a = ae[i] + f * sae[i]
+                    pb = a * pb + (1.0 - a) * (pp + de) + (ce[i] + f * sce[i]) * dq
             chambers[k] = pb
             pp = pp1
         return chambers, modes
@@ -435,24 +457,30 @@ class PilotMpc:
         move before, from the one open now)."""
         prm = self.params
         cost = 0.0
-        worst = 0.0
-        moves_sq = 0
-        allow = prm.overshoot_allowance_bar
+        moves_sq = 0.0
         small = 0.5 * min(self._smallest_pulses)
         last = self._last_direction
         openings = 0
-        for pb, ri, si, w in zip(plan.chamber, r, sigma, plan.moves):
+        chamber = plan.chamber
+        for pb, ri, w in zip(chamber, r, plan.moves):
             e = pb - ri
             cost += e * e
-            if si:
-                v = si * e - allow
-                if v > worst:
-                    worst = v
-            moves_sq += w * w
-            d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
-            if d and d != last:
-                openings += 1
-            last = d
+            if w:
+                moves_sq += w * w
+                d = 0 if abs(w) < small else (1 if w > 0.0 else -1)
+                if d and d != last:
+                    openings += 1
+                last = d
+            else:
+                last = 0
+        worst = 0.0
+        if self._any_guarded:
+            allow = prm.overshoot_allowance_bar
+            for pb, ri, si in zip(chamber, r, sigma):
+                if si:
+                    v = si * (pb - ri) - allow
+                    if v > worst:
+                        worst = v
         cost += prm.move_weight_per_bar2 * moves_sq
         rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
         cost += prm.terminal_weight * (rest - r[-1]) ** 2
@@ -475,19 +503,14 @@ class PilotMpc:
         chamber = self.chamber
         charge = [m == CHARGE for m in qp_modes]
         a_list, c_list = chamber.band_coefficients(sched_chamber, charge)
+        a, c = np.array(a_list), np.array(c_list)
         dc, de = chamber.charge_deadband, chamber.exhaust_deadband
-        lim_c = chamber.charge_band + dc
-        lim_e = chamber.exhaust_band + de
-        # per sample: a, c, the relay offset, the side of the band constraint, its limit
-        a, c, off, side, limit = np.array([
-            a_list, c_list, [dc if up else -de for up in charge],
-            [-1.0 if up else 1.0 for up in charge], [lim_c if up else lim_e for up in charge]])
+        off, side, limit = self._mode_constants(charge, dc, de)
         # the drift goes through the lag where a port is in its band (step's order): all
         # samples are modelled in a band (_qp_modes)
         incr = drift * chamber.sample_time_s * a
         mp, mp_before = self._pilot_matrix, self._pilot_before
-        cp = pp0 + self._carry_gain * s0
-        cp_before = pp0 + self._carry_before * s0
+        cp, cp_before = self._pilot_constants(x0)
         # p_b(i+1) = a_i p_b(i) + v_i, v = (1 - a - c) p_p(i) + c p_p(i+1) - (1 - a) o
         g = 1.0 - a - c
         v_mat = g[:, None] * mp_before + c[:, None] * mp
@@ -515,6 +538,35 @@ class PilotMpc:
         self._qp_solves += 1
         return self._simulate(x0, z[self._block_of_index].tolist(), name)
 
+    def _mode_constants(self, charge: list[bool], dc: float, de: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per sample of a QP's modes: the relay offset (delta_c or -delta_e), the side of
+        the band constraint (-1 inlet, +1 exhaust) and its limit (B + delta). They
+        depend on the modes and the dead bands only, and a few mode sequences (a
+        charge, an exhaust, the turn between them) recur sample after sample: kept."""
+        key = (dc, de, *charge)
+        cached = self._mode_constants_of.get(key)
+        if cached is None:
+            if len(self._mode_constants_of) >= 256:
+                self._mode_constants_of.clear()
+            lim_c = self.chamber.charge_band + dc
+            lim_e = self.chamber.exhaust_band + de
+            cached = self._mode_constants_of[key] = (
+                np.array([dc if up else -de for up in charge]),
+                np.array([-1.0 if up else 1.0 for up in charge]),
+                np.array([lim_c if up else lim_e for up in charge]))
+        return cached
+
+    def _pilot_constants(self, x0) -> tuple[np.ndarray, np.ndarray]:
+        """The pilot without moves, p_p(i+1) and p_p(i) = pp0 + carry s0: the same for
+        every QP of a sample, computed once."""
+        cached = self._pilot_constants_of
+        if cached is None or cached[0] is not x0:
+            pp0, s0 = x0[0], x0[1]
+            cached = self._pilot_constants_of = (
+                x0, pp0 + self._carry_gain * s0, pp0 + self._carry_before * s0)
+        return cached[1], cached[2]
+
     def _transition(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """phi[i, j] = a_{j+1} ... a_i (i >= j, else 0) and the products a_0 ... a_i:
         ratios of the cumulative product (one division instead of P^2 exponentials),
@@ -522,7 +574,10 @@ class PilotMpc:
         fast lags)."""
         decay = np.multiply.accumulate(a)
         if decay[-1] > 1e-250:
-            return np.where(self._tril_mask, np.divide.outer(decay, decay), 0.0), decay
+            # every ratio finite (at most 1e250): the upper triangle zeroed by a product
+            phi = np.divide.outer(decay, decay)
+            phi *= self._tril_float
+            return phi, decay
         log_a = np.add.accumulate(np.log(a))
         # i >= j: log_a[i] - log_a[j] <= 0; the upper triangle (masked) clipped to 0 so
         # that it does not overflow
@@ -539,12 +594,13 @@ class PilotMpc:
         solenoids' capacities per block, the slacks' signs."""
         pp0, s0 = x0[0], x0[1]
         nm, P = self.n_moves, self.P
-        stage = self.pilot
         rows = self._rows_template.copy()
         bounds = self._bounds_template.copy()
-        # no overshoot: sigma (p_b - r) <= eps_os + s_os
-        rows[:P, :nm] = -sigma[:, None] * mb
-        bounds[:P] = sigma * (cb - r) - self.params.overshoot_allowance_bar
+        # no overshoot: sigma (p_b - r) <= eps_os + s_os (without a guarded sample all
+        # rows are the redundant s_os >= -eps_os: the template's)
+        if self._any_guarded:
+            rows[:P, :nm] = -sigma[:, None] * mb
+            bounds[:P] = sigma * (cb - r) - self.params.overshoot_allowance_bar
         # relay in its proportional band, by the mode of the sample:
         # p_p - p_b <= B_c + delta_c + s_band (inlet), p_b - p_p <= B_e + delta_e + s_band
         rows[P:2 * P, :nm] = side[:, None] * (self._pilot_matrix - mb)
@@ -552,14 +608,26 @@ class PilotMpc:
         # what the solenoids can do from the (linearised) pilot at each block's start:
         # w_j <= cs + ds (p - p_bar) and w_j >= -(ce + de (p - p_bar))
         carry = self._carry_before_starts
+        cells, grid_step, cap_s, cap_e = self._capacity_grid
+        step_s, step_e = self._capacity_steps
         cs, ce, ds, de, p_const = [], [], [], [], []
         for j, i0 in enumerate(self._block_start):
+            # PilotStage.capacity_with_slope(p_bar), inlined: its cell rule, its arithmetic
             p_bar = sched_pilot[i0] if j else pp0
-            c_s, c_e, d_s, d_e = stage.capacity_with_slope(p_bar)
-            cs.append(c_s)
-            ce.append(c_e)
-            ds.append(d_s)
-            de.append(d_e)
+            x = p_bar / grid_step
+            if x <= 0.0:
+                i, f = 0, 0.0
+            else:
+                i = int(x)
+                if i >= cells:
+                    i, f = cells - 1, 1.0
+                else:
+                    f = x - i
+            d_s, d_e = step_s[i], step_e[i]
+            cs.append(cap_s[i] + f * d_s)
+            ce.append(cap_e[i] + f * d_e)
+            ds.append(d_s / grid_step)
+            de.append(d_e / grid_step)
             p_const.append(pp0 + carry[j] * s0 - p_bar)
         capacity, slope, offset = np.array([cs + ce, ds + de, p_const + p_const])
         rows[2 * P:2 * P + 2 * nm, :nm] = self._capacity_eye + slope[:, None] * self._capacity_rows
@@ -588,6 +656,7 @@ class PilotMpc:
         self._reference_history = [float(reference_now)]
         P = self.P
         sigma_list = self._overshoot_guard(r_list, pb0)
+        self._any_guarded = any(sigma_list)
         target = r_list[-1]
         if max(r_list) <= 0.0 and reference_now <= 0.0:
             return self._vent(x0, t0)

@@ -98,3 +98,41 @@ def test_the_transition_matrix_is_the_product_of_the_lags(models, low, high, hor
             assert phi[i, j] == pytest.approx(math.prod(a[j + 1:i + 1]), rel=1e-11,
                                               abs=1e-300)
         assert np.all(phi[i, i + 1:] == 0.0)
+
+
+def test_the_qp_capacity_rows_and_mode_constants_are_the_scalar_ones(models):
+    """The QP set-up's inlined capacity look-up is PilotStage.capacity_with_slope's (cell
+    rule at both ends of the grid included), and its kept per-mode constants follow the
+    dead bands when the MPC learns them."""
+    stage, chamber = models
+    mpc = PilotMpc(stage, chamber, PilotMpcParameters(rest_learning_rate=0.5))
+    mpc._any_guarded = False
+    P, nm = mpc.P, mpc.n_moves
+    rng = np.random.default_rng(11)
+    top = stage.supply_gauge_bar
+    for pp0 in (-0.05, 0.0, 1.234, top, top + 0.1):
+        sched = list(rng.uniform(-0.2, top + 0.2, P))
+        sched[mpc._block_start[1]] = top + 0.05      # past the grid's last cell
+        sched[mpc._block_start[2]] = 0.0
+        x0 = (pp0, 0.01, 1.0, 0.0)
+        zeros = np.zeros(P)
+        mb = rng.normal(size=(P, nm))
+        side = np.where(rng.random(P) < 0.5, -1.0, 1.0)
+        rows, bounds = mpc._qp_constraints(x0, zeros, zeros, sched, side, zeros, mb, zeros,
+                                           zeros)
+        for j, i0 in enumerate(mpc._block_start):
+            p_bar = sched[i0] if j else pp0
+            c_s, c_e, d_s, d_e = stage.capacity_with_slope(p_bar)
+            offset = pp0 + mpc._carry_before_starts[j] * x0[1] - p_bar
+            assert bounds[2 * P + j] == -(c_s + d_s * offset)
+            assert bounds[2 * P + nm + j] == -(c_e + d_e * offset)
+            assert np.array_equal(rows[2 * P + j, :nm],
+                                  -np.eye(nm)[j] + d_s * mpc._block_start_rows[j])
+    charge = [bool(v) for v in rng.random(P) < 0.5]
+    for dc, de in ((0.02, 0.03), (0.04, 0.03), (0.02, 0.03)):
+        mpc.chamber.charge_deadband, mpc.chamber.exhaust_deadband = dc, de
+        off, side, limit = mpc._mode_constants(charge, dc, de)
+        assert off.tolist() == [dc if up else -de for up in charge]
+        assert side.tolist() == [-1.0 if up else 1.0 for up in charge]
+        assert limit.tolist() == [chamber.charge_band + dc if up else chamber.exhaust_band + de
+                                  for up in charge]

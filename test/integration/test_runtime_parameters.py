@@ -65,8 +65,9 @@ def test_tuning_knobs_change_and_the_rest_is_refused_with_a_reason(tmp_path):
                     [str(VENV / "bin" / node), "--ros-args", *args], env=env, stdout=log,
                     stderr=subprocess.STDOUT, start_new_session=True)
         # one `ros2 param load` per node (each sets its parameters one by one and prints
-        # every answer): fewer CLI start-ups than one `ros2 param set` per change
-        script = []
+        # every answer), the nodes' loads side by side: each call waits for its own
+        # discovery, and they wait together instead of one after the other
+        loads = []
         for node in NODES:
             mine = [(name, value) for n, name, value, _, _ in CHANGES if n == node]
             if not mine:
@@ -74,12 +75,15 @@ def test_tuning_knobs_change_and_the_rest_is_refused_with_a_reason(tmp_path):
             path = tmp_path / f"set_{node}.yaml"
             path.write_text(f"/{node}:\n  ros__parameters:\n" + "".join(
                 f"    {name}: {value}\n" for name, value in mine))
-            script.append(f"{ROS2} param load --no-daemon --timeout 30 /{node} {path} "
-                          "2>&1 || true")
-        script.append(f"{ROS2} param get --no-daemon --timeout 30 /plant_sim safe_state")
-        out = subprocess.run(["bash", "-c", "\n".join(script)], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             timeout=300).stdout
+            loads.append(subprocess.Popen(
+                [str(ROS2), "param", "load", "--no-daemon", "--timeout", "30", f"/{node}",
+                 str(path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                text=True))
+        out = "".join(proc.communicate(timeout=300)[0] for proc in loads)
+        out += subprocess.run(
+            [str(ROS2), "param", "get", "--no-daemon", "--timeout", "30", "/plant_sim",
+             "safe_state"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, timeout=300).stdout
         time.sleep(0.5)   # the nodes' logs of what they applied
         for node, name, value, accepted, said in CHANGES:
             answer = next((a for a in out.splitlines()

@@ -39,8 +39,8 @@ test: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 test: export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 test:
 	rc=0; \
-	$(PY) -m pytest -q -n 2 --dist loadfile $(ROS_FREE_TESTS) || rc=$$?; \
-	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_FREE_TESTS)) || rc=$$?; \
+	$(PY) -m pytest -q -rs -n 2 --dist loadfile $(ROS_FREE_TESTS) || rc=$$?; \
+	$(PY) -m pytest -q -rs test $(addprefix --ignore=,$(ROS_FREE_TESTS)) || rc=$$?; \
 	exit $$rc
 
 # The architecture checks alone (also part of `make test`): import contracts and lint.

@@ -45,6 +45,19 @@ def test_a_controller_side_fault_must_keep_what_the_chamber_held():
     assert unseen["goals"]["foreign"] is False     # the valve side never judged them
 
 
+def test_in_a_step_the_hold_keeps_the_pressure_it_began_with():
+    """Mid-step the chamber goes on at the step's rate until the fault is detected (0.4
+    bar in 25 ms of a charge); the hold is judged from where it began."""
+    kept = _row("kill_controller", situation="step", detection_ms=24.0, safe_state_ms=25.0,
+                max_off_held_bar=0.45, max_off_hold_start_bar=0.03)
+    drifted = _row("stop_controller", situation="step", detection_ms=24.0,
+                   safe_state_ms=25.0, max_off_held_bar=0.45, max_off_hold_start_bar=0.25)
+    assert kept["goals"]["held"] is True and drifted["goals"]["held"] is False
+    never_held = _row("kill_controller", situation="step", detection_ms=24.0,
+                      safe_state_ms=None, max_off_held_bar=0.1)
+    assert never_held["goals"]["held"] is False
+
+
 def test_every_rogue_command_rejected_by_name_is_foreign_met_whatever_the_chamber_did():
     """The valve side rejected all the probe saw: none was applied, even if the chamber
     left the band of the fault-free runs (the load: the owner's commands late); the

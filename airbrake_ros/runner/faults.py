@@ -521,11 +521,12 @@ def goals(row: dict) -> dict:
     """The goals of issue 12 for this row: True (met), False (missed) or None (does not
     apply). ``detected``/``safe_state``: within three control periods, for a fault that
     interrupts the loop; ``held``: a controller-side fault keeps the chamber within
-    0.2 bar of what it held (of the fault-free run where the loop goes on: the rogue
-    senders, a refused reference); ``envelope``: never above it; ``foreign``: no command
-    of a non-owner applied (all the probe saw rejected); ``losses``: the recording
-    complete or its losses counted (never fewer samples in the bag than the probe saw with
-    none counted as lost); ``recovered``: by itself once the fault ended."""
+    0.2 bar of what it held (in a step: of the pressure the valve side's hold began
+    with; of the fault-free run where the loop goes on: the rogue senders, a refused
+    reference); ``envelope``: never above it; ``foreign``: no command of a non-owner
+    applied (all the probe saw rejected); ``losses``: the recording complete or its
+    losses counted (never fewer samples in the bag than the probe saw with none counted
+    as lost); ``recovered``: by itself once the fault ended."""
     fault = row["fault"]
     out = {}
     interrupting = fault in INTERRUPTING
@@ -539,6 +540,12 @@ def goals(row: dict) -> dict:
     if fault in CONTROLLER_SIDE:
         key = "max_off_held_bar" if interrupting or "max_off_baseline_bar" not in row \
             else "max_off_baseline_bar"
+        if interrupting and row.get("situation") == "step":
+            # in a step nothing is held until the valve side holds: until the fault is
+            # detected (within the three periods) the chamber goes on at the step's rate,
+            # 15-20 bar/s on a charge, i.e. 0.3-0.5 bar in 20-25 ms; what the hold keeps
+            # is the pressure it began with
+            key = "max_off_hold_start_bar"
         out["held"] = row.get(key) is not None and row[key] <= GOAL_HELD_BAR
     else:
         out["held"] = None

@@ -37,7 +37,9 @@ from airbrake_ros.core.plant import PlantParameters
 __all__ = ["PAPER_POINTS_BAR", "POLE_POINTS_BAR", "POLE_TOLERANCE", "NRMSE_GOAL",
            "STEP_SAMPLES", "FIT_PARAMETERS", "paper_experiment", "identify_preset",
            "pole_errors", "step_nrmse", "PointScore", "score_models", "with_values",
-           "fit_preset", "fmvss_timings"]
+           "fit_preset", "fmvss_timings", "table1_experiment_swing", "PARETO_GRID",
+           "relay_band_opening_m", "pareto_plants", "ParetoRow", "pareto_row", "mark_pareto",
+           "pareto_sweep", "TABLE1_PATH_VALUES", "linearised_path", "table1_path"]
 
 #: The paper's operating points (bar gauge) and the ones whose poles are scored.
 PAPER_POINTS_BAR = (2.0, 3.0, 4.0)
@@ -356,3 +358,210 @@ def faster_per_step(baseline, candidate) -> list[dict]:
                     "baseline_s": b.rise_time_s, "candidate_s": c.rise_time_s,
                     "faster": bool(c.rise_time_s < b.rise_time_s)})
     return out
+
+
+# ------------------------------------------------- why the preset cannot reach every goal
+
+def table1_experiment_swing(paper_models: Sequence[SecondOrderModel], *, kp_per_bar: float,
+                            prbs_magnitude: float) -> list[tuple[float, float, float, float]]:
+    """Table 1's own models in the paper's experiment (section 3.2): the chamber pressure
+    range (bar gauge) each linear model would run through in the P loop, over one whole
+    period of the PRBS after one period of settling, with the command clamped to -1..1 and
+    the PWM dead band of section 2.2 (the loop of the identification's validation).
+
+    A physical chamber stays between atmosphere (0 bar gauge) and the supply: where this
+    range leaves [0, supply], no plant can answer the experiment as Table 1's model does,
+    whatever its parameters (doc/paper_reproduction.md section 2.4). The fastest change of
+    the pressure (bar/s) is what the relay must deliver inside its proportional band.
+    Returns [(point, lowest, highest, fastest rate)] in bar gauge and bar/s."""
+    from airbrake_ros.core.ident.prbs import PrbsSignal
+
+    out = []
+    for model in paper_models:
+        point = model.operating_point_gauge_bar
+        exp = paper_experiment(point, kp_per_bar=kp_per_bar, prbs_magnitude=prbs_magnitude)
+        signal = PrbsSignal(exp.prbs)
+        n = signal.period_samples
+        excitation = np.array([signal(k % n) for k in range(2 * n)])
+        y = ident._linear_closed_loop(model, kp_per_bar, excitation, np.zeros(2 * n))[n:]
+        rate = float(np.abs(np.diff(y)).max()) / exp.output_period_s
+        out.append((point, point + float(y.min()), point + float(y.max()), rate))
+    return out
+
+
+#: The grid of :func:`pareto_sweep`: the relay's proportional band (both seats, bar of
+#: pilot-chamber difference at full opening), its seat areas (inlet, exhaust) and the pilot
+#: volume, each over its plausible range (FIT_PARAMETERS), around the preset.
+PARETO_GRID: dict[str, tuple] = {
+    "relay_band_bar": (0.5, 1.5, 3.8),
+    "relay_areas_mm2": ((12.0, 20.0), (25.0, 40.0)),
+    "pilot_volume_cm3": (3.4, 10.0),
+}
+
+
+#: Over the preset: the relay and pilot that make the linearised path Table 1's
+#: (:func:`linearised_path`): a 3.75 bar proportional band on both seats (4 mm of spool
+#: travel at the default spring and diaphragm; the stops moved to 4.2 mm) with 25 / 40 mm²
+#: seats (5.6 / 7.1 mm equivalent orifices) on the preset's 0.94 L: a 0.11 s lag on both
+#: sides; a 10 cm³ pilot: 47 / 28 bar/s per unit duty (Table 1: 0.12-0.13 s, 37-46 bar/s).
+#: doc/paper_reproduction.md section 2.4: small-signal it identifies Table 1's 3 bar
+#: numerator; under the 0.8 PRBS it does not.
+TABLE1_PATH_VALUES: dict[str, float] = {
+    "relay_inlet_full_opening_m": 4.0e-3, "relay_exhaust_full_opening_m": 4.0e-3,
+    "spool_stroke_limit_m": 4.2e-3, "relay_inlet_area_m2": 25e-6,
+    "relay_exhaust_area_m2": 40e-6, "pilot_volume_m3": 10e-6}
+
+
+def relay_band_opening_m(plant: PlantParameters, band_bar: float) -> float:
+    """The full opening (m) that gives the relay a proportional band of ``band_bar``:
+    k_s (x_full - x_ov) / A_d = band (doc/plant_model.md section 3.5)."""
+    return (band_bar * 1e5 * plant.relay_diaphragm_area_m2 / plant.spool_spring_rate_n_per_m
+            + plant.relay_overlap_m)
+
+
+def pareto_plants(start: PlantParameters, grid: dict[str, tuple] = PARETO_GRID
+                  ) -> list[tuple[str, PlantParameters]]:
+    """``start`` (labelled 'preset') and every combination of :data:`PARETO_GRID` over it."""
+    import itertools
+
+    out = [("preset", start)]
+    for band, (a_in, a_ex), v_p in itertools.product(
+            grid["relay_band_bar"], grid["relay_areas_mm2"], grid["pilot_volume_cm3"]):
+        x = relay_band_opening_m(start, band)
+        values = {"relay_inlet_full_opening_m": x, "relay_exhaust_full_opening_m": x,
+                  "relay_inlet_area_m2": a_in * 1e-6, "relay_exhaust_area_m2": a_ex * 1e-6,
+                  "pilot_volume_m3": v_p * 1e-6}
+        out.append((f"band {band:g} bar, {a_in:g}/{a_ex:g} mm2, V_p {v_p:g} cm3",
+                    with_values(start, values)))
+    return out
+
+
+@dataclass
+class ParetoRow:
+    label: str
+    prbs_magnitude: float
+    slow_pole_error_3bar: float    # |slowest identified pole - 0.9866| at 3 bar
+    max_pole_error: float          # over 3 and 4 bar, as the fit scores it
+    theta1_ratio: float            # mean over 2, 3, 4 bar of theta1 / Table 1's theta1
+    max_step_nrmse: float          # over 2, 3, 4 bar
+    cost: float                    # the fit's objective (sum of squared residuals)
+    theta: tuple = ()              # per point: theta1..theta4
+    step_nrmse: tuple = ()         # per point (2, 3, 4 bar)
+    pareto: bool = False
+
+
+def pareto_row(label: str, magnitude: float, models: Sequence[SecondOrderModel],
+               paper_models: Sequence[SecondOrderModel]) -> ParetoRow:
+    """The figures of one sweep point (see :class:`ParetoRow`)."""
+    paper = {round(m.operating_point_gauge_bar, 6): m for m in paper_models}
+    scores = score_models(models, paper_models)
+    by_point = {round(m.operating_point_gauge_bar, 6): m for m in models}
+    slow = _sorted_poles(by_point[3.0])[0] if 3.0 in by_point else math.nan
+    ratio = float(np.mean([m.theta[0] / paper[p].theta[0] for p, m in by_point.items()]))
+    r = residuals(scores)
+    return ParetoRow(label, magnitude,
+                     float(abs(slow - _sorted_poles(paper[3.0])[0])),
+                     float(np.nanmax([s.pole_error for s in scores])), ratio,
+                     float(max(s.step_nrmse for s in scores)), float(r @ r),
+                     tuple(tuple(round(v, 6) for v in m.theta) for m in models),
+                     tuple(round(s.step_nrmse, 4) for s in scores))
+
+
+def mark_pareto(rows: Sequence[ParetoRow]) -> list[ParetoRow]:
+    """Flags the rows no other row of the same PRBS magnitude beats in all three of: the
+    3 bar slow pole error, |log theta1 ratio| (a tenfold theta1 counts as much as a tenth;
+    a theta1 of the wrong sign, a zero outside the unit circle on the wrong side, counts
+    as infinitely far) and the largest step NRMSE."""
+    def key(r):
+        ratio = abs(math.log(r.theta1_ratio)) if r.theta1_ratio > 0 else math.inf
+        return (r.slow_pole_error_3bar, ratio, r.max_step_nrmse)
+    for r in rows:
+        mine = key(r)
+        r.pareto = not any(
+            o is not r and o.prbs_magnitude == r.prbs_magnitude
+            and all(a <= b for a, b in zip(key(o), mine)) and key(o) != mine for o in rows)
+    return list(rows)
+
+
+def _pareto_job(args):
+    label, plant, magnitude, paper_models = args
+    try:
+        models = identify_preset(plant, prbs_magnitude=magnitude)
+    except (ValueError, FloatingPointError, ArithmeticError) as exc:
+        return label, magnitude, exc
+    return label, magnitude, pareto_row(label, magnitude, models, paper_models)
+
+
+def pareto_sweep(start: PlantParameters, paper_models: Sequence[SecondOrderModel], *,
+                 magnitudes: Sequence[float] = (0.8,), grid: dict[str, tuple] = PARETO_GRID,
+                 workers: int = 2, log: Callable[[str], None] = print) -> list[ParetoRow]:
+    """The paper's experiment (P 0.3 /bar) at each PRBS magnitude on every plant of
+    :func:`pareto_plants`, scored with :func:`pareto_row`, the front marked."""
+    jobs = [(label, plant, mag, paper_models)
+            for mag in magnitudes for label, plant in pareto_plants(start, grid)]
+    rows = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for label, mag, row in pool.map(_pareto_job, jobs):
+            if isinstance(row, Exception):
+                log(f"pareto: {label}, PRBS {mag:g}: {row}")
+                continue
+            log(f"pareto: {label}, PRBS {mag:g}: slow pole error {row.slow_pole_error_3bar:.4f},"
+                f" theta1 x{row.theta1_ratio:.2f}, NRMSE {100 * row.max_step_nrmse:.0f} %")
+            rows.append(row)
+    return mark_pareto(rows)
+
+
+def linearised_path(plant: PlantParameters, point_bar: float) -> dict[str, float]:
+    """The plant's command-to-chamber path near ``point_bar`` (bar gauge), regime 3, as the
+    two lags of a relative-degree-2 model (doc/paper_reproduction.md section 2.4):
+
+    * the pilot integrates the solenoid flow: its rate per unit duty (bar/s) on the supply
+      side, R T_a q(Cd A_s; p_s -> p) / V_p, and on the exhaust side (to atmosphere);
+    * the relay makes the chamber follow the pilot with a first-order lag while
+      |p_p - p_b| is inside its proportional band B: tau = V B / (gamma R T q_full), with
+      q_full the flow of the fully open seat at the point (supply -> chamber for the
+      inlet, chamber -> atmosphere for the exhaust), T the supply temperature on charging
+      and the wall temperature on venting;
+    * beyond the band the chamber slews at its fully open rate, gamma R T q_full / V
+      (bar/s), which is B / tau.
+
+    Table 1's models are this structure with a pilot rate of 35-41 bar/s per unit command
+    and a lag of 0.13 s (its fast pole, 0.925 at 10 ms) on both sides."""
+    from airbrake_ros.core.plant import orifice_mass_flow
+
+    kw = dict(gamma=plant.heat_capacity_ratio, gas_constant=plant.gas_constant_j_per_kg_k,
+              laminar_pressure_ratio=plant.laminar_pressure_ratio)
+    p = plant.atmospheric_pressure_pa + point_bar * 1e5
+    ps, pa = plant.supply_pressure_pa, plant.atmospheric_pressure_pa
+    ts, ta = plant.supply_temperature_k, plant.ambient_temperature_k
+    r, gamma = plant.gas_constant_j_per_kg_k, plant.heat_capacity_ratio
+    pilot_scale = r * ta / plant.pilot_volume_m3 / 1e5
+    supply = orifice_mass_flow(plant.supply_solenoid_discharge_coefficient
+                               * plant.supply_solenoid_area_m2, ps, ts, p, ta, **kw)
+    exhaust = orifice_mass_flow(plant.exhaust_solenoid_discharge_coefficient
+                                * plant.exhaust_solenoid_area_m2, p, ta, pa, ta, **kw)
+    inlet = orifice_mass_flow(plant.relay_inlet_discharge_coefficient
+                              * plant.relay_inlet_area_m2, ps, ts, p, ts, **kw)
+    vent = orifice_mass_flow(plant.relay_exhaust_discharge_coefficient
+                             * plant.relay_exhaust_area_m2, p, ta, pa, ta, **kw)
+    volume = plant.chamber_full_stroke_volume_m3
+    slew_in = gamma * r * ts * inlet / volume / 1e5
+    slew_ex = gamma * r * ta * vent / volume / 1e5
+    k_over_a = plant.spool_spring_rate_n_per_m / plant.relay_diaphragm_area_m2 / 1e5
+    band_in = k_over_a * (plant.relay_inlet_full_opening_m - plant.relay_overlap_m)
+    band_ex = k_over_a * (plant.relay_exhaust_full_opening_m - plant.relay_overlap_m)
+    return {"pilot_rate_supply_bar_s": pilot_scale * supply,
+            "pilot_rate_exhaust_bar_s": pilot_scale * exhaust,
+            "relay_band_inlet_bar": band_in, "relay_band_exhaust_bar": band_ex,
+            "relay_lag_charge_s": band_in / slew_in, "relay_lag_vent_s": band_ex / slew_ex,
+            "chamber_slew_charge_bar_s": slew_in, "chamber_slew_vent_bar_s": slew_ex}
+
+
+def table1_path(model: SecondOrderModel) -> dict[str, float]:
+    """Table 1's row read as that structure: the lag from its fast pole (s) and the pilot
+    rate from (theta1 + theta2) / (1 - fast pole) per sample (bar/s per unit command)."""
+    poles = _sorted_poles(model)
+    fast = float(poles[-1].real)
+    ts = model.sample_time_s
+    return {"relay_lag_s": -ts / math.log(fast),
+            "pilot_rate_bar_s": (model.theta[0] + model.theta[1]) / (1.0 - fast) / ts}

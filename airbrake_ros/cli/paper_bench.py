@@ -12,6 +12,7 @@ Table 1's poles at 3 and 4 bar and its step responses at 2, 3 and 4 bar::
     nice -n 10 airbrake paper-bench tune-pid          # prints the gains
     airbrake paper-bench identify --out config/lpv_paper_bench_identified.yaml
     airbrake paper-bench compare --out out/paper_bench
+    nice -n 10 airbrake paper-bench pareto --magnitudes 0.8 0.3   # why not every goal
 
 ``fit`` prints every evaluation, then the best values (to copy into the YAML, with their
 justification) and the score table; ``compare`` runs the paper's steps and the complex
@@ -67,14 +68,16 @@ def _print_scores(scores, plant) -> None:
 def cmd_fit(args) -> int:
     start = _plant(args.start)
     paper = load_paper_lpv().models
+    experiment = {} if args.prbs_magnitude is None else {"prbs_magnitude": args.prbs_magnitude}
     if args.samples:
         ranked = pb.sample_preset(start, paper, names=args.names, samples=args.samples,
                                   spread=args.spread, seed=args.seed, workers=args.workers,
-                                  log=_log)
+                                  log=_log, **experiment)
         start = ranked[0][1]
     if args.max_evaluations:
         plant, scores = pb.fit_preset(start, paper, names=args.names, workers=args.workers,
-                                      max_evaluations=args.max_evaluations, log=_log)
+                                      max_evaluations=args.max_evaluations, log=_log,
+                                      **experiment)
     else:
         plant, scores = start, ranked[0][2]
     print("\nbest values:")
@@ -149,6 +152,39 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_pareto(args) -> int:
+    paper = load_paper_lpv().models
+    supply = _plant([_preset()]).supply_pressure_gauge_pa / 1e5
+    print(f"Table 1's models in the experiment's P loop (chamber range, bar gauge; a "
+          f"physical chamber stays in [0, {supply:g}]; its fastest rate):")
+    print("| P gain (/bar) | PRBS | " + " | ".join(f"{p:g} bar" for p in pb.PAPER_POINTS_BAR)
+          + " |")
+    print("|---|---|" + "---|" * len(pb.PAPER_POINTS_BAR))
+    for kp in args.kp:
+        for mag in args.magnitudes:
+            swing = pb.table1_experiment_swing(paper, kp_per_bar=kp, prbs_magnitude=mag)
+            cells = [f"{lo:+.2f} .. {hi:+.2f}" + (" (out)" if lo < 0 or hi > supply else "")
+                     + f", {rate:.0f} bar/s" for _p, lo, hi, rate in swing]
+            print(f"| {kp:g} | {mag:g} | " + " | ".join(cells) + " |")
+    if args.swing_only:
+        return 0
+    rows = pb.pareto_sweep(_plant([_preset()]), paper, magnitudes=args.magnitudes,
+                           workers=args.workers, log=_log)
+    print("\n| plant | PRBS | 3 bar slow pole error | max pole error 3/4 bar | theta1 / "
+          "Table 1 | step NRMSE 2/3/4 bar | cost | front |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r.prbs_magnitude, r.cost), reverse=False):
+        print(f"| {r.label} | {r.prbs_magnitude:g} | {r.slow_pole_error_3bar:.4f} | "
+              f"{r.max_pole_error:.4f} | {r.theta1_ratio:.2f} | "
+              + " / ".join(f"{100 * v:.0f}" for v in r.step_nrmse)
+              + f" % | {r.cost:.0f} | {'yes' if r.pareto else ''} |")
+    if args.out:
+        from dataclasses import asdict
+        Path(args.out).write_text(json.dumps([asdict(r) for r in rows], indent=1))
+        print(f"pareto: {args.out}")
+    return 0
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="paper_bench_command", required=True)
     fit = sub.add_parser("fit", help="search the preset's parameters")
@@ -164,6 +200,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     fit.add_argument("--spread", type=float, default=1.0,
                      help="global stage: log-uniform within e^spread of the start")
     fit.add_argument("--seed", type=int, default=1, help="seed of the global stage")
+    fit.add_argument("--prbs-magnitude", type=float, default=None,
+                     help="PRBS magnitude of the experiment (default: the paper's 0.8; "
+                          "section 2.4 of doc/paper_reproduction.md uses 0.3 to probe the "
+                          "small-signal dynamics)")
     fit.add_argument("--workers", type=int, default=3,
                      help="processes identifying the three points in parallel")
     ev = sub.add_parser("evaluate", help="score plant_sim files (over plant.yaml)")
@@ -179,6 +219,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     idn.add_argument("--out", required=True, help="the LPV model file to write")
     idn.add_argument("--workers", type=int, default=3,
                      help="processes identifying the three points in parallel")
+    par = sub.add_parser("pareto", help="why the preset cannot reach every goal: Table 1 "
+                         "in the experiment, and a sweep of the relay and pilot")
+    par.add_argument("--magnitudes", nargs="+", type=float, default=[0.8],
+                     help="PRBS magnitudes of the sweep (the paper's is 0.8)")
+    par.add_argument("--kp", nargs="+", type=float, default=[0.3, 0.6, 1.0],
+                     help="P gains (/bar) of the Table 1 swing table (the sweep uses 0.3)")
+    par.add_argument("--swing-only", action="store_true",
+                     help="only the Table 1 swing table (instant)")
+    par.add_argument("--workers", type=int, default=2, help="processes of the sweep")
+    par.add_argument("--out", help="JSON file of the sweep's rows")
     cmp_ = sub.add_parser("compare", help="PID vs the GS-MPCs on the preset")
     cmp_.add_argument("--out", required=True, help="directory of the tables and plots")
     cmp_.add_argument("--controllers", nargs="+", default=CONTROLLERS,
@@ -190,4 +240,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     return {"fit": cmd_fit, "evaluate": cmd_evaluate, "tune-pid": cmd_tune_pid,
-            "identify": cmd_identify, "compare": cmd_compare}[args.paper_bench_command](args)
+            "identify": cmd_identify, "compare": cmd_compare,
+            "pareto": cmd_pareto}[args.paper_bench_command](args)

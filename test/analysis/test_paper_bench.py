@@ -166,3 +166,94 @@ def test_published_controller_limit_cycles_at_the_holds(runs):
     _rows, records = runs
     assert hold_ripple_bar(records["gs_mpc:gs_mpc_paper_bench"]) > 0.5
     assert hold_ripple_bar(records["pid:pid_paper_bench"]) < 0.2
+
+
+# ------------------------------------- why the preset cannot reach every goal (section 2.4)
+
+def test_table1_itself_leaves_the_chamber_range_in_the_pipelines_experiment(paper):
+    """Plant-independent: Table 1's own models in the experiment's P loop (0.3 /bar, the
+    0.8 PRBS, command clamped, PWM dead band) run the chamber below atmosphere and above
+    the 5.8 bar supply at every point, so no physical plant can answer that experiment as
+    Table 1 does. A stiffer P (1.0 /bar) keeps them inside; the half-size PRBS narrows them."""
+    models = list(paper.values())
+    supply = 5.8
+    for point, low, high, rate in pb.table1_experiment_swing(
+            models, kp_per_bar=0.3, prbs_magnitude=0.8):
+        assert low < 0.0 or high > supply, point
+        assert rate > 25.0            # bar/s the relay would have to deliver (measured 30)
+    swings = pb.table1_experiment_swing(models, kp_per_bar=1.0, prbs_magnitude=0.8)
+    for point, low, high, _rate in swings:
+        assert 0.0 < low < point < high < supply, point
+    narrow = pb.table1_experiment_swing(models, kp_per_bar=0.3, prbs_magnitude=0.4)
+    wide = pb.table1_experiment_swing(models, kp_per_bar=0.3, prbs_magnitude=0.8)
+    for (_p, lo_n, hi_n, _r), (_q, lo_w, hi_w, _s) in zip(narrow, wide):
+        assert hi_n - lo_n < 0.6 * (hi_w - lo_w)
+
+
+def test_the_preset_relay_vents_within_a_sample_where_table1_lags_0p13s(preset, paper):
+    """The structure behind theta1 (section 2.4): Table 1 reads as a pilot integrating at
+    37-46 bar/s per unit command followed by a 0.12-0.13 s chamber lag. The preset's
+    relay vents with a lag of about one 10 ms sample (its 0.17 bar exhaust band) and its
+    pilot integrates 2-3.5 times faster, so the chamber follows the command within the
+    first sample and theta1 comes out about ten times Table 1's."""
+    for point in pb.PAPER_POINTS_BAR:
+        table1 = pb.table1_path(paper[point])
+        assert 0.11 < table1["relay_lag_s"] < 0.14
+        assert 35.0 < table1["pilot_rate_bar_s"] < 47.0
+        path = pb.linearised_path(preset, point)
+        assert path["relay_lag_vent_s"] < 0.02 < 0.1 < table1["relay_lag_s"]
+        assert path["relay_lag_charge_s"] < 0.7 * table1["relay_lag_s"]
+        assert path["pilot_rate_supply_bar_s"] > 2.0 * table1["pilot_rate_bar_s"]
+
+
+def test_linearised_path_scales_as_its_formula(preset):
+    """tau = V B / (gamma R T q_full): twice the band, twice the lag; twice the seat area,
+    half the lag and twice the slew; twice the pilot volume, half the pilot rate."""
+    from dataclasses import replace
+    base = pb.linearised_path(preset, 3.0)
+    wide = pb.linearised_path(pb.with_values(preset, {"relay_exhaust_full_opening_m":
+                                             pb.relay_band_opening_m(preset, 0.344)}), 3.0)
+    assert wide["relay_band_exhaust_bar"] == pytest.approx(0.344)
+    assert wide["relay_lag_vent_s"] == pytest.approx(2 * base["relay_lag_vent_s"], rel=1e-3)
+    big = pb.linearised_path(replace(preset, relay_exhaust_area_m2=2 * preset.relay_exhaust_area_m2,
+                                     pilot_volume_m3=2 * preset.pilot_volume_m3), 3.0)
+    assert big["relay_lag_vent_s"] == pytest.approx(base["relay_lag_vent_s"] / 2)
+    assert big["chamber_slew_vent_bar_s"] == pytest.approx(2 * base["chamber_slew_vent_bar_s"])
+    assert big["pilot_rate_supply_bar_s"] == pytest.approx(base["pilot_rate_supply_bar_s"] / 2)
+
+
+def test_pareto_front_keeps_only_the_rows_nothing_beats():
+    def row(label, slow, ratio, nrmse, mag=0.8):
+        return pb.ParetoRow(label, mag, slow, slow, ratio, nrmse, 0.0)
+    rows = pb.mark_pareto([row("a", 0.01, 10.0, 0.9), row("b", 0.05, 1.1, 1.2),
+                           row("c", 0.06, 1.2, 1.3), row("d", 0.02, 0.1, 0.5),
+                           row("e", 0.001, 20.0, 2.0, mag=0.3), row("f", 0.001, -1.0, 0.4)])
+    front = {r.label for r in rows if r.pareto}
+    # c is beaten by b everywhere; d's tenth counts as much as a's tenfold theta1; f's
+    # negative theta1 is infinitely far, but nothing beats its slow pole and NRMSE
+    assert front == {"a", "b", "d", "e", "f"}
+    assert not pb.mark_pareto([row("f", 0.001, -1.0, 0.4), row("g", 0.001, 1.0, 0.4)])[0].pareto
+
+
+@pytest.fixture(scope="module")
+def table1_path_plant(preset):
+    return pb.with_values(preset, pb.TABLE1_PATH_VALUES)
+
+
+def test_a_plant_with_table1s_path_identifies_table1s_numerator_small_signal(
+        table1_path_plant, paper):
+    """theta1 is not forced by the plant's structure: with a relay lag of 0.11 s on both
+    seats and a 10 cm^3 pilot (TABLE1_PATH_VALUES) the experiment with a PRBS of 0.3
+    identifies at 3 bar theta1 0.0148 / theta2 0.0162 (Table 1: 0.01482 / 0.01585), a zero
+    near -1 like Table 1's, and a step NRMSE of 12 % (measured, section 2.4). Under the
+    pipeline's 0.8 PRBS the same plant does not (NRMSE 89 %, theta1 of the wrong sign:
+    `airbrake paper-bench pareto`, ~20 s a point, so not run here)."""
+    path = pb.linearised_path(table1_path_plant, 3.0)
+    assert 0.09 < path["relay_lag_vent_s"] < 0.14 and 0.09 < path["relay_lag_charge_s"] < 0.14
+    model = pb.identify_preset(table1_path_plant, [3.0], prbs_magnitude=0.3)[0]
+    theta1, theta2 = paper[3.0].theta[:2]
+    assert model.theta[0] == pytest.approx(theta1, rel=0.2)
+    assert model.theta[1] == pytest.approx(theta2, rel=0.2)
+    assert -1.4 < -model.theta[1] / model.theta[0] < -0.8
+    assert pb.step_nrmse(model, paper[3.0]) < 0.2
+

@@ -12,6 +12,10 @@
 # added and scanned (session 5, objective 136 -> 108). What it reaches and misses (poles
 # within 0.024 / 0.009 of Table 1 at 3 / 4 bar, step NRMSE 20-91 %; FMVSS 121 S5.3.3 apply
 # met at 0.34 s, S5.3.4 release missed at 0.69 s): doc/paper_reproduction.md.
+# Why no parameter set reaches every goal under that experiment (Table 1's own models
+# leave 0-5.8 bar in it; relay band, relay rate and pilot rate trade the 3 bar slow pole
+# and theta1 against the step gain), and why this set is still the closest (lowest
+# objective of a 13-plant sweep): section 2.4 there, `airbrake paper-bench pareto`.
 plant_sim:
   ros__parameters:
     # --- pilot chamber: smaller than the default's 5 cm^3, so the pilot integrates the

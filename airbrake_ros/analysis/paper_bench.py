@@ -382,7 +382,7 @@ def table1_experiment_swing(paper_models: Sequence[SecondOrderModel], *, kp_per_
         exp = paper_experiment(point, kp_per_bar=kp_per_bar, prbs_magnitude=prbs_magnitude)
         signal = PrbsSignal(exp.prbs)
         n = signal.period_samples
-        excitation = np.array([signal(k % n) for k in range(2 * n)])
+        excitation = np.tile(np.repeat(signal.values, signal.hold_samples), 2)
         y = ident._linear_closed_loop(model, kp_per_bar, excitation, np.zeros(2 * n))[n:]
         rate = float(np.abs(np.diff(y)).max()) / exp.output_period_s
         out.append((point, point + float(y.min()), point + float(y.max()), rate))

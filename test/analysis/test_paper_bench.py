@@ -257,3 +257,18 @@ def test_a_plant_with_table1s_path_identifies_table1s_numerator_small_signal(
     assert -1.4 < -model.theta[1] / model.theta[0] < -0.8
     assert pb.step_nrmse(model, paper[3.0]) < 0.2
 
+
+
+def test_pareto_command_prints_the_table1_swing(capsys):
+    """`airbrake paper-bench pareto --swing-only` (instant): the table of section 2.4 (1)."""
+    import argparse
+
+    from airbrake_ros.cli import paper_bench as cli
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    args = parser.parse_args(["pareto", "--swing-only", "--kp", "0.3", "1.0"])
+    assert cli.run(args) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| 0.3 |")
+            or line.startswith("| 1 |")]
+    assert len(rows) == 2
+    assert rows[0].count("(out)") == 3 and "(out)" not in rows[1]

@@ -68,10 +68,13 @@ def test_charges_of_a_bar_or_more_overshoot_little_and_rise_near_the_bound(runs,
            and m.target_bar - m.start_pressure_bar >= 1.0]
     assert big, "every scenario here has a charge of 1 bar or more"
     for m in big:
-        # measured: at most 0.026 bar, 2.6 % (0 -> 1 bar of ramps_fast), 0.1 % on the paper steps
+        # measured: at most 0.020 bar, 0.7 % (0 -> 3 bar of the paper steps); the
+        # 0 -> 1 bar charge into the push rod's stroke none (2.6 % before the
+        # travel-matched relay step, doc/mpc.md 12.8); the goal: 0.05 bar and 2 %
         assert m.overshoot_bar <= 0.035, m
-        assert m.overshoot_percent <= 3.0, m
-        # measured: at most 1.104 x the bound (0 -> 2 bar); the goal is 1.1
+        assert m.overshoot_percent <= 1.5, m
+        # measured: at most 1.157 x the bound (0 -> 1 bar of ramps_fast; 0 -> 2 bar
+        # 1.051); the goal is 1.1
         assert m.rise_time_ratio_to_bound <= 1.2, m
 
 

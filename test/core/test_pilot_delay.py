@@ -181,10 +181,13 @@ def _hold_error(valve, stage, chamber, delay_s: float, spread_s: float, seed: in
 def test_on_the_can_path_the_holds_of_the_delay_aware_controller_rest_at_the_reference(
         valve_and_models):
     valve, (stage, chamber) = valve_and_models
-    # (the latency's draws of seed 1: with seed 4 they happen to leave the delay-free
-    # controller's pilot estimate right after the charge, as the median delay alone does
-    # on seeds 1-4; the suite's figures: doc/mpc.md, section 12)
-    aware = _hold_error(valve, stage, chamber, DELAY_S, 0.0009)
-    unaware = _hold_error(valve, stage, chamber, 0.0, 0.0)
-    assert aware < 0.02
-    assert unaware > 3 * aware
+    # over four draws of the latency: one draw can leave the delay-free controller's
+    # pilot estimate right after the charge by luck, as the median delay alone does
+    # (seed 4 before the travel-matched relay step of doc/mpc.md 12.8, seed 1 after it:
+    # 0.010 and 0.006 bar); the suite's figures: doc/mpc.md, section 12
+    seeds = (1, 2, 3, 4)
+    aware = [_hold_error(valve, stage, chamber, DELAY_S, 0.0009, seed) for seed in seeds]
+    unaware = [_hold_error(valve, stage, chamber, 0.0, 0.0, seed) for seed in seeds]
+    assert max(aware) < 0.02                      # measured 0.005-0.014 bar
+    # measured: the means 0.0087 and 0.032 bar (0.0087 and 0.048 before 12.8)
+    assert sum(unaware) > 3 * sum(aware)

@@ -65,6 +65,9 @@ _LAG_GRID_BAR = 0.001
 #: The rest pressure of a drifting chamber counts its drift over this long (s): about a
 #: hold of the scenarios (0.6-1.5 s), long after the relay's own lag.
 REST_DRIFT_S = 1.0
+#: Grid of the chamber's travel through the schedule over one sub-step of the lag
+#: (:meth:`RelayChamberModel.saturated_time_constants`), bar.
+_TRAVEL_GRID_BAR = 1e-4
 
 
 class PilotStage:
@@ -314,6 +317,11 @@ class RelayChamberParameters(ParameterSet):
         low=0.0, low_open=True, high=20.0)
     exhaust_band_bar: float = param(
         0.45, "B_e: the same for the exhaust", low=0.0, low_open=True, high=20.0)
+    travel_matched_lag: bool = param(
+        True, "a fully open port's step over a sub-step is the chamber's travel through "
+        "the schedule over the sub-step (a sub-step that crosses the end of the push "
+        "rod's stroke is that much faster); false: the time constant at the sub-step's "
+        "start for the whole sub-step")
 
     def validate(self) -> None:
         n = len(self.design_points_bar)
@@ -489,23 +497,72 @@ class RelayChamberModel:
     def lag_table(self, substeps: int) -> tuple:
         """The lag's per-sub-step coefficients on a uniform pressure grid (cached):
         (1/spacing, cells, a_c, c_c, r_c, a_e, c_e, r_e) with a = exp(-h/tau),
-        c = 1 - (tau/h)(1 - a) and r = h/tau (the saturated step over the band)."""
+        c = 1 - (tau/h)(1 - a) and r = h/tau (the saturated step over the band); tau of
+        a and c the time constant at the sub-step's start, of r with
+        ``travel_matched_lag`` the one of the chamber's whole travel over the sub-step
+        (:meth:`saturated_time_constants`).
+
+        Only the saturated step is matched: in a proportional band the travel depends on
+        the lead, and matched at full lead it would make the small leads of a landing
+        near 0.49 bar a sample too fast (measured: the 0.5 bar hold of ramps_slow 0.028
+        -> 0.042 bar off, doc/mpc.md 12.8)."""
         table = self._lag_tables.get(substeps)
         if table is None:
             h = self.sample_time_s / substeps
             top = self.points[-1]
             cells = max(int(round(top / _LAG_GRID_BAR)), 1)
             spacing = top / cells
-            columns: list[list[float]] = [[] for _ in range(6)]
-            for i in range(cells + 1):
-                for k, tau in enumerate(self.time_constants(i * spacing)):
-                    a = math.exp(-h / tau)
-                    columns[3 * k].append(a)
-                    columns[3 * k + 1].append(1.0 - tau / h * (1.0 - a))
-                    columns[3 * k + 2].append(h / tau)
+            grid = [i * spacing for i in range(cells + 1)]
+            columns: list[list[float]] = []
+            start = [self.time_constants(p) for p in grid]
+            matched = (self.saturated_time_constants(grid, h)
+                       if self.params.travel_matched_lag else (None, None))
+            for k, saturated in enumerate(matched):
+                taus = [t[k] for t in start]
+                saturated = taus if saturated is None else saturated
+                a = [math.exp(-h / tau) for tau in taus]
+                columns += [a, [1.0 - tau / h * (1.0 - ai) for tau, ai in zip(taus, a)],
+                            [h / tau for tau in saturated]]
             table = (1.0 / spacing, cells, *columns)
             self._lag_tables[substeps] = table
         return table
+
+    def saturated_time_constants(self, chamber_bar: Sequence[float], duration_s: float
+                                ) -> tuple[list[float], list[float]]:
+        """(tau_c, tau_e) of a fully open port over a sub-step of ``duration_s`` from
+        each pressure of ``chamber_bar``: the time constant whose saturated step
+        B h / tau is the chamber's travel through the schedule over the sub-step (the
+        time the lag takes is the integral of tau(p) / B, upwards on a charge,
+        downwards on an exhaust).
+
+        Where the schedule is flat it is tau(p_b) itself. In the sub-step that crosses
+        the end of the push rod's stroke (tau_c 0.38 -> 0.06 s within 5 mbar at
+        0.49 bar) it is the faster lag of the part after the crossing, which the time
+        constant at the sub-step's start leaves out: the MPC, one sub-step per sample,
+        saw the chamber leave the stroke a sample late and vented the pilot's lead too
+        late (the 0 -> 1 bar charges' 2.6 % overshoot, doc/mpc.md 12.8); the same at the
+        stroke's start, slower, and at the exhaust's breaks."""
+        import numpy as np
+
+        pts = np.array(self.points)
+        start = np.asarray(chamber_bar, dtype=float)
+        # the time the saturated lag takes from 0 to p: int tau(q) dq / B, on a grid
+        # fine enough (0.1 mbar) for the trapezoids to be the exact integral of the
+        # piecewise-linear schedule, reaching past the design points (end values there)
+        grid = np.arange(pts[0] - 2.0, pts[-1] + 2.0, _TRAVEL_GRID_BAR)
+        out = []
+        for values, band, sign in ((self._tc, self.charge_band, 1.0),
+                                   (self._te, self.exhaust_band, -1.0)):
+            tau_grid = np.interp(grid, pts, np.array(values))
+            tau0 = np.interp(start, pts, np.array(values))
+            elapsed = np.concatenate(([0.0], np.cumsum(
+                0.5 * (tau_grid[1:] + tau_grid[:-1]) * np.diff(grid)))) / band
+            end = np.interp(np.interp(start, grid, elapsed) + sign * duration_s,
+                            elapsed, grid)
+            travel = np.abs(end - start)
+            out.append([float(v) for v in np.where(
+                travel > 0.0, band * duration_s / np.maximum(travel, 1e-300), tau0)])
+        return out[0], out[1]
 
     def advance(self, chamber_bar: float, pilot_start_bar: float, pilot_end_bar: float,
                 duration_s: float, disturbance_bar_per_s: float = 0.0) -> float:

@@ -12,3 +12,4 @@ relay_chamber_model:
     exhaust_deadband_bar: 0.019332729599377707
     charge_band_bar: 1.381336485539414
     exhaust_band_bar: 0.4078135430534008
+    identified_supply_gauge_bar: 5.8

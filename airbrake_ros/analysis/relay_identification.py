@@ -151,7 +151,7 @@ def identify(plant: PlantParameters, *, points_bar: Sequence[float] = DEFAULT_PO
         design_points_bar=[float(v) for v in points_bar], charge_time_constants_s=tau_c,
         exhaust_time_constants_s=tau_e, charge_deadband_bar=delta_c,
         exhaust_deadband_bar=delta_e, charge_band_bar=bands[True],
-        exhaust_band_bar=bands[False])
+        exhaust_band_bar=bands[False], identified_supply_gauge_bar=float(top))
     return out
 
 
@@ -176,6 +176,7 @@ def parameter_file_text(params: RelayChamberParameters) -> str:
         f"    exhaust_deadband_bar: {params.exhaust_deadband_bar!r}",
         f"    charge_band_bar: {params.charge_band_bar!r}",
         f"    exhaust_band_bar: {params.exhaust_band_bar!r}",
+        f"    identified_supply_gauge_bar: {params.identified_supply_gauge_bar!r}",
     ]
     return "\n".join(lines) + "\n"
 

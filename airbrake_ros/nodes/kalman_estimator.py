@@ -155,9 +155,11 @@ class KalmanEstimatorNode(ManagedNode):
         supply = msg.fluid_pressure - self.loop.atmospheric_pressure_pa
         if self.declared.supply_changed(self.estimator.pilot, supply):
             self.get_logger().info(f"supply {supply / PA_PER_BAR:.3f} bar: pilot stage "
-                                   "rebuilt")
-            # the estimate goes on: only the pilot stage's orifice flows change
-            self.estimator.pilot = self.declared.pilot_relay_models(supply)[0]
+                                   "and charge lag rebuilt")
+            # the estimate goes on: only the orifice flows from the supply change (the
+            # pilot stage's, the relay inlet's charge lag), as in the MPC's model
+            self.estimator.pilot, self.estimator.chamber = (
+                self.declared.pilot_relay_models(supply))
 
     def _on_command(self, msg: ValveCommand) -> None:
         stamp = stamps.stamp_ns(msg.header.stamp)

@@ -31,12 +31,16 @@ def nominal():
     return load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
 
 
-def _charge(plant, travel_matched_lag=True):
-    """The one 0 -> 1 bar step of the shipped GS-MPC (config/gs_mpc.yaml) on ``plant``."""
+def _charge(plant, travel_matched_lag=True, supply_corrected=True):
+    """The one 0 -> 1 bar step of the shipped GS-MPC (config/gs_mpc.yaml) on ``plant``,
+    the controller built for its supply pressure (as the nodes measure it)."""
     files = [config_files.path("gs_mpc.yaml")]
     valve, relay, _v, _r = load_pilot_relay("plant.yaml", "relay_chamber_identified.yaml")
+    relay = replace(relay, travel_matched_lag=travel_matched_lag)
+    if not supply_corrected:
+        relay = replace(relay, identified_supply_gauge_bar=0.0)
     gs = pilot_relay_controller(
-        valve, replace(relay, travel_matched_lag=travel_matched_lag),
+        valve, relay,
         load(PilotMpcParameters, files, "gs_mpc"),
         load(PilotKalmanParameters, files, "kalman_estimator"),
         supply_gauge_pa=plant.supply_pressure_gauge_pa)
@@ -68,3 +72,20 @@ def test_a_chamber_a_quarter_smaller_overshoots_less_than_before(nominal):
     # measured 6.1 % after, 9.9 % before
     assert after.overshoot_percent <= 7.0
     assert before.overshoot_percent - after.overshoot_percent >= 2.0
+
+
+@pytest.mark.parametrize("supply_bar, bound_percent", [
+    (7.0, 2.0),    # measured 0.6 % (5.9 % with the 5.8 bar table as it is)
+    (5.0, 4.0),    # measured 2.6 % (0.0 % uncorrected); the robustness goal is 5 %
+])
+def test_at_another_supply_the_charge_stays_within_the_robustness_goal(
+        nominal, supply_bar, bound_percent):
+    plant = comparison.Variant("supply", supply_gauge_bar=supply_bar).plant(nominal)
+    assert _charge(plant).overshoot_percent <= bound_percent
+
+
+def test_at_a_higher_supply_the_uncorrected_table_overshoots(nominal):
+    """The inlet fills faster from a 7 bar supply than the 5.8 bar table says: the MPC
+    takes the lead away too late unless the charge lag is scaled to the supply."""
+    plant = comparison.Variant("supply 7 bar", supply_gauge_bar=7.0).plant(nominal)
+    assert _charge(plant, supply_corrected=False).overshoot_percent > 4.0

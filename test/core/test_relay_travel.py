@@ -55,3 +55,25 @@ def test_where_the_schedule_is_flat_and_in_the_band_nothing_changes(relay):
         # a port in its proportional band: the lag at the sample's start, as before
         assert matched.step(pb, pb + lead, pb + lead, 1) == at_start.step(
             pb, pb + lead, pb + lead, 1)
+
+
+def test_the_charge_lag_scales_with_the_supply_by_the_inlets_orifice_flow(relay):
+    valve = load_pilot_relay("plant.yaml", "relay_chamber_identified.yaml")[0]
+    assert relay.identified_supply_gauge_bar == pytest.approx(5.8)
+    assert relay.at_supply(valve, 5.8) is relay
+    assert replace(relay, identified_supply_gauge_bar=0.0).at_supply(valve, 7.0).\
+        charge_time_constants_s == relay.charge_time_constants_s
+    higher = relay.at_supply(valve, 7.0)
+    atm_bar = valve.atmospheric_pressure_pa / 1e5
+    choked = (5.8 + atm_bar) / (7.0 + atm_bar)   # a choked inlet: the supply's ratio
+    for point, tau, scaled in zip(relay.design_points_bar, relay.charge_time_constants_s,
+                                  higher.charge_time_constants_s):
+        if point <= 2.5:      # chamber / supply below the critical ratio at both supplies
+            assert scaled == pytest.approx(tau * choked, rel=1e-9)
+        elif point >= 3.0:    # subsonic from 5.8 bar: the 7 bar supply gains more
+            assert scaled < tau * choked
+    assert higher.exhaust_time_constants_s == relay.exhaust_time_constants_s
+    assert higher.charge_deadband_bar == relay.charge_deadband_bar
+    lower = relay.at_supply(valve, 5.0)
+    assert all(s >= t for s, t in zip(lower.charge_time_constants_s,
+                                      relay.charge_time_constants_s))

@@ -146,9 +146,10 @@ def build_pilot_relay(valve: PlantParameters, relay: RelayChamberParameters, *,
                       ) -> tuple[PilotStage, RelayChamberModel]:
     """The pilot-relay model: the pilot stage of ``valve`` at the supply pressure
     ``supply_gauge_pa`` (the measured one; default the file's) and the relay-chamber
-    lag of ``relay``."""
+    lag of ``relay`` at the same supply (:meth:`RelayChamberParameters.at_supply`)."""
     if supply_gauge_pa is not None and supply_gauge_pa != valve.supply_pressure_gauge_pa:
         valve = replace(valve, supply_pressure_gauge_pa=float(supply_gauge_pa))
+    relay = relay.at_supply(valve, valve.supply_pressure_gauge_pa / PA_PER_BAR)
     return (pilot_stage(valve, sample_time_s, pwm_deadband),
             RelayChamberModel(relay, sample_time_s))
 

@@ -39,6 +39,7 @@ Pressures are gauge, in bar, as the controllers' references and measurements.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -317,6 +318,11 @@ class RelayChamberParameters(ParameterSet):
         low=0.0, low_open=True, high=20.0)
     exhaust_band_bar: float = param(
         0.45, "B_e: the same for the exhaust", low=0.0, low_open=True, high=20.0)
+    identified_supply_gauge_bar: float = param(
+        0.0, "the supply pressure the table was identified at; at another supply the "
+        "charge time constants scale by the relay inlet's orifice flow "
+        "(:meth:`at_supply`); 0: unknown, the table as it is at any supply", low=0.0,
+        high=20.0)
     travel_matched_lag: bool = param(
         True, "a fully open port's step over a sub-step is the chamber's travel through "
         "the schedule over the sub-step (a sub-step that crosses the end of the push "
@@ -336,6 +342,35 @@ class RelayChamberParameters(ParameterSet):
                 raise ParameterError(name, f"needs {n} values, one per design point")
             if not all(0.0 < float(v) < 100.0 for v in values):
                 raise ParameterError(name, "every time constant must be in (0, 100) s")
+
+    def at_supply(self, valve: PlantParameters, supply_gauge_bar: float
+                  ) -> "RelayChamberParameters":
+        """The table at the supply pressure ``supply_gauge_bar`` (the measured one).
+
+        The relay's inlet passes the supply's air into the chamber through an orifice:
+        at each design point the charge flow, for the same opening, is the orifice law
+        (``doc/plant_model.md`` 3.3, the valve's gas) from the supply to the chamber
+        pressure, so the charge time constant scales by the flow at the identified supply
+        over the flow at this one (a choked inlet: by the ratio of the absolute supply
+        pressures, 0.85 at 7.0 bar for a 5.8 bar table). The exhaust's flow does not
+        depend on the supply; the dead bands and the bands are the relay's geometry."""
+        identified = self.identified_supply_gauge_bar
+        if identified <= 0.0 or abs(supply_gauge_bar - identified) < 1e-9:
+            return self
+        flow = flow_law(valve)
+        atm = valve.atmospheric_pressure_pa
+        t_supply, t_chamber = valve.supply_temperature_k, valve.ambient_temperature_k
+        p_from = atm + identified * PA_PER_BAR
+        p_to = atm + supply_gauge_bar * PA_PER_BAR
+        scaled = []
+        for point, tau in zip(self.design_points_bar, self.charge_time_constants_s):
+            p_chamber = atm + float(point) * PA_PER_BAR
+            q_from = flow(1.0, p_from, t_supply, p_chamber, t_chamber)[0]
+            q_to = flow(1.0, p_to, t_supply, p_chamber, t_chamber)[0]
+            # at or above a supply no flow enters: the table's value (never reached)
+            scaled.append(float(tau) * q_from / q_to if q_from > 0.0 and q_to > 0.0
+                          else float(tau))
+        return dataclasses.replace(self, charge_time_constants_s=scaled)
 
 
 class RelayChamberModel:

@@ -116,6 +116,7 @@ from typing import Sequence
 
 import numpy as np
 
+from airbrake_ros.core.control import pilot_mpc_kernels as kernels
 from airbrake_ros.core.control.pilot_kalman import PilotEstimate, PilotRelayEstimator
 from airbrake_ros.core.models.pilot_relay import (
     CHARGE,
@@ -216,6 +217,9 @@ class _Plan:
     chamber: list                 # p_b(k+1..k+P)
     modes: list                   # relay mode of each sample
     cost: float = math.inf
+    #: the score's sums from the compiled simulation (tracking, moves, worst overshoot,
+    #: openings) against the reference of ``PilotMpc._score_context``
+    score_terms: tuple | None = None
 
 
 class PilotMpc:
@@ -293,7 +297,45 @@ class PilotMpc:
         # PilotStage.capacity_with_slope's grid (the stage's own spacing), for the QP
         self._capacity_grid = (cap_cells, pilot.supply_gauge_bar / cap_cells, cap_s, cap_e)
         self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
+        self._build_kernel_tables()
         self.reset()
+
+    def _build_kernel_tables(self) -> None:
+        """The tables of the compiled kernels (:mod:`pilot_mpc_kernels`) as arrays;
+        ``compiled`` false: the pure-Python methods (the same results)."""
+        #: the hot loops run compiled (numba there); the tests set it false to compare
+        self.compiled = kernels.COMPILED
+        stage = self.pilot
+        inv, cells, cap_s, cap_e = stage.capacity_table()
+        step_s, step_e = self._capacity_steps
+        phi, eps = stage.carry, stage.carry_decay
+        self._kernel_stage = np.array([1.0 - phi, phi, eps, 1.0 - eps,
+                                       stage.supply_gauge_bar, inv, cells])
+        self._kernel_cap = np.array([cap_s, cap_e, step_s + [0.0], step_e + [0.0]])
+        self._kernel_cap_grid = np.array(self._capacity_grid[:2], dtype=float)
+        _inv, _cells, *lag_columns = self.chamber.lag_table(1)
+        self._kernel_lag = np.array(list(lag_columns)
+                                    + [steps + [0.0] for steps in self._lag_steps])
+        self._kernel_block_start = np.array(self._block_start, dtype=np.int64)
+        prm = self.params
+        self._kernel_weights = np.array([prm.overshoot_allowance_bar,
+                                         prm.slack_quadratic_weight,
+                                         prm.slack_linear_weight])
+        self._kernel_chamber_of: tuple = (None, None)
+        self._score_context: tuple | None = None
+
+    def _kernel_chamber(self) -> np.ndarray:
+        """(1/spacing, cells, delta_c, delta_e, B_c, B_e) of the MPC's relay model for the
+        kernels (the dead bands may be learnt: rebuilt when they change)."""
+        chamber = self.chamber
+        key = (chamber.charge_deadband, chamber.exhaust_deadband)
+        cached_key, cached = self._kernel_chamber_of
+        if cached_key != key:
+            inv, cells, *_columns = chamber.lag_table(1)
+            cached = np.array([inv, cells, key[0], key[1], chamber.charge_band,
+                               chamber.exhaust_band])
+            self._kernel_chamber_of = (key, cached)
+        return cached
 
     # ------------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -379,9 +421,35 @@ class PilotMpc:
     def _simulate(self, x0: tuple, moves: Sequence[float], name: str) -> _Plan:
         """The nonlinear prediction of ``moves`` (capacity-clipped) from
         ``x0 = (p_p, s, p_b, d)``, and the relay mode of every sample."""
+        if self.compiled:
+            return self._simulate_compiled(x0, moves, name)
         realised, pilots = self._pilot_path(x0[0], x0[1], moves)
         chambers, modes = self._chamber_path(x0[0], x0[2], x0[3], pilots)
         return _Plan(name, realised, pilots, chambers, modes)
+
+    def _simulate_compiled(self, x0: tuple, moves: Sequence[float], name: str) -> _Plan:
+        """:meth:`_pilot_path`, :meth:`_chamber_path` and the loops of :meth:`_score`
+        in one compiled pass (the same arithmetic)."""
+        n = len(moves)
+        realised, pilots, chambers = np.empty(n), np.empty(n), np.empty(n)
+        modes = np.empty(n, dtype=np.int64)
+        context = self._score_context
+        if context is None:
+            r = sigma = self._kernel_cap_grid[:0]
+            small = 0.0
+        else:
+            _r_list, r, sigma = context
+            small = 0.5 * min(self._smallest_pulses)
+        chamber = self.chamber
+        terms = kernels.simulate_and_score(
+            np.asarray(moves, dtype=float), x0[0], x0[1], x0[2],
+            x0[3] * chamber.sample_time_s, self._kernel_stage, self._kernel_cap,
+            self._capacities_nonnegative, self._kernel_chamber(), self._kernel_lag, r,
+            sigma, small, self._last_direction,
+            self._any_guarded, self.params.overshoot_allowance_bar, realised, pilots,
+            chambers, modes)
+        return _Plan(name, realised.tolist(), pilots.tolist(), chambers.tolist(),
+                     modes.tolist(), score_terms=terms if context is not None else None)
 
     def _pilot_path(self, pp: float, s: float, moves: Sequence[float]
                     ) -> tuple[list[float], list[float]]:
@@ -489,6 +557,23 @@ class PilotMpc:
         (every move of at least half the smallest pulse in another direction than the
         move before, from the one open now)."""
         prm = self.params
+        context = self._score_context
+        if plan.score_terms is not None and context is not None and context[0] is r:
+            cost, moves_sq, worst, openings = plan.score_terms
+        else:
+            cost, moves_sq, worst, openings = self._score_terms(plan, r, sigma)
+        cost += prm.move_weight_per_bar2 * moves_sq
+        rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
+        cost += prm.terminal_weight * (rest - r[-1]) ** 2
+        cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
+        cost += prm.switching_cost * openings
+        plan.cost = cost
+        return cost
+
+    def _score_terms(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]
+                     ) -> tuple[float, float, float, int]:
+        """The loops of :meth:`_score`: the sum of squared errors, of squared moves, the
+        worst overshoot beyond the allowance and the solenoid openings."""
         cost = 0.0
         moves_sq = 0.0
         small = 0.5 * min(self._smallest_pulses)
@@ -508,19 +593,13 @@ class PilotMpc:
                 last = 0
         worst = 0.0
         if self._any_guarded:
-            allow = prm.overshoot_allowance_bar
+            allow = self.params.overshoot_allowance_bar
             for pb, ri, si in zip(chamber, r, sigma):
                 if si:
                     v = si * (pb - ri) - allow
                     if v > worst:
                         worst = v
-        cost += prm.move_weight_per_bar2 * moves_sq
-        rest = self.chamber.equilibrium(plan.pilot[-1], plan.chamber[-1], self._drift)
-        cost += prm.terminal_weight * (rest - r[-1]) ** 2
-        cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
-        cost += prm.switching_cost * openings
-        plan.cost = cost
-        return cost
+        return cost, moves_sq, worst, openings
 
     # ------------------------------------------------------------------------- QP
     def _qp_plan(self, x0: tuple[float, float, float], r: np.ndarray, sigma: np.ndarray,
@@ -531,9 +610,34 @@ class PilotMpc:
         the inlet's or the exhaust's band), simulated on the nonlinear model."""
         import quadprog
 
+        problem = self._qp_problem(x0, r, sigma, sched_pilot, sched_chamber, qp_modes)
+        try:
+            z = quadprog.solve_qp(*problem, 0)[0]
+        except ValueError:
+            z = np.zeros(self.n_moves + 2)  # infeasible only by rounding: do nothing
+        self._qp_solves += 1
+        return self._simulate(x0, z[self._block_of_index].tolist(), name)
+
+    def _qp_problem(self, x0: tuple, r: np.ndarray, sigma: np.ndarray,
+                    sched_pilot: Sequence[float], sched_chamber: Sequence[float],
+                    qp_modes: Sequence[int]) -> tuple[np.ndarray, ...]:
+        """(G, a, C, b) of ``quadprog.solve_qp``: the compiled set-up
+        (:func:`pilot_mpc_kernels.qp_setup`) or the numpy one, the same problem to
+        rounding."""
         pp0, s0, pb0, drift = x0
-        nm = self.n_moves
         chamber = self.chamber
+        tc, te = chamber.time_constants(sched_chamber[-1])
+        if self.compiled:
+            return kernels.qp_setup(
+                np.asarray(sched_pilot, dtype=float), np.asarray(sched_chamber, dtype=float),
+                np.asarray(qp_modes, dtype=np.int64), r, sigma, self._any_guarded, pp0, s0,
+                pb0, drift, chamber.sample_time_s, tc if qp_modes[-1] == CHARGE else te,
+                self._kernel_chamber(), self._kernel_lag, self._kernel_cap_grid,
+                self._kernel_cap, self._pilot_matrix, self._pilot_before,
+                self._carry_gain, self._carry_before, self._kernel_block_start,
+                self._terminal_outer, self._terminal_row, self._move_penalty,
+                self._kernel_weights)
+        nm = self.n_moves
         charge = [m == CHARGE for m in qp_modes]
         a_list, c_list = chamber.band_coefficients(sched_chamber, charge)
         a, c = np.array(a_list), np.array(c_list)
@@ -553,7 +657,6 @@ class PilotMpc:
         cb = phi_mat @ v_const + decay * pb0
         # cost: tracking, moves, terminal rest pressure (RelayChamberModel.equilibrium on
         # the side of the dead band the last sample is modelled on)
-        tc, te = chamber.time_constants(sched_chamber[-1])
         if charge[-1]:
             t_const = float(cp[-1]) - dc + min(drift, 0.0) * tc
         else:
@@ -564,12 +667,7 @@ class PilotMpc:
         grad[:nm] = 2.0 * (mb.T @ (cb - r) + self._terminal_row * (t_const - float(r[-1])))
         rows, bounds = self._qp_constraints(x0, r, sigma, sched_pilot, side, limit, mb, cb,
                                             cp)
-        try:
-            z = quadprog.solve_qp(hess, -grad, np.ascontiguousarray(rows.T), bounds, 0)[0]
-        except ValueError:
-            z = np.zeros(nm + 2)  # infeasible only by rounding: do nothing this sample
-        self._qp_solves += 1
-        return self._simulate(x0, z[self._block_of_index].tolist(), name)
+        return hess, -grad, np.ascontiguousarray(rows.T), bounds
 
     def _mode_constants(self, charge: list[bool], dc: float, de: float
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -691,6 +789,9 @@ class PilotMpc:
         P = self.P
         sigma_list = self._overshoot_guard(r_list, pb0)
         self._any_guarded = any(sigma_list)
+        r_array, sigma_array = np.array(r_list), np.array(sigma_list)
+        # what the compiled simulation scores its plans against (_score)
+        self._score_context = (r_list, r_array, sigma_array)
         target = r_list[-1]
         if max(r_list) <= 0.0 and reference_now <= 0.0:
             return self._vent(x0, t0)
@@ -713,8 +814,7 @@ class PilotMpc:
                 # the previous plan, carried on: a plan stays the choice until a better one
                 # is found, so the valve does not alternate between strategies
                 plans.append(self._simulate(x0, carried, "carry_on"))
-            plans.extend(self._qp_plans(x0, r_list, np.array(r_list),
-                                        np.array(sigma_list)))
+            plans.extend(self._qp_plans(x0, r_list, r_array, sigma_array))
         self._expected_reference = r_list
         best = None
         for plan in plans:

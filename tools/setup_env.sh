@@ -11,7 +11,8 @@
 #     like msg_defs/ (its README); skipped with a log line when the folder is missing;
 #  5. airbrake_ros itself, editable (pip install -e . --no-deps), which puts the
 #     console scripts into .venv/bin/ (linked into .venv/lib/airbrake_ros/ too, where
-#     `ros2 run airbrake_ros <exe>` looks);
+#     `ros2 run airbrake_ros <exe>` looks), and the MPC's numba kernels compiled into
+#     their cache;
 #  6. .venv/setup.bash, local_setup.{sh,bash}: the venv as a ROS 2 underlay, what
 #     /opt/ros/jazzy/setup.bash is on a full installation (`source .venv/setup.bash`,
 #     then `colcon build`; colcon's install/setup.bash sources it again).
@@ -238,6 +239,25 @@ if ! stamp_ok editable "$PKG_KEY"; then
     stamp_write editable "$PKG_KEY"
 else
     log "airbrake_ros (editable): up to date"
+fi
+# The MPC's numba kernels compiled once into their cache (airbrake_ros/core/control/
+# __pycache__), so that the first test or node does not compile them (10-20 s); numba
+# keys its cache on the source file's time stamp, and so does this step. Loading a
+# valid cache takes a second or two; a missing numba is a log line (the Python loops).
+KERNELS_PY="$ROOT/airbrake_ros/core/control/pilot_mpc_kernels.py"
+KERNELS_KEY="$(hash_inputs "kernels|$REQ_KEY|$ROOT|$(stat -c %Y "$KERNELS_PY" 2>/dev/null)" \
+    "$KERNELS_PY")"
+if ! stamp_ok kernels "$KERNELS_KEY" \
+        || ! compgen -G "$ROOT/airbrake_ros/core/control/__pycache__/pilot_mpc_kernels.qp_setup-*.nbi" \
+            >/dev/null; then
+    log "compiling the MPC kernels (numba, cached)"
+    rm -f "$STAMPS/kernels"
+    : > "$ROOT/build/kernels.log"
+    run_logged "$ROOT/build/kernels.log" "$VPY" -m airbrake_ros.core.control.pilot_mpc_kernels
+    log "$(tail -n 1 "$ROOT/build/kernels.log")"
+    stamp_write kernels "$KERNELS_KEY"
+else
+    log "MPC kernels: compiled"
 fi
 # pip does not install data_files in editable mode: register airbrake_ros in the
 # venv's ament index by hand (links, like colcon --symlink-install), so that

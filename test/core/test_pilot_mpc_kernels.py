@@ -16,7 +16,7 @@ from airbrake_ros.core.control.pilot_mpc import PilotMpc, PilotMpcParameters
 from airbrake_ros.core.models.pilot_relay import CHARGE, EXHAUST
 from airbrake_ros.system.pilot_relay_files import load_pilot_relay
 
-compiled_only = pytest.mark.skipif(not pilot_mpc_kernels.COMPILED, reason="no numba")
+compiled_only = pytest.mark.skipif(not pilot_mpc_kernels.load(), reason="no numba")
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +90,10 @@ def test_without_numba_the_python_loops_run_and_say_so(monkeypatch, caplog, mode
     spec = importlib.util.spec_from_file_location("kernels_without_numba",
                                                   pilot_mpc_kernels.__file__)
     module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
     with caplog.at_level(logging.WARNING):
-        spec.loader.exec_module(module)
-    assert module.COMPILED is False and module.warm_up() is False
+        assert module.load() is False
+    module.warm_up()      # (the Python functions)
     assert any("numba is not installed" in rec.getMessage() for rec in caplog.records)
     # the kernels still run (as Python) and give the MPC's plan
     stage, chamber = models

@@ -304,7 +304,7 @@ class PilotMpc:
         """The tables of the compiled kernels (:mod:`pilot_mpc_kernels`) as arrays;
         ``compiled`` false: the pure-Python methods (the same results)."""
         #: the hot loops run compiled (numba there); the tests set it false to compare
-        self.compiled = kernels.COMPILED
+        self.compiled = kernels.load()
         stage = self.pilot
         inv, cells, cap_s, cap_e = stage.capacity_table()
         step_s, step_e = self._capacity_steps

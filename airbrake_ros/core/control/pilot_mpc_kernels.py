@@ -12,8 +12,9 @@ changes the QP's rounding only.
 
 ``cache=True`` writes the machine code next to this file (``__pycache__``); the first
 process compiles (a few seconds), later ones load it (``tools/setup_env.sh`` compiles once
-after the editable install). Without numba, :data:`COMPILED` is false and the MPC keeps
-its pure-Python methods (the same results), with one log line.
+after the editable install). numba is imported by :func:`load`, when an MPC is built, not
+with this module. Without numba :func:`load` says so in one log line and answers false,
+and the MPC keeps its pure-Python methods (the same results).
 """
 
 from __future__ import annotations
@@ -24,25 +25,45 @@ import numpy as np
 
 _log = logging.getLogger(__name__)
 
-try:
-    from numba import njit
-except ImportError:   # the MPC then runs its pure-Python methods
-    COMPILED = False
-    _log.warning("numba is not installed: the pilot-relay MPC runs its pure-Python "
-                 "loops (same results, about twice the compute time)")
+__all__ = ["load", "simulate_and_score", "qp_setup", "warm_up"]
 
-    def njit(*_args, **_kwargs):
-        return lambda function: function
-else:
+#: whether the kernels below are compiled: None until :func:`load` (numba is imported
+#: only by a process that builds an MPC: importing it costs about a second)
+COMPILED: bool | None = None
+
+# the compiled functions, callees first (a kernel calls the compiled form of the others)
+_KERNELS = ("_clipped_move", "_pilot_path", "_lag_cell", "_chamber_step", "_chamber_path",
+            "_score_sums", "simulate_and_score", "_qp_prediction", "_qp_cost",
+            "_qp_sample_rows", "_qp_capacity_rows", "qp_setup")
+
+
+def load() -> bool:
+    """Compile the kernels with numba (``cache=True``: from the cache next to this file
+    after the first process) and run each once, so that the first sample does not pay
+    for it; without numba the Python functions stay, with one log line. Whether they are
+    compiled; later calls only answer."""
+    global COMPILED
+    if COMPILED is not None:
+        return COMPILED
+    try:
+        import numba
+    except ImportError:
+        COMPILED = False
+        _log.warning("numba is not installed: the pilot-relay MPC runs its pure-Python "
+                     "loops (the same results, two to three times the compute time)")
+        return False
+    namespace = globals()
+    for name in _KERNELS:
+        namespace[name] = numba.njit(cache=True)(namespace[name])
     COMPILED = True
+    warm_up()
+    return True
 
-__all__ = ["COMPILED", "simulate_and_score", "qp_setup", "warm_up"]
 
 # the relay modes of pilot_relay (CHARGE, EXHAUST, CLOSED, CHARGE_FULL, EXHAUST_FULL)
 _CHARGE, _EXHAUST, _CLOSED, _CHARGE_FULL, _EXHAUST_FULL = 1, -1, 0, 2, -2
 
 
-@njit(cache=True)
 def _clipped_move(w, pp, inv, cells, cap, nonnegative):
     """A move clipped to the solenoids' capacity at the pilot (PilotMpc._pilot_path)."""
     x = pp * inv
@@ -67,7 +88,6 @@ def _clipped_move(w, pp, inv, cells, cap, nonnegative):
     return w
 
 
-@njit(cache=True)
 def _pilot_path(moves, pp, s, stage, cap, nonnegative, realised, pilots):
     """PilotMpc._pilot_path: the realised moves and the pilot they make."""
     keep, phi, eps, gain, top = stage[0], stage[1], stage[2], stage[3], stage[4]
@@ -84,7 +104,6 @@ def _pilot_path(moves, pp, s, stage, cap, nonnegative, realised, pilots):
         s = eps * s + gain * w
 
 
-@njit(cache=True)
 def _lag_cell(pb, inv, cells):
     """The lag table's cell and the fraction in it (RelayChamberModel.step's rule)."""
     x = pb * inv
@@ -96,7 +115,6 @@ def _lag_cell(pb, inv, cells):
     return i, x - i
 
 
-@njit(cache=True)
 def _chamber_step(pp, pp1, pb, chamber, lag):
     """One sample of RelayChamberModel.step (one sub-step) outside the dead band."""
     dc, de, bc, be = chamber[2], chamber[3], chamber[4], chamber[5]
@@ -118,7 +136,6 @@ def _chamber_step(pp, pp1, pb, chamber, lag):
     return pb
 
 
-@njit(cache=True)
 def _chamber_path(pp, pb, drift_step, pilots, chamber, lag, chambers, modes):
     """PilotMpc._chamber_path: the chamber behind the pilot path and the modes."""
     dc, de = chamber[2], chamber[3]
@@ -141,7 +158,6 @@ def _chamber_path(pp, pb, drift_step, pilots, chamber, lag, chambers, modes):
         pp = pp1
 
 
-@njit(cache=True)
 def _score_sums(realised, chambers, r, sigma, small, last, guarded, allow):
     """The loops of PilotMpc._score: (sum of squared errors, sum of squared moves,
     worst overshoot beyond the allowance, solenoid openings)."""
@@ -172,7 +188,6 @@ def _score_sums(realised, chambers, r, sigma, small, last, guarded, allow):
     return cost, moves_sq, worst, openings
 
 
-@njit(cache=True)
 def simulate_and_score(moves, pp, s, pb, drift_step, stage, cap, nonnegative, chamber,
                        lag, r, sigma, small, last, guarded, allow, realised, pilots,
                        chambers, modes):
@@ -190,7 +205,6 @@ def simulate_and_score(moves, pp, s, pb, drift_step, stage, cap, nonnegative, ch
     return _score_sums(realised, chambers, r, sigma, small, last, guarded, allow)
 
 
-@njit(cache=True)
 def _qp_prediction(sched_chamber, qp_modes, pp0, s0, pb0, drift, dt, chamber, lag, mp,
                    mp_before, carry_gain, carry_before):
     """The chamber's prediction p_b(i+1) = M_b(i) U + c_b(i) of a QP (Eq. 12-14 with the
@@ -225,7 +239,6 @@ def _qp_prediction(sched_chamber, qp_modes, pp0, s0, pb0, drift, dt, chamber, la
     return mb, cb, side, limit
 
 
-@njit(cache=True)
 def _qp_cost(mb, cb, r, t_err, terminal_outer, terminal_row, move_penalty, quad, lin):
     """G and a of quadprog (a = -gradient): tracking, moves, terminal rest pressure and
     the slacks' weights."""
@@ -247,7 +260,6 @@ def _qp_cost(mb, cb, r, t_err, terminal_outer, terminal_row, move_penalty, quad,
     return hess, neg_grad
 
 
-@njit(cache=True)
 def _qp_sample_rows(mb, cb, r, sigma, guarded, allow, side, limit, mp, pp0, s0,
                     carry_gain, cmat, bounds):
     """Per sample the no-overshoot column (sigma 0: the redundant s_os >= -eps_os) and
@@ -270,7 +282,6 @@ def _qp_sample_rows(mb, cb, r, sigma, guarded, allow, side, limit, mp, pp0, s0,
         bounds[col] = -sd * ((pp0 + carry_gain[i] * s0) - cb[i]) - limit[i]
 
 
-@njit(cache=True)
 def _qp_capacity_rows(sched_pilot, pp0, s0, cap_grid, cap, mp_before, carry_before,
                       block_start, cmat, bounds):
     """What the solenoids can do from the linearised pilot at each block's start:
@@ -305,7 +316,6 @@ def _qp_capacity_rows(sched_pilot, pp0, s0, cap_grid, cap, mp_before, carry_befo
         bounds[col_e] = -((cap[1, k] + f * d_e) + dd * p_const)
 
 
-@njit(cache=True)
 def qp_setup(sched_pilot, sched_chamber, qp_modes, r, sigma, guarded, pp0, s0, pb0,
              drift, dt, tau_end, chamber, lag, cap_grid, cap, mp, mp_before, carry_gain,
              carry_before, block_start, terminal_outer, terminal_row, move_penalty,
@@ -342,11 +352,11 @@ def qp_setup(sched_pilot, sched_chamber, qp_modes, r, sigma, guarded, pp0, s0, p
     return hess, neg_grad, cmat, bounds
 
 
-def warm_up() -> bool:
-    """Compile (or load from the cache) both kernels on a small problem; whether they are
-    compiled. ``tools/setup_env.sh`` calls it once, so that tests and nodes start warm."""
-    if not COMPILED:
-        return False
+def warm_up() -> None:
+    """Both kernels once on a small problem, with the argument types of the MPC's calls:
+    compiled (or loaded from the cache) now. ``python -m
+    airbrake_ros.core.control.pilot_mpc_kernels`` (``tools/setup_env.sh``) fills the
+    cache."""
     n, nm = 4, 2
     f = np.zeros(n)
     out = [np.zeros(n) for _ in range(3)]
@@ -359,5 +369,16 @@ def warm_up() -> bool:
              np.array([2.0, 1.0]), np.ones((4, 3)), np.ones((n, nm)), np.ones((n, nm)),
              f, f, np.zeros(nm, dtype=np.int64), np.eye(nm), np.ones(nm), np.eye(nm),
              np.array([0.01, 1.0, 1.0]))
-    return True
+
+
+if __name__ == "__main__":
+    import time
+
+    # (the package's module, not __main__: the cache is the one the MPC loads)
+    from airbrake_ros.core.control import pilot_mpc_kernels
+
+    start = time.perf_counter()
+    compiled = pilot_mpc_kernels.load()
+    print(f"pilot_mpc_kernels: {'compiled' if compiled else 'numba missing, Python'} "
+          f"in {time.perf_counter() - start:.1f} s")
 

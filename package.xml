@@ -19,6 +19,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the MPC's compiled kernels (core/control/pilot_mpc_kernels.py; without it the
+       Python loops run) -->
+  <exec_depend>python3-numba</exec_depend>
 
   <!--
     Python packages that are normally installed with pip (requirements.txt pins

@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
             raise BenchError(f"--bench {args.bench}: only the simulator bench exists so far")
         bag_dirs, timings = run_experiments(_experiments(args, plant), out, plant_files,
                                             domain_id=args.domain_id,
-                                            parallel=args.parallel)
+                                            parallel=args.parallel,
+                                            compose=not args.separate_processes)
     results = ident.identify_bags(bag_dirs, plant, order=args.order, q=args.q)
     for result in results:
         _print_result(result)
@@ -129,5 +130,9 @@ def add_arguments(parser) -> None:
                              "from the order)")
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID of the first experiment (the others follow)")
+    parser.add_argument("--separate-processes", action="store_true",
+                        help="each node of an experiment in its own process (default: "
+                             "plant_sim and prbs_exciter composed in one bench_container, "
+                             "the recorder in its own; the same samples either way)")
     parser.add_argument("--parallel", type=int, default=3,
                         help="experiments run at the same time (each its own domain)")

@@ -32,6 +32,7 @@ Clock modes:
 from __future__ import annotations
 
 import random
+import time
 from dataclasses import dataclass
 
 from airbrake_msgs.msg import ValveCommand as ValveCommandMsg
@@ -189,9 +190,16 @@ class PlantSimNode(ManagedNode):
             if why:
                 self.get_logger().warning(why)
             if s.command_watch_s > 0.0:   # reset by every accepted command (_submit)
+                # on a clock of its own: rclpy's EventsExecutor manages timers per clock,
+                # and a reset of a timer makes it look again at every timer of that clock,
+                # dispatching a ready one a second time when its first dispatch is still
+                # queued: the sensor tick then ran twice and skipped a period (measured,
+                # doc/performance.md section 7)
                 self._watch_timer = self.create_timer(s.command_watch_s,
-                                                      self._on_command_watch_timer)
+                                                      self._on_command_watch_timer,
+                                                      clock=stamps.steady_clock())
                 self._watch_timer.cancel()
+                self._watch_reset_ns = 0      # monotonic time of its last reset
         self.get_logger().info(
             f"plant_sim ready: {s.clock_mode}, supply "
             f"{self.plant_params.supply_pressure_gauge_pa / PA_PER_BAR:.2f} bar gauge, "
@@ -272,6 +280,7 @@ class PlantSimNode(ManagedNode):
                 # promises nothing: the driver's command_timeout_s alone applies)
                 if self._watch_timer is not None and self.command_watch.alive > 0:
                     self._watch_timer.reset()
+                    self._watch_reset_ns = time.monotonic_ns()
                 if self.driver.mode != MODE_BY_NAME["normal"]:
                     self._apply_now()             # the end of a safe state, shown at once
 
@@ -286,7 +295,16 @@ class PlantSimNode(ManagedNode):
 
     def _on_command_watch_timer(self) -> None:
         """Realtime: the owner's last accepted command is command_watch_s old: the safe
-        state from this instant (the plant integrated up to now first), shown at once."""
+        state from this instant (the plant integrated up to now first), shown at once.
+
+        A call decided before the last reset (rclpy's EventsExecutor queues the call when
+        the timer is due and does not look again before making it) finds the last command
+        younger than the watch: the watch goes on from that command."""
+        young_s = (time.monotonic_ns() - self._watch_reset_ns) * 1e-9
+        if young_s < self.settings.command_watch_s - 1e-3:
+            self._watch_timer.reset()     # the call moved its schedule: from now again
+            self._watch_reset_ns = time.monotonic_ns()
+            return
         self._watch_timer.cancel()    # until the next accepted command resets it
         if not self.active or self.safety.forced_state(self.driver.params.safe_state) \
                 or self.driver.forced is not None or self.driver.accepted_count == 0:

@@ -32,10 +32,10 @@ from airbrake_ros.ros import dds_transport
 from airbrake_ros.system import realtime
 
 
-def make_executor(node: Node | None = None, *, lockstep: bool = True):
-    """The executor of a node process: rclpy's EventsExecutor for a lockstep bench's
-    nodes, the SingleThreadedExecutor for realtime ones; ``AIRBRAKE_EXECUTOR=events`` or
-    ``single`` chooses for every node.
+def make_executor(node: Node | None = None):
+    """The executor of a node process: rclpy's EventsExecutor, lockstep or realtime;
+    ``AIRBRAKE_EXECUTOR=single`` chooses the SingleThreadedExecutor for every node
+    (``events``: the EventsExecutor).
 
     The SingleThreadedExecutor rebuilds its wait set in Python at every ``spin_once``
     (every subscription, timer, service, client and QoS event handler of the node, about
@@ -45,12 +45,15 @@ def make_executor(node: Node | None = None, *, lockstep: bool = True):
     Its ``spin()`` in rclpy 7.1 keeps a core busy and ignores SIGINT, so :func:`run`
     drives it with ``spin_once(timeout)``, which blocks in its events queue (0.3 % CPU
     at idle, measured) and returns to look at the stop flag. It does not pass the
-    message info to subscription callbacks (none of ours takes it). In realtime the
-    valve side's safety tests (test_valve_safety) failed under load with it where they
-    pass with the SingleThreadedExecutor, not understood yet: realtime keeps the latter
-    by default (doc/performance.md, section 7).
+    message info to subscription callbacks (none of ours takes it).
+
+    Realtime kept the SingleThreadedExecutor until two faults it exposed were found
+    (doc/performance.md, section 7): taking DDS's deadline event deadlocks rmw_fastrtps
+    (the watches check their deadline themselves now, ``ros/qos.PeerWatch``), and a
+    timer reset makes its timer manager dispatch a due timer of the same clock twice
+    (plant_sim's command watch runs on a clock of its own now).
     """
-    choice = os.environ.get("AIRBRAKE_EXECUTOR", "") or ("events" if lockstep else "single")
+    choice = os.environ.get("AIRBRAKE_EXECUTOR", "") or "events"
     if choice == "single":
         executor = SingleThreadedExecutor()
     else:
@@ -59,15 +62,6 @@ def make_executor(node: Node | None = None, *, lockstep: bool = True):
     if node is not None:
         executor.add_node(node)
     return executor
-
-
-def in_lockstep(node: Node) -> bool:
-    """Whether a node runs in a lockstep bench: on simulated time, or the simulator that
-    makes it (``clock_mode`` lockstep)."""
-    if node.get_parameter("use_sim_time").value:
-        return True
-    return node.has_parameter("clock_mode") and \
-        node.get_parameter("clock_mode").value == "lockstep"
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -100,7 +94,7 @@ def run_composed(node_factories: list[Callable[[], Node]],
             start = getattr(nodes[-1], "start_lifecycle", None)   # ros/managed.py
             if callable(start):
                 start()
-        executor = make_executor(lockstep=any(in_lockstep(n) for n in nodes))
+        executor = make_executor()
         for node in nodes:
             executor.add_node(node)
         _profiled(_spin, executor, stop)

@@ -17,12 +17,25 @@ publishing (frozen: the deadline) or died (its lease ran out) within three perio
 The data subscriptions keep :data:`CONTROL_QOS`, which requests neither: a publisher
 that promises nothing (a test, ``ros2 topic pub``, a bag recorded before) still matches
 them; it is only not watched.
+
+The deadline is requested (only a publisher that promises it matches the watch) but
+checked here, on a steady timer of the watch's own, not taken as DDS's deadline event:
+taking that event deadlocks the node in the rmw_fastrtps of Jazzy (its ``take_event``
+holds the event's mutex and asks the DataReader for its status, while Fast DDS's event
+thread holds the DataReader's mutex and reports the next missed deadline into the event:
+an AB-BA lock, caught with gdb in a composed lockstep bench that then stood still for
+good; the same fault as ros2/rmw_fastrtps#890). The EventsExecutor takes an event the
+instant it is signalled, which is when the next deadline is most likely to be reported,
+so there it came within minutes; the SingleThreadedExecutor's later take only made it
+rarer (doc/performance.md, section 7).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -36,6 +49,9 @@ from rclpy.qos import (
 
 #: Three control periods of 10 ms: what a silent or dead peer may last before it is one.
 LIVENESS_PERIOD_S = 0.03
+#: How often a :class:`PeerWatch` looks at the age of the last message: a silent peer is
+#: one within LIVENESS_PERIOD_S to LIVENESS_PERIOD_S + DEADLINE_CHECK_S of its last one.
+DEADLINE_CHECK_S = 0.005
 
 #: Pressures, references, commands, controller status, estimates.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -81,9 +97,11 @@ PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 class PeerWatch:
     """DDS's deadline and liveliness events of one topic, as a peer's state.
 
-    ``silent``: a deadline passed without a message (a frozen or overloaded peer) until
-    the next message; ``alive``/``lost``: publishers whose liveliness DDS asserts, and
-    how many leases ran out (a killed peer: its process cannot assert any more).
+    ``silent``: a deadline (:data:`LIVENESS_PERIOD_S`) passed without a message since the
+    last one (a frozen or overloaded peer) until the next message, checked every
+    :data:`DEADLINE_CHECK_S` (see the module docstring: not DDS's deadline event);
+    ``alive``/``lost``: publishers whose liveliness DDS asserts, and how many leases ran
+    out (a killed peer: its process cannot assert any more).
     ``on_change(event)`` is called from the executor at every change ("silent",
     "resumed", "lost", "alive"), and ``changed_at_ns`` is the node clock then.
     Publishers that promise nothing are not matched (``unwatched`` counts them).
@@ -100,11 +118,17 @@ class PeerWatch:
         self.lost = 0
         self.unwatched = 0
         self.changed_at_ns = 0
+        self._last_message_ns: int | None = None    # monotonic; None: none since start
+        self._missed_since_message = 0
         callbacks = SubscriptionEventCallbacks(
-            deadline=self._on_deadline, liveliness=self._on_liveliness,
-            incompatible_qos=self._on_incompatible, use_default_callbacks=False)
-        node.create_subscription(msg_type, topic, self._on_message, WATCH_QOS, raw=True,
-                                 event_callbacks=callbacks)
+            liveliness=self._on_liveliness, incompatible_qos=self._on_incompatible,
+            use_default_callbacks=False)
+        self._subscription = node.create_subscription(
+            msg_type, topic, self._on_message, WATCH_QOS, raw=True, event_callbacks=callbacks)
+        # a clock of its own: under the EventsExecutor the node's timers are managed per
+        # clock, and this one then never shares a dispatch with the node's own timers
+        node.create_timer(DEADLINE_CHECK_S, self._check_deadline,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def fault(self) -> str | None:
@@ -120,15 +144,39 @@ class PeerWatch:
         self._on_change(event)
 
     def _on_message(self, _data: bytes) -> None:
+        self._last_message_ns = time.monotonic_ns()
+        self._missed_since_message = 0
         if self.silent:
             self.silent = False
             self._changed("resumed")
 
-    def _on_deadline(self, info) -> None:
-        self.deadlines_missed = info.total_count
+    def _check_deadline(self) -> None:
+        """Every deadline that passed since the last message counts once (as DDS counts
+        its ``total_count``); the first makes the peer silent."""
+        if self._last_message_ns is None:
+            return
+        missed = int((time.monotonic_ns() - self._last_message_ns)
+                     // int(LIVENESS_PERIOD_S * 1e9))
+        if missed <= self._missed_since_message:
+            return
+        if self._take_waiting():
+            return      # it came: only this node was late to take it (DDS counts arrivals)
+        self.deadlines_missed += missed - self._missed_since_message
+        self._missed_since_message = missed
         if not self.silent:
             self.silent = True
             self._changed("silent")
+
+    def _take_waiting(self) -> bool:
+        """Whether a message was waiting in the watch's queue (taken now, as the executor
+        would): a node that is itself late must not call its peer silent."""
+        sub = self._subscription
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return False
+        self._on_message(taken[0])
+        return True
 
     def _on_liveliness(self, info) -> None:
         self.alive = info.alive_count

@@ -32,6 +32,7 @@ class PointJob:
     out: Path
     plant_files: tuple[str, ...]
     domain_id: int
+    compose: bool = True
 
 
 #: The exciter's name in its commands: the valve side's owner in an identification.
@@ -76,6 +77,9 @@ def point_recorder_args(exp: PointExperiment) -> list[str]:
     command) and diagnostics -- the recorder shares the two cores with the loop, and
     lockstep runs at the pace of the slowest process -- and the experiment's description."""
     return ["-p", f"topics:=[{topics.CONTROLLER_STATUS},{topics.DIAGNOSTICS}]",
+            # the identification reads each status by its sequence, not by its log time:
+            # on the wall clock the recorder does not take /clock, one message a period
+            "-p", "use_sim_time:=false",
             "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"]
 
 
@@ -97,18 +101,19 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
         recorded_topics=[topics.CONTROLLER_STATUS],
         start_service="plant_sim/start", domain_id=job.domain_id,
         valve_owner=EXCITER_OWNER, recorder_args=point_recorder_args(exp),
-        log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
+        compose=job.compose, log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
     return bag_dir, time.monotonic() - t0
 
 
 def run_experiments(experiments: list[PointExperiment], out: Path, plant_files: list[str],
                     *, domain_id: int | None = None,
-                    parallel: int = 3) -> tuple[list[Path], dict[str, str]]:
+                    parallel: int = 3,
+                    compose: bool = True) -> tuple[list[Path], dict[str, str]]:
     """Every point's experiment (``parallel`` at a time, each in its own domain within
     1..101); (bag directories in the order of ``experiments``, wall-time table)."""
     first = choose_domain_id(domain_id)
     jobs = [PointJob(exp, Path(out), tuple(plant_files),
-                     (first - 1 + i) % 101 + 1 if parallel > 1 else first)
+                     (first - 1 + i) % 101 + 1 if parallel > 1 else first, compose)
             for i, exp in enumerate(experiments)]
     t_all = time.monotonic()
     if parallel > 1:

@@ -133,8 +133,10 @@ def test_nothing_is_applied_before_arming_and_the_owner_alone_after(valve):
     assert valve.owners[-1].owner == "" and not valve.owners[-1].armed
     valve.drive(0.3, ("pid", 1.0))
     assert valve.states[-1].supply_opening == 0.0 and valve.states[-1].mode == 1  # hold
+    sent = valve.sequences["pid"]     # how many a loaded machine got out in 0.3 s
+    assert sent >= 3
     valve.diag(lambda d: "disarmed" in d.message
-               and int(values_of(d).get("rejected_disarmed", 0)) > 10)
+               and int(values_of(d).get("rejected_disarmed", 0)) == sent)
     assert valve.arm().success
     valve.spin_until(lambda: valve.owners[-1].armed, 5)
     d, values = valve.diag(lambda d: "no command owner" in d.message)
@@ -172,10 +174,14 @@ def test_emergency_stop_service_vents_within_a_period_and_needs_reset_and_arming
     t0 = time.monotonic()
     n = len(valve.states)
     assert valve.stop().success
+    answered_ns = time.time_ns()                       # the plant stamps on this clock
     valve.spin_until(lambda: any(s.mode == 2 for s in valve.states[n:]), 2)
     stopped_after = time.monotonic() - t0
     first = next(s for s in valve.states[n:] if s.mode == 2)
-    assert valve.states.index(first) - n <= 2         # the next sample or the one after
+    # applied and shown with the answer (not at a later sample); by the stamps, not by
+    # the count of states this test had not taken yet when it called
+    first_ns = first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
+    assert first_ns <= answered_ns + 2 * PERIOD_S * 1e9
     assert stopped_after < 0.5                         # wall time, on a loaded machine
     d, values = valve.diag(lambda d: "emergency stop" in d.message)
     assert level(d) == 2
@@ -202,7 +208,18 @@ def test_emergency_stop_topic_latches_and_refuses_the_reset_while_pressed(valve)
     assert valve.reset().success and valve.arm().success
 
 
-def test_owner_switch_is_strict_bumpless_and_latched(valve):
+def test_owner_switch_is_strict_bumpless_and_latched(domain):
+    # the driver's command timeout (0.1 s) is not under test: two service calls on a
+    # loaded machine may take longer, and the hold it applies then is no bumpless switch
+    valve = Valve("-p", "initial_chamber_pressure_gauge_pa:=200000.0",
+                  "-p", "command_timeout_s:=2.0")
+    try:
+        _switch_owner(valve)
+    finally:
+        valve.close()
+
+
+def _switch_owner(valve):
     assert valve.switch("pid").ok and valve.arm().success
     valve.drive(0.3, ("pid", 0.4))
     valve.spin_for(0.05)     # the last command in flight arrives before the switch

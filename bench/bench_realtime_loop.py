@@ -38,8 +38,9 @@ same QoS, executor and message types), and every latency as a ratio to its one-w
 latency (round trip / 2). The PID loop has 2 such hops from sample to delivered command,
 the gs_mpc loop 3 (plant -> estimator -> MPC -> plant).
 
-``--executor single,events`` repeats everything with ``AIRBRAKE_EXECUTOR=events``
-(rclpy's EventsExecutor in ``airbrake_ros.ros.executor.run``); ``--rt-priority N`` starts
+``--executor events,single`` repeats everything with ``AIRBRAKE_EXECUTOR=single`` (the
+default is rclpy's EventsExecutor, the nodes' own default in
+``airbrake_ros.ros.executor.run``); ``--rt-priority N`` starts
 every process of the loop (not the recorder) and the observer SCHED_FIFO N (needs root; the
 notes' 1 kHz figures);
 ``--timer-slack-ns 1`` sets the timer slack of every process. ``--gs-solver`` overrides
@@ -72,7 +73,10 @@ from airbrake_ros.system import config as config_files  # noqa: E402
 from airbrake_ros.runner.processes import find_executable  # noqa: E402
 
 PERIOD_S = 0.01
-TARGET_P99_MS = 2.0
+#: issue 14: sample -> command p99 at most 1.5 ms and at most twice the floor of the loop's
+#: hops (HOPS x the ping-pong's one-way p99), no missed period
+TARGET_P99_MS = 1.5
+TARGET_P99_TO_FLOOR = 2.0
 CONTROLLER_NODES = {"pid": ["pid_controller"], "gs_mpc": ["kalman_estimator", "gs_mpc"]}
 HOPS = {"pid": 2, "gs_mpc": 3}
 STAIRCASE_BAR = (1.0, 2.5, 3.5, 2.0, 4.0, 0.5, 3.0, 1.5)
@@ -321,7 +325,7 @@ def print_tables(loops: list[dict], floors: dict[str, dict]) -> None:
               f"{c['median_ms']:>8.3f}/{c['p99_ms']:<7.3f}{r['missed_periods']:>7}"
               f"{r['command_gaps_over_1_5']:>5}{r['tick_gaps_over_1_5']:>6}")
     print(f"\n{'ratio to ping-pong 1-way':<27}{'floor med/p99':>16}{'pub->recv med':>15}"
-          f"{'p99':>7}{'per hop med':>13}{'p99 < 2 ms':>12}  load (1/5/15 min)")
+          f"{'p99':>7}{'per hop med':>13}{'p99/floor':>10}{'goal':>6}  load (1/5/15 min)")
     for r in loops:
         f = floors[r["executor"]]["one_way"]
         b = r["latency_pub_recv"]
@@ -329,10 +333,14 @@ def print_tables(loops: list[dict], floors: dict[str, dict]) -> None:
         rm, rp = b["median_ms"] / f["median_ms"], b["p99_ms"] / f["p99_ms"]
         r["ratio_to_one_way"] = {"median": round(rm, 2), "p99": round(rp, 2),
                                  "median_per_hop": round(rm / hops, 2), "hops": hops}
-        ok = "yes" if b["p99_ms"] < TARGET_P99_MS and r["missed_periods"] == 0 else "NO"
+        to_floor = b["p99_ms"] / (hops * f["p99_ms"])
+        r["p99_to_hops_floor"] = round(to_floor, 2)
+        r["goal_met"] = bool(b["p99_ms"] <= TARGET_P99_MS and to_floor <= TARGET_P99_TO_FLOOR
+                             and r["missed_periods"] == 0)
         name = loop_name(r)
         print(f"{name:<27}{f['median_ms']:>8.3f}/{f['p99_ms']:<7.3f}{rm:>15.2f}{rp:>7.2f}"
-              f"{rm / hops:>13.2f}{ok:>12}  {r['loadavg_before']}")
+              f"{rm / hops:>13.2f}{to_floor:>10.2f}{'yes' if r['goal_met'] else 'NO':>6}  "
+              f"{r['loadavg_before']}")
     stages = [r for r in loops if "stage_estimator_pub_pub" in r]
     for r in stages:
         e, m, cc = r["stage_estimator_pub_pub"], r["stage_mpc_pub_pub"], r["controller_compute"]
@@ -356,7 +364,8 @@ def main() -> int:
     parser.add_argument("--controllers", default="gs_mpc,pid",
                         help="comma-separated: pid, gs_mpc, gs_mpc:closed_form, gs_mpc:osqp, "
                              "gs_mpc:active_set")
-    parser.add_argument("--executor", default="single", help="comma-separated: single, events")
+    parser.add_argument("--executor", default="events",
+                        help="comma-separated: events (the nodes' default), single")
     parser.add_argument("--rt-priority", type=int, default=0,
                         help="SCHED_FIFO priority of every node process (0 = normal)")
     parser.add_argument("--timer-slack-ns", type=int, default=0)
@@ -394,8 +403,7 @@ def main() -> int:
     print_tables(loops, floors)
     print(json.dumps({"bench": "realtime_loop", "python": platform.python_version(),
                       "period_s": PERIOD_S, "pingpong": floors, "loops": loops}))
-    ok = all(r["latency_pub_recv"]["p99_ms"] < TARGET_P99_MS and r["missed_periods"] == 0
-             for r in loops)
+    ok = all(r["goal_met"] for r in loops)
     return 1 if args.strict and not ok else 0
 
 

@@ -51,7 +51,7 @@ from rclpy.qos import (
 LIVENESS_PERIOD_S = 0.03
 #: How often a :class:`PeerWatch` looks at the age of the last message: a silent peer is
 #: one within LIVENESS_PERIOD_S to LIVENESS_PERIOD_S + DEADLINE_CHECK_S of its last one.
-DEADLINE_CHECK_S = 0.005
+DEADLINE_CHECK_S = 0.01
 
 #: Pressures, references, commands, controller status, estimates.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

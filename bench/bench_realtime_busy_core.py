@@ -8,8 +8,10 @@ script starts itself (``--busy N``: N processes spinning in a Python loop at nor
 priority, nice 0, for one core: 1), and compares:
 
 * every period kept: each chamber-pressure sample in the bag answered by a valve
-  command (paired by the sample's stamp, as ``bench_realtime_loop.py``) whose recorded
-  time comes before the next sample's (``missed``), and no sensor tick later than 1.5
+  command (paired by the sample's stamp, as ``bench_realtime_loop.py``) that the valve
+  side had applied when it took the next sample (the ``last_command_sequence`` of the
+  valve state stamped with the next sample: the plant's own view, not the recorder's
+  receive times) -- ``missed`` counts the others -- and no sensor tick later than 1.5
   periods after the one before (``late ticks``);
 * the step metrics (``metrics.json``): rise time, IAE and overshoot of every step of the
   busy run against the quiet run's: within ``--tolerance`` (10 %) of the quiet value
@@ -83,23 +85,35 @@ def periods_kept(bag: Path) -> dict:
     from airbrake_ros.bag.reader import read_messages
     from airbrake_ros.interface import topics
 
-    pressure, command = topics.resolve(topics.CHAMBER_PRESSURE), topics.resolve(
-        topics.VALVE_COMMAND)
-    samples: list[tuple[int, int]] = []    # (stamp, log time)
-    answered: dict[int, int] = {}          # sample stamp -> first command's log time
-    for topic, _type, log_ns, msg in read_messages(str(bag), topics=[pressure, command]):
+    pressure, command, state = (topics.resolve(t) for t in (
+        topics.CHAMBER_PRESSURE, topics.VALVE_COMMAND, topics.VALVE_STATE))
+    samples: list[int] = []                # stamps
+    answer: dict[int, int] = {}            # sample stamp -> sequence of its command
+    applied: dict[int, int] = {}           # sample stamp -> last command applied by then
+    for topic, _type, _log, msg in read_messages(str(bag), topics=[pressure, command, state]):
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
         if topic == pressure:
-            samples.append((stamp, log_ns))
+            samples.append(stamp)
+        elif topic == command:
+            answer.setdefault(stamp, msg.sequence)
         else:
-            answered.setdefault(stamp, log_ns)
+            applied[stamp] = msg.last_command_sequence
     samples.sort()
-    missed = 0
-    for (stamp, _log), nxt in zip(samples, samples[1:]):
-        t = answered.get(stamp)
-        missed += t is None or t > nxt[1]
-    gaps = [b[0] - a[0] for a, b in zip(samples, samples[1:])]
-    return {"samples": len(samples), "missed": int(missed),
+    # the loop's window: from the first sample at which the valve side had applied a
+    # command (it samples from its configuration on, before it is armed for the
+    # controller) to the last answered one (the controller stops first)
+    first = next((i for i, stamp in enumerate(samples) if applied.get(stamp, 0) > 0), None)
+    last = max((i for i, stamp in enumerate(samples) if stamp in answer), default=None)
+    samples = samples[first:last + 1] if first is not None and last is not None else []
+    unanswered = late = 0
+    for stamp, next_stamp in zip(samples, samples[1:]):
+        if stamp not in answer:
+            unanswered += 1
+        elif applied.get(next_stamp, -1) < answer[stamp]:
+            late += 1      # the valve side had not applied it when it sampled again
+    gaps = [b - a for a, b in zip(samples, samples[1:])]
+    return {"samples": len(samples), "missed": int(unanswered + late),
+            "unanswered": int(unanswered), "answered_late": int(late),
             "late_ticks": int(sum(g > 1.5 * PERIOD_S * 1e9 for g in gaps)),
             "max_tick_gap_ms": round(max(gaps, default=0) / 1e6, 2)}
 

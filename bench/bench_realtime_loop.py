@@ -292,8 +292,10 @@ def run_loop(controller: str, duration_s: float, executor: str, rt_priority: int
     out = analyse(obs, t_begin, t_end, controller)
     if controller == "gs_mpc":   # the solver gs_mpc says it uses (its start-up line)
         import re
-        found = re.search(r"gain-scheduled MPC at .*\((\w+)\) on", procs.tail("gs_mpc", 400))
-        out["gs_solver"] = found.group(1) if found else "?"
+        tail = procs.tail("gs_mpc", 400)
+        found = re.search(r"gain-scheduled MPC at .*\((\w+)\) on", tail)
+        out["gs_solver"] = found.group(1) if found else (
+            "pilot_relay" if "pilot-relay MPC" in tail else "?")
     out.update(executor=executor_label(executor, rt_priority), duration_s=duration_s,
                recorder=recorder, setup_s=round(setup_s, 1), loadavg_before=load0,
                loadavg_after=loadavg(), exit_codes=codes,

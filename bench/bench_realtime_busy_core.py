@@ -120,7 +120,9 @@ def periods_kept(bag: Path) -> dict:
 
 def compare(quiet: dict, busy: dict, tolerance: float) -> list[dict]:
     rows = []
-    for q, b in zip(quiet["metrics"]["steps"], busy["metrics"]["steps"]):
+    busy_steps = {b["index"]: b for b in busy["metrics"]["steps"]}
+    for q in quiet["metrics"]["steps"]:
+        b = busy_steps.get(q["index"], {})
         for key, floor in (("rise_time_s", 0.0), ("iae_bar_s", 0.0),
                            ("overshoot_percent", 0.5)):
             qv, bv = q.get(key), b.get(key)

@@ -155,7 +155,8 @@ class PlantSimNode(ManagedNode):
         self._sub_command = self.create_subscription(
             ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
         self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
-                                       on_change=self._on_command_watch)
+                                       on_change=self._on_command_watch,
+                                       check_deadline=s.clock_mode == "realtime")
         self.diagnostics = diagnostics.Diagnostics(self)
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
 

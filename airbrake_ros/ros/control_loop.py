@@ -158,7 +158,7 @@ class ControlLoopNode(ManagedNode):
         self._use_sim_time = use_sim_time
         self._realtime = False
         self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
-                                     on_change=self._on_valve_watch)
+                                     on_change=self._on_valve_watch, check_deadline=False)
         self._reference: FluidPressure | None = None     # the newest
         self._references = stamps.StampedInbox()          # by stamp (synchronized)
         self._pending: FluidPressure | None = None
@@ -321,6 +321,7 @@ class ControlLoopNode(ManagedNode):
         age_ns = self.get_clock().now().nanoseconds - t_ns
         if self._last_stamp_ns < 0:
             self._realtime = not self._use_sim_time and abs(age_ns) < WALL_STAMPS_NS
+            self.valve_watch.check_deadline(self._realtime)
         if self._realtime and age_ns > self.freshness.max_sample_age_s * 1e9:
             self._skipped_samples += 1   # behind: its command would come too late
             return

@@ -95,7 +95,7 @@ PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 
 class PeerWatch:
-    """DDS's deadline and liveliness events of one topic, as a peer's state.
+    """The deadline (checked here) and DDS's liveliness events of one topic, as a peer's state.
 
     ``silent``: a deadline (:data:`LIVENESS_PERIOD_S`) passed without a message since the
     last one (a frozen or overloaded peer) until the next message, checked every
@@ -108,7 +108,8 @@ class PeerWatch:
     """
 
     def __init__(self, node: Node, topic: str, msg_type, *,
-                 on_change: Callable[[str], None] = lambda event: None):
+                 on_change: Callable[[str], None] = lambda event: None,
+                 check_deadline: bool = True):
         self.topic = topic
         self._node = node
         self._on_change = on_change
@@ -127,8 +128,19 @@ class PeerWatch:
             msg_type, topic, self._on_message, WATCH_QOS, raw=True, event_callbacks=callbacks)
         # a clock of its own: under the EventsExecutor the node's timers are managed per
         # clock, and this one then never shares a dispatch with the node's own timers
-        node.create_timer(DEADLINE_CHECK_S, self._check_deadline,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._deadline_timer = node.create_timer(
+            DEADLINE_CHECK_S, self._check_deadline,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.check_deadline(check_deadline)
+
+    def check_deadline(self, on: bool) -> None:
+        """Whether the deadline is checked (realtime); in lockstep a pause of the wall
+        clock is no fault, and the timer's wake-ups would only cost the loop CPU (about
+        a third more in a composed identification, measured)."""
+        if on:
+            self._deadline_timer.reset()
+        else:
+            self._deadline_timer.cancel()
 
     @property
     def fault(self) -> str | None:

@@ -8,8 +8,8 @@ bags is :mod:`airbrake_ros.analysis.identification`.
 
 ``plant_sim`` and ``prbs_exciter`` are composed into one ``bench_container`` by default
 (the recorder in its own process, on the wall clock: it then does not take ``/clock``):
-the three points' 250 s each took 116-151 s of wall time so, against 353 s with a process
-per node, at load averages of 7-18 on two cores, and gave the same LPV model to the last
+the three points' 250 s each took 96 s of wall time so, against 353 s with a process
+per node, at load averages of 5-18 on two cores, and gave the same LPV model to the last
 digit (lockstep is deterministic: the same samples either way; doc/performance.md,
 section 8). ``compose=False`` (``airbrake identify --separate-processes``) runs a process
 per node.

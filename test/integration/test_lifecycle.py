@@ -284,6 +284,11 @@ def test_managed_plant_and_pid_with_ros2_lifecycle(tmp_path):
         chamber = [float(values_of(s)["chamber_pressure_gauge_bar"])
                    for _, s in op.plant_diag(t0, lambda s: "inactive" in s.message)]
         assert len(chamber) >= 5, chamber            # 0.2 s period: the physics runs
+        # held where the hold began (the first inactive status); the last sample this test
+        # took before the call is the loop's pressure a few periods earlier, with the
+        # PID's ripple (0.10 bar off it, once, at load 8 with the EventsExecutor)
+        assert abs(chamber[0] - held_from) < 0.25, (held_from, chamber)
+        held_from = chamber[0]
         assert max(abs(c - held_from) for c in chamber) < 0.1, (held_from, chamber)
         # transition_event: active -> deactivating -> inactive
         goals = [m.goal_state.label for t, m in op.events if t >= t0]

@@ -5,6 +5,14 @@ holding the point plus the held PRBS) and a recorder that takes the controller s
 each experiment with its own domain; the points run in parallel processes, because the
 lockstep loops wait on each other's messages more than they compute. The analysis of the
 bags is :mod:`airbrake_ros.analysis.identification`.
+
+``plant_sim`` and ``prbs_exciter`` are composed into one ``bench_container`` by default
+(the recorder in its own process, on the wall clock: it then does not take ``/clock``):
+the three points' 250 s each took 96 s of wall time so, against 353 s with a process
+per node, at load averages of 5-18 on two cores, and gave the same LPV model to the last
+digit (lockstep is deterministic: the same samples either way; doc/performance.md,
+section 8). ``compose=False`` (``airbrake identify --separate-processes``) runs a process
+per node.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ class PointJob:
     out: Path
     plant_files: tuple[str, ...]
     domain_id: int
+    compose: bool = True
 
 
 #: The exciter's name in its commands: the valve side's owner in an identification.
@@ -76,6 +85,9 @@ def point_recorder_args(exp: PointExperiment) -> list[str]:
     command) and diagnostics -- the recorder shares the two cores with the loop, and
     lockstep runs at the pace of the slowest process -- and the experiment's description."""
     return ["-p", f"topics:=[{topics.CONTROLLER_STATUS},{topics.DIAGNOSTICS}]",
+            # the identification reads each status by its sequence, not by its log time:
+            # on the wall clock the recorder does not take /clock, one message a period
+            "-p", "use_sim_time:=false",
             "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"]
 
 
@@ -97,18 +109,19 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
         recorded_topics=[topics.CONTROLLER_STATUS],
         start_service="plant_sim/start", domain_id=job.domain_id,
         valve_owner=EXCITER_OWNER, recorder_args=point_recorder_args(exp),
-        log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
+        compose=job.compose, log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
     return bag_dir, time.monotonic() - t0
 
 
 def run_experiments(experiments: list[PointExperiment], out: Path, plant_files: list[str],
                     *, domain_id: int | None = None,
-                    parallel: int = 3) -> tuple[list[Path], dict[str, str]]:
+                    parallel: int = 3,
+                    compose: bool = True) -> tuple[list[Path], dict[str, str]]:
     """Every point's experiment (``parallel`` at a time, each in its own domain within
     1..101); (bag directories in the order of ``experiments``, wall-time table)."""
     first = choose_domain_id(domain_id)
     jobs = [PointJob(exp, Path(out), tuple(plant_files),
-                     (first - 1 + i) % 101 + 1 if parallel > 1 else first)
+                     (first - 1 + i) % 101 + 1 if parallel > 1 else first, compose)
             for i, exp in enumerate(experiments)]
     t_all = time.monotonic()
     if parallel > 1:

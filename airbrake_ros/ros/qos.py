@@ -49,10 +49,9 @@ from rclpy.qos import (
 
 #: Three control periods of 10 ms: what a silent or dead peer may last before it is one.
 LIVENESS_PERIOD_S = 0.03
-#: A :class:`PeerWatch`'s deadline timer: restarted by every message, so it fires this long
-#: after the last one (a little over LIVENESS_PERIOD_S, so that a timer that fires a
-#: fraction early still finds the deadline passed), then every period while none comes.
-DEADLINE_CHECK_S = LIVENESS_PERIOD_S + 0.0005
+#: How often a :class:`PeerWatch` looks at the age of the last message: a silent peer is
+#: one within LIVENESS_PERIOD_S to LIVENESS_PERIOD_S + DEADLINE_CHECK_S of its last one.
+DEADLINE_CHECK_S = 0.01
 
 #: Pressures, references, commands, controller status, estimates.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -99,9 +98,8 @@ class PeerWatch:
     """The deadline (checked here) and DDS's liveliness events of one topic, as a peer's state.
 
     ``silent``: a deadline (:data:`LIVENESS_PERIOD_S`) passed without a message since the
-    last one (a frozen or overloaded peer) until the next message, checked by a timer
-    that every message restarts (:data:`DEADLINE_CHECK_S`; see the module docstring: not
-    DDS's deadline event);
+    last one (a frozen or overloaded peer) until the next message, checked every
+    :data:`DEADLINE_CHECK_S` (see the module docstring: not DDS's deadline event);
     ``alive``/``lost``: publishers whose liveliness DDS asserts, and how many leases ran
     out (a killed peer: its process cannot assert any more).
     ``on_change(event)`` is called from the executor at every change ("silent",
@@ -133,14 +131,12 @@ class PeerWatch:
         self._deadline_timer = node.create_timer(
             DEADLINE_CHECK_S, self._check_deadline,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._checking = True
         self.check_deadline(check_deadline)
 
     def check_deadline(self, on: bool) -> None:
         """Whether the deadline is checked (realtime); in lockstep a pause of the wall
         clock is no fault, and the timer's wake-ups would only cost the loop CPU (about
         a third more in a composed identification, measured)."""
-        self._checking = on
         if on:
             self._deadline_timer.reset()
         else:
@@ -162,11 +158,6 @@ class PeerWatch:
     def _on_message(self, _data: bytes) -> None:
         self._last_message_ns = time.monotonic_ns()
         self._missed_since_message = 0
-        if self._checking:
-            # the deadline counts from this message: the timer fires 30 ms after the
-            # last one, not up to a check period later (a fixed 10 ms check detected a
-            # killed valve side 31-34 ms after the fault, DDS's own deadline 23-29 ms)
-            self._deadline_timer.reset()
         if self.silent:
             self.silent = False
             self._changed("resumed")

@@ -12,16 +12,15 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
 .DEFAULT_GOAL := test
 
-# `make test` in two runs: first the tests that measure no time (the core's mathematics,
-# the twin, the scoreboards, bag files, the architecture checks, and the colcon build of
-# the workspace) on both cores with pytest-xdist, a file per worker; then the DDS, launch
-# and realtime tests one at a time, alone on the machine, as their timing needs.
-UNTIMED_TESTS := test/core test/analysis test/test_architecture.py test/test_cli.py \
+# `make test` in two runs: the ROS-free tests (the core's mathematics, the twin, the
+# scoreboards, the architecture checks: no DDS, no timing) on both cores with
+# pytest-xdist, a file per worker; then everything else one test at a time, alone on the
+# machine, as the DDS and realtime tests need.
+ROS_FREE_TESTS := test/core test/analysis test/test_architecture.py test/test_cli.py \
 	test/test_comparison.py test/test_fault_goals.py test/test_fault_losses.py \
 	test/test_lifecycle_order.py test/test_lpv_file.py test/test_lpv_tables.py \
 	test/test_realtime_env.py test/test_robustness_campaign.py test/test_stamped_inbox.py \
-	test/test_suite.py test/test_packaging.py test/bag/test_recover.py \
-	test/bag/test_sequence_gaps.py
+	test/test_suite.py
 .PHONY: env demo test lint clean distclean
 
 env:
@@ -40,8 +39,8 @@ test: export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 test: export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 test:
 	rc=0; \
-	$(PY) -m pytest -q -rs -n 2 --dist loadfile $(UNTIMED_TESTS) || rc=$$?; \
-	$(PY) -m pytest -q -rs test $(addprefix --ignore=,$(UNTIMED_TESTS)) || rc=$$?; \
+	$(PY) -m pytest -q -rs -n 2 --dist loadfile $(ROS_FREE_TESTS) || rc=$$?; \
+	$(PY) -m pytest -q -rs test $(addprefix --ignore=,$(ROS_FREE_TESTS)) || rc=$$?; \
 	exit $$rc
 
 # The architecture checks alone (also part of `make test`): import contracts and lint.

@@ -725,7 +725,7 @@ def _unfrozen_can_run(tmp: Path, scenario: str, attempts: int = 3):
                 f"(last: {why}); is another job holding the cores?")
 
 
-@pytest.mark.parametrize("scenario", ["step_4bar", "paper_steps"])
+@pytest.mark.parametrize("scenario", ["step_4bar", "complex_profile"])
 def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     """The swap: the closed loop through CAN and the emulator against plant_sim, within
     the tolerance the run's own measured latency explains."""
@@ -744,8 +744,8 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     assert lat[len(lat) // 2] < 10.0, lat[len(lat) // 2]
     sim = None
     if scenario == "step_4bar":
-        # plant_sim itself, lockstep, every node its own process (for the paper's
-        # 9.5 s of steps the offline lockstep loop stands in: it is plant_sim sample for sample,
+        # plant_sim itself, lockstep, every node its own process (for the 22 s complex
+        # profile the offline lockstep loop stands in: it is plant_sim sample for sample,
         # as this check and test_bench_pid show)
         sim = run_experiment(scenario, tmp_path / "sim", bench="sim", clock="lockstep",
                              domain_id=_domain(51 + next(_runs) % 20),
@@ -768,12 +768,12 @@ def test_closed_loop_through_can_agrees_with_plant_sim(tmp_path, scenario):
     bad = [r for r in compared if not r["ok"]]
     assert not bad, bad
     # what must be compared: every step core.metrics.step_metrics finds in the scenario
-    # (a jump and the hold after it: 2 in the step, 6 in the paper's steps: three
-    # charges and three releases to 0 bar), each with rise time, IAE, overshoot and
+    # (a jump and the hold after it: 2 in the step, 8 in the complex profile, whose jumps
+    # into its ramp and sine have no hold), each with rise time, IAE, overshoot and
     # steady-state error (a settling time may stay undefined), and the total IAE
     names = {r["metric"] for r in compared}
     steps = sorted({r["metric"].split(".")[0] for r in rows if r["metric"].startswith("step")})
-    assert len(steps) == (2 if scenario == "step_4bar" else 6), steps
+    assert len(steps) == (2 if scenario == "step_4bar" else 8), steps
     for step in steps:
         assert {f"{step}.rise_time_s", f"{step}.iae_bar_s", f"{step}.overshoot_percent",
                 f"{step}.steady_state_error_bar"} <= names, (step, names)

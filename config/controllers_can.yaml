@@ -17,8 +17,6 @@ kalman_estimator:
 gs_mpc:
   ros__parameters:
     command_delay_s: 0.002
-pid_controller:
-  ros__parameters:
-    hold_settle_s: 0.12               # (0.2742 on the lockstep bench) the latency's spread
-                                      # leaves the pilot, and so the hold, off by up to
-                                      # 0.2 bar after a charge: trim it sooner (doc/mpc.md 12)
+# The PID keeps its lockstep tuning on the CAN bench: hold_settle_s 0.12 (doc/mpc.md 12)
+# made its charges overshoot 5-6 % through CAN where the simulator's PID overshoots 1 %,
+# and the CAN swap test compares the two loops with the same controller.

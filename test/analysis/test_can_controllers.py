@@ -38,10 +38,8 @@ def test_the_twin_of_the_can_bench_builds_the_delay_aware_controller(tmp_path):
         "", "    command_delay_s: 0.0", ""]))
     unaware = offline_controller(comparison.can_controller_files("gs_mpc", [own]))
     assert unaware.mpc.command_delay_s == 0.0
-    # the CAN file over the node's own default file, as on the CAN bench
+    # the CAN file over the node's own default file, as on the CAN bench: the PID keeps
+    # its lockstep tuning there (the CAN swap test compares both loops with one PID)
     pid_can = load(PidParameters, comparison.can_controller_files("pid", []), "pid_controller")
-    pid_can_file = load(PidParameters, [config_files.path(comparison.CAN_CONTROLLERS_FILE)],
-                        "pid_controller")
     pid_lockstep = load(PidParameters, [config_files.path("pid.yaml")], "pid_controller")
-    assert pid_can.hold_settle_s == pid_can_file.hold_settle_s != pid_lockstep.hold_settle_s
-    assert pid_can.feedforward_gain == pid_lockstep.feedforward_gain
+    assert pid_can == pid_lockstep

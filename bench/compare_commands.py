@@ -24,13 +24,28 @@ SCENARIOS = ("paper_steps", "complex_profile", "abs_sine_2bar_5hz", "staircase_0
              "ramps_fast")
 
 
-def record(path: str, scenarios=SCENARIOS) -> None:
-    from airbrake_ros.analysis import comparison
+def shipped_plant():
+    """The bench's plant (config/plant.yaml), as the twin runs it."""
     from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.system import config as config_files
 
-    plant = load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+    return load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+
+
+def record_compare_parser(description: str):
+    """(parser, compare sub-parser): ``record PATH`` and ``compare``, whose arguments the
+    caller adds."""
+    parser = argparse.ArgumentParser(description=description)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("record").add_argument("path")
+    return parser, sub.add_parser("compare")
+
+
+def record(path: str, scenarios=SCENARIOS) -> None:
+    from airbrake_ros.analysis import comparison
+
+    plant = shipped_plant()
     out = {}
     for name in scenarios:
         rec, _ = comparison.offline_run("gs_mpc", name, plant)
@@ -60,11 +75,7 @@ def compare(first: str, second: str, tolerance: float) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    rec = sub.add_parser("record")
-    rec.add_argument("path")
-    cmp_ = sub.add_parser("compare")
+    parser, cmp_ = record_compare_parser(__doc__.split("\n")[0])
     cmp_.add_argument("first")
     cmp_.add_argument("second")
     cmp_.add_argument("--tolerance", type=float, default=1e-9)

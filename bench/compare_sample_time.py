@@ -22,7 +22,6 @@ Run (``--baseline``: a tree or a ``pilot_mpc.py`` of the old code, e.g. from
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import json
 import os
@@ -37,14 +36,7 @@ from airbrake_ros.core.units import PA_PER_BAR
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_controllers import SHIPPED_SCENARIOS  # noqa: E402
-
-
-def _plant():
-    from airbrake_ros.core.parameters import load
-    from airbrake_ros.core.plant import PlantParameters
-    from airbrake_ros.system import config as config_files
-
-    return load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
+from compare_commands import record_compare_parser, shipped_plant  # noqa: E402
 
 
 def _controller(plant):
@@ -57,7 +49,7 @@ def record(path: str) -> None:
     """The inputs of every sample of the shipped controller's closed loop on the twin."""
     from airbrake_ros.analysis import comparison
 
-    plant = _plant()
+    plant = shipped_plant()
     inputs = {}
     for name in SHIPPED_SCENARIOS:
         gs = _controller(plant)
@@ -100,7 +92,7 @@ def _pair(plant, old_module):
 def replay(inputs: dict, old_module, repeats: int) -> dict:
     """Per version and scenario: per-sample minimum thread CPU time (us), commands and
     QPs solved."""
-    plant = _plant()
+    plant = shipped_plant()
     clock = time.thread_time_ns
     out = {"old": {}, "new": {}}
     for name in SHIPPED_SCENARIOS:
@@ -150,11 +142,7 @@ def summary(runs: dict) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    rec = sub.add_parser("record")
-    rec.add_argument("path")
-    cmp_ = sub.add_parser("compare")
+    parser, cmp_ = record_compare_parser(__doc__.split("\n")[0])
     cmp_.add_argument("inputs")
     cmp_.add_argument("--baseline", required=True,
                       help="the old code: a tree (its airbrake_ros/core/control/"

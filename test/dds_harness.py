@@ -137,3 +137,18 @@ class TestNode:
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+def assert_sample_for_sample(record, offline) -> None:
+    """The DDS run's record is the offline twin's, sample for sample: the same sample
+    times, chamber pressures to 1e-6 Pa and commands to 1e-12 (the last sample's command
+    may come after the stop and be missing from the record)."""
+    import numpy as np
+
+    n = min(record.t_s.size, offline.t_s.size)
+    assert n >= 300, n
+    np.testing.assert_allclose(record.t_s[:n], offline.t_s[:n], atol=1e-9)
+    np.testing.assert_allclose(record.pressure_pa[:n], offline.pressure_pa[:n], atol=1e-6)
+    m = min(record.u.size, n)
+    assert m >= n - 1, (m, n)
+    np.testing.assert_allclose(record.u[:m], offline.u[:m], atol=1e-12)

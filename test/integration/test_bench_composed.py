@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
+from dds_harness import assert_sample_for_sample
 
 
 def _run(*args, timeout=240):
@@ -42,8 +42,6 @@ def test_a_bad_parameter_stops_the_container_naming_node_and_parameter(ros_domai
 
 
 def test_composed_lockstep_run_equals_the_offline_loop(tmp_path, ros_domain_id):
-    import numpy as np
-
     from airbrake_ros.analysis import comparison
     from airbrake_ros.analysis import record as experiment
     from airbrake_ros.core.parameters import load
@@ -65,10 +63,4 @@ def test_composed_lockstep_run_equals_the_offline_loop(tmp_path, ros_domain_id):
     plant = load(PlantParameters, [config_dir() / "plant.yaml"], "plant_sim")
     offline, _rows = comparison.offline_run("pid", "step_4bar", plant)
     record = experiment.load_record(tmp_path / "bag", plant.atmospheric_pressure_pa)
-    n = min(record.t_s.size, offline.t_s.size)
-    assert n >= 300
-    np.testing.assert_allclose(record.t_s[:n], offline.t_s[:n], atol=1e-9)
-    np.testing.assert_allclose(record.pressure_pa[:n], offline.pressure_pa[:n], atol=1e-6)
-    m = min(record.u.size, n)  # the last sample's command may come after the stop
-    assert m >= n - 1
-    np.testing.assert_allclose(record.u[:m], offline.u[:m], atol=1e-12)
+    assert_sample_for_sample(record, offline)

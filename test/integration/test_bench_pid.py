@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from dds_harness import assert_sample_for_sample
 
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
@@ -94,15 +95,14 @@ def test_every_process_was_stopped(step_run):
 
 def test_lockstep_over_dds_reproduces_the_offline_loop_exactly(step_run):
     """Lockstep is deterministic: the same samples as the ROS-free closed loop."""
-    import numpy as np
 
     from airbrake_ros.analysis import record as experiment
-    from airbrake_ros.system.config import config_dir
     from airbrake_ros.core.closed_loop import simulate
-    from airbrake_ros.core.parameters import load
     from airbrake_ros.core.control.pid import PidController, PidParameters
+    from airbrake_ros.core.parameters import load
     from airbrake_ros.core.plant import PlantParameters
     from airbrake_ros.core.reference import ReferenceProfile, ScenarioParameters
+    from airbrake_ros.system.config import config_dir
 
     out, _ = step_run
     files = [config_dir() / "plant.yaml", config_dir() / "pid.yaml",
@@ -114,13 +114,7 @@ def test_lockstep_over_dds_reproduces_the_offline_loop_exactly(step_run):
     offline = simulate(plant, lambda t, r, y: pid.make_step(y / PA_PER_BAR, r / PA_PER_BAR),
                        profile, profile.duration_s)
     record = experiment.load_record(out / "bag", plant.atmospheric_pressure_pa)
-    n = min(record.t_s.size, offline.t_s.size)
-    assert n >= 300
-    np.testing.assert_allclose(record.t_s[:n], offline.t_s[:n], atol=1e-9)
-    np.testing.assert_allclose(record.pressure_pa[:n], offline.pressure_pa[:n], atol=1e-6)
-    m = min(record.u.size, n)  # the last sample's command may come after the stop
-    assert m >= n - 1
-    np.testing.assert_allclose(record.u[:m], offline.u[:m], atol=1e-12)
+    assert_sample_for_sample(record, offline)
 
 
 def test_params_file_overrides_the_supply_pressure(tmp_path):

@@ -12,6 +12,10 @@ message types):
   sample), no computation;
 * ``ping`` takes the round trip with ``perf_counter_ns`` from just before its publish to
   the start of its pong callback. The one-way floor is round trip / 2.
+* ``--back-to-back``: ``ping`` publishes the next ping as soon as a pong arrives instead
+  of on its timer (the timer only starts the chain and restarts a lost one): the floor of
+  a *lockstep* loop, whose nodes answer each other without waiting for a period, so that
+  neither process sleeps for long and finds its caches cold (doc/performance.md 5).
 
 This is the loop of ``pid_controller`` with the plant integration and the PID removed:
 the PID loop's sample-to-command latency has two such one-way hops, the gs_mpc loop
@@ -196,7 +200,8 @@ def _pong_node():
     return Pong()
 
 
-def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
+def _ping_factory(duration_s: float, warmup_s: float, result_path: str,
+                  back_to_back: bool = False):
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure
@@ -220,6 +225,7 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
             self._matched_at = None
             self._sent_n = 0
             self._answered = 0
+            self._last_pong_ns = 0              # back to back: a chain is running
             self.create_timer(PERIOD_S, self._tick)
 
         def _tick(self):
@@ -238,6 +244,12 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
                 if self._last_tick is not None:
                     self._periods.append(now - self._last_tick)
                 self._last_tick = now
+            if back_to_back and now - self._last_pong_ns < 5 * PERIOD_S * 1e9:
+                return      # the chain runs (or a ping is on its way)
+            self._last_pong_ns = now
+            self._send(measuring)
+
+        def _send(self, measuring: bool):
             stamp = time.time_ns()
             self._sent[stamp] = time.perf_counter_ns() if measuring else -1
             if measuring:
@@ -249,6 +261,9 @@ def _ping_factory(duration_s: float, warmup_s: float, result_path: str):
         def _on_pong(self, msg):  # (rclpy 7.1's EventsExecutor has no message info)
             now = time.perf_counter_ns()
             t0 = self._sent.pop(stamps.stamp_ns(msg.header.stamp), None)
+            if back_to_back and self._t_start is not None:
+                self._last_pong_ns = now
+                self._send(now >= self._t_start)
             if t0 is None or t0 < 0:
                 return
             self._answered += 1
@@ -271,13 +286,14 @@ def role_main(args) -> int:
     from airbrake_ros.ros.executor import run
     if args.role == "pong":
         return run(_pong_node, args=[sys.argv[0]])
-    return run(_ping_factory(args.duration, args.warmup, args.result), args=[sys.argv[0]])
+    return run(_ping_factory(args.duration, args.warmup, args.result, args.back_to_back),
+               args=[sys.argv[0]])
 
 
 # --- orchestration ----------------------------------------------------------------------
 def run_pingpong(duration_s: float, executor: str = "single", rt_priority: int = 0,
                  timer_slack_ns: int = 0, domain_id: int = 211, warmup_s: float = 2.0,
-                 log_dir: Path | None = None) -> dict:
+                 log_dir: Path | None = None, back_to_back: bool = False) -> dict:
     """Start pong and ping, wait for ping's result, stop both; the result dict."""
     tmp = tempfile.TemporaryDirectory(prefix="bench_pingpong_")
     log_dir = Path(log_dir or tmp.name)
@@ -288,7 +304,8 @@ def run_pingpong(duration_s: float, executor: str = "single", rt_priority: int =
     try:
         procs.start("pong", me + ["--role", "pong"])
         procs.start("ping", me + ["--role", "ping", "--duration", str(duration_s),
-                                  "--warmup", str(warmup_s), "--result", str(result)])
+                                  "--warmup", str(warmup_s), "--result", str(result)]
+                   + (["--back-to-back"] if back_to_back else []))
         deadline = time.monotonic() + duration_s + warmup_s + 60.0
         while not result.exists():
             if procs.procs["ping"].poll() is not None and not result.exists():
@@ -307,7 +324,8 @@ def run_pingpong(duration_s: float, executor: str = "single", rt_priority: int =
         codes = procs.stop()
     cpu1 = host_cpu()
     out = json.loads(result.read_text())
-    out.update(executor=executor_label(executor, rt_priority), duration_s=duration_s,
+    out.update(executor=executor_label(executor, rt_priority)
+               + (" back-to-back" if back_to_back else ""), duration_s=duration_s,
                loadavg_before=load0, loadavg_after=loadavg(),
                host_busy_percent=round(100 * (cpu1[0] - cpu0[0]) / max(cpu1[1] - cpu0[1], 1), 1),
                process_cpu_percent={k: round(100 * v / wall, 1) for k, v in cpu.items()},
@@ -338,11 +356,14 @@ def main() -> int:
                         help="SCHED_FIFO priority of both processes (0 = normal)")
     parser.add_argument("--timer-slack-ns", type=int, default=0)
     parser.add_argument("--domain-id", type=int, default=211)
+    parser.add_argument("--back-to-back", action="store_true",
+                        help="the next ping as soon as the pong came (lockstep's floor)")
     args = parser.parse_args()
     if args.role:
         return role_main(args)
     results = [run_pingpong(args.duration, ex.strip(), args.rt_priority,
-                            args.timer_slack_ns, args.domain_id, args.warmup)
+                            args.timer_slack_ns, args.domain_id, args.warmup,
+                            back_to_back=args.back_to_back)
                for ex in args.executor.split(",")]
     print_table(results)
     print(json.dumps({"bench": "pingpong", "python": platform.python_version(),

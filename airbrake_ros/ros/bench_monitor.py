@@ -5,6 +5,12 @@ experiment starts and ends; this node tells it what the graph shows: the recorde
 matched publishers (from its ``/diagnostics``), the simulated time (``/clock``), and it
 calls the services: the managed nodes' lifecycle transitions, the valve side's owner
 switch and arming (doc/safety.md), the start.
+
+The progress (``/clock``, the newest command) is read when the session asks for it, from
+readers of a second node that no executor spins, each keeping only the latest message:
+taken by an executor, the two messages of every lockstep period cost the session 0.7 ms
+of CPU per period (23 % of the PID loop's, doc/performance.md 11) for a figure it looks
+at every 50 ms.
 """
 
 from __future__ import annotations
@@ -17,15 +23,36 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import stamps
-from airbrake_ros.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, PROGRESS_QOS
+from airbrake_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
 
 RECORDER = "mcap_recorder"
+#: The session's second node, of the polled progress readers (ignored by ``airbrake
+#: status`` as the session's own node is).
+PROGRESS_NODE = "airbrake_bench_progress"
+#: The newest command only, but every one delivered (a best-effort reader may miss the
+#: last sample's command, which the session waits for).
+LATEST_RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.VOLATILE)
+
+
+def _take_all(subscription):
+    """Every message waiting in ``subscription``'s reader, oldest first (taken here: the
+    subscription's node is in no executor)."""
+    out = []
+    with subscription.handle:
+        while True:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                return out
+            out.append(taken[0])
 
 
 class BenchMonitor:
@@ -43,25 +70,38 @@ class BenchMonitor:
                                       cli_args=["--ros-args", *topics.clock_remap(namespace)])
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
-        self.clock_s = -1.0
+        self._progress = rclpy.create_node(
+            PROGRESS_NODE, namespace=topics.normalize_namespace(namespace),
+            context=self._context, start_parameter_services=False,
+            cli_args=["--ros-args", *topics.clock_remap(namespace)])
+        self._clock_s = -1.0
         self._recorder: dict[str, str] = {}
         self._commanding: dict[str, tuple[str, bool]] = {}   # status -> (owner, in command)
         self._clients: dict[str, object] = {}
         # the latest tick only: the session reads the progress, it does not take part in
         # the loop (a reliable reader of every tick lagged behind a fast loop)
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, PROGRESS_QOS)
+        self._clock_reader = self._progress.create_subscription(
+            Clock, topics.CLOCK, lambda msg: None, PROGRESS_QOS)
+        self._last_command_s = -1.0
+        self._command_reader = self._progress.create_subscription(
+            ValveCommand, topics.VALVE_COMMAND, lambda msg: None, LATEST_RELIABLE_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
-        #: The newest sample (its stamp, s) that a valve command has answered.
-        self.last_command_s = -1.0
-        self.node.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
-                                      CONTROL_QOS)
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.clock_s = stamps.stamp_ns(msg.clock) * 1e-9
+    @property
+    def clock_s(self) -> float:
+        """The newest simulated time on ``/clock`` (s), -1 before the first tick."""
+        for msg in _take_all(self._clock_reader):
+            self._clock_s = stamps.stamp_ns(msg.clock) * 1e-9
+        return self._clock_s
 
-    def _on_command(self, msg: ValveCommand) -> None:
-        self.last_command_s = max(self.last_command_s, stamps.stamp_ns(msg.header.stamp) * 1e-9)
+    @property
+    def last_command_s(self) -> float:
+        """The newest sample (its stamp, s) that a valve command has answered."""
+        for msg in _take_all(self._command_reader):
+            self._last_command_s = max(self._last_command_s,
+                                       stamps.stamp_ns(msg.header.stamp) * 1e-9)
+        return self._last_command_s
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -127,5 +167,6 @@ class BenchMonitor:
 
     def close(self) -> None:
         self._executor.shutdown()
+        self._progress.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self._context)

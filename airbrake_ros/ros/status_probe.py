@@ -34,7 +34,7 @@ GROUPS = (("valve side", ("plant_sim", "can_bridge")),
           ("reference", ("reference_generator",)),
           ("recorder", ("mcap_recorder",)))
 #: Nodes that are no part of the bench (the probe itself, the bench session's node).
-IGNORED = ("airbrake_status", "airbrake_bench")
+IGNORED = ("airbrake_status", "airbrake_bench", "airbrake_bench_progress")
 
 
 @dataclass

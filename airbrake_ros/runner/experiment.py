@@ -148,6 +148,10 @@ def run_experiment(scenario: str, out, *, controller: str = "pid", bench: str = 
     looped_s = min(sim_s, duration_s)
     info.update({"samples": int(record.t_s.size), "simulated_s": sim_s,
                  "wall_s": session.wall_s,
+                 "loop_cpu_s": session.loop_cpu_s,
+                 "loop_cpu_ms_per_period": (
+                     1e3 * sum(session.loop_cpu_s.values())
+                     / (looped_s * (record.t_s.size - 1) / sim_s) if looped_s > 0 else None),
                  # in realtime mode the plant runs before the start too: no meaningful factor
                  "real_time_factor": (looped_s / session.wall_s
                                       if lockstep and session.wall_s > 0 else None)})

@@ -122,6 +122,23 @@ class ProcessGroup:
                 n._log = None
         return codes
 
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds (user + system) each running node's process has used so far, from
+        ``/proc`` (empty where there is none): the difference of two readings is what a
+        stretch of the experiment cost each process."""
+        ticks = os.sysconf("SC_CLK_TCK")
+        out = {}
+        for n in self.nodes:
+            if n.process is None or n.process.poll() is not None:
+                continue
+            try:
+                fields = Path(f"/proc/{n.process.pid}/stat").read_text().rsplit(")", 1)[1]
+            except OSError:
+                continue
+            utime, stime = fields.split()[11:13]
+            out[n.name] = (int(utime) + int(stime)) / ticks
+        return out
+
     def write_manifest(self, path: Path, exit_codes: dict[str, int]) -> None:
         """Which process ran what, with its pid and exit code (for the bench record)."""
         import json

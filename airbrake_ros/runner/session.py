@@ -34,7 +34,7 @@ import os
 import random
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -73,6 +73,9 @@ class SessionResult:
     exit_codes: dict[str, int]
     domain_id: int
     interrupted: bool = False
+    #: CPU seconds each process (and ``session``: this one, the monitor) used while the
+    #: experiment ran (from the start to the end seen, as ``wall_s``)
+    loop_cpu_s: dict[str, float] = field(default_factory=dict)
 
 
 def choose_domain_id(requested: int | None) -> int:
@@ -131,6 +134,7 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     interrupted = False
     error: BenchError | None = None
     wall_s = 0.0
+    loop_cpu_s: dict[str, float] = {}
     try:
         _start_processes(group, nodes, bag_dir, params_files, lockstep, recorder_args,
                          namespace, compose, rt_priority)
@@ -140,10 +144,14 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
         _start_experiment(monitor, group, recorded_topics, start_service, valve_owner,
                           startup_timeout_s)
         t_start = time.monotonic()
+        cpu_start = _cpu_now(group)
         log(f"bench: all matched after {t_start - t_setup:.1f} s; running")
         _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start,
                           log)
         wall_s = time.monotonic() - t_start
+        cpu_end = _cpu_now(group)
+        loop_cpu_s = {k: round(cpu_end[k] - v, 3) for k, v in cpu_start.items()
+                      if k in cpu_end}
         # the valve side's safe state first, then the controllers fall silent
         _transition_in_stages(monitor, group, nodes, "deactivate", 10.0)
     except KeyboardInterrupt:
@@ -165,7 +173,12 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
     if not interrupted:
         check_recording(bag_dir)
     return SessionResult(wall_s=wall_s, exit_codes=codes, domain_id=domain_id,
-                         interrupted=interrupted)
+                         interrupted=interrupted, loop_cpu_s=loop_cpu_s)
+
+
+def _cpu_now(group: ProcessGroup) -> dict[str, float]:
+    """CPU seconds so far of every node process and of this session's own process."""
+    return {**group.cpu_s(), "session": time.process_time()}
 
 
 def _start_processes(group: ProcessGroup, nodes: list[NodeSpec], bag_dir: Path,

@@ -31,4 +31,8 @@ gs_mpc:
     hold_end_preview_samples: 1             # the end of a hold is seen one sample ahead:
                                             # the solenoid opens 10 ms before the step, the
                                             # chamber moves only after it (doc/mpc.md, 11.1)
+    speed_learning_prior_bar: 0.02          # the chamber's charge speed measured while the
+                                            # inlet is fully open: a chamber of another
+                                            # volume fills faster or slower than the table
+                                            # (doc/mpc.md, 12.9)
     stale_estimate_periods: 5

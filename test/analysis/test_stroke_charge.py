@@ -31,17 +31,22 @@ def nominal():
     return load(PlantParameters, [config_files.path("plant.yaml")], "plant_sim")
 
 
-def _charge(plant, travel_matched_lag=True, supply_corrected=True):
+def _charge(plant, travel_matched_lag=True, supply_corrected=True, speed_learning=False):
     """The one 0 -> 1 bar step of the shipped GS-MPC (config/gs_mpc.yaml) on ``plant``,
-    the controller built for its supply pressure (as the nodes measure it)."""
+    the controller built for its supply pressure (as the nodes measure it); without the
+    chamber speed the MPC learns unless ``speed_learning`` (doc/mpc.md 12.9,
+    test_chamber_speed.py): the table as it is."""
     files = [config_files.path("gs_mpc.yaml")]
     valve, relay, _v, _r = load_pilot_relay("plant.yaml", "relay_chamber_identified.yaml")
     relay = replace(relay, travel_matched_lag=travel_matched_lag)
     if not supply_corrected:
         relay = replace(relay, identified_supply_gauge_bar=0.0)
+    mpc = load(PilotMpcParameters, files, "gs_mpc")
+    if not speed_learning:
+        mpc = replace(mpc, speed_learning_prior_bar=0.0)
     gs = pilot_relay_controller(
         valve, relay,
-        load(PilotMpcParameters, files, "gs_mpc"),
+        mpc,
         load(PilotKalmanParameters, files, "kalman_estimator"),
         supply_gauge_pa=plant.supply_pressure_gauge_pa)
     law = comparison.PreviewingLaw(gs, gs.mpc.P)

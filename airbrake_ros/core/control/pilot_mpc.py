@@ -134,6 +134,8 @@ __all__ = ["PilotMpcParameters", "PilotMpcResult", "PilotMpc", "PilotRelayContro
 
 #: A landing does not chase a pilot error below this (bar): a tenth of the smallest pulse.
 _LANDING_TOLERANCE_BAR = 0.002
+#: The resolution of the chamber speed the MPC's model is switched to (speed learning).
+_SPEED_STEP = 0.02
 
 
 @dataclass(frozen=True)
@@ -185,6 +187,19 @@ class PilotMpcParameters(ParameterSet):
         0, "show the end of a hold this many samples before it comes (the solenoid and "
         "relay lag: the chamber does not move yet); 0: not before the reference moves",
         low=0, high=500)
+    speed_learning_prior_bar: float = param(
+        0.0, "the chamber's charge speed estimated from the samples the relay's inlet is "
+        "fully open in (doc/mpc.md 12.9): the predicted travel (bar) for which the "
+        "identified table's speed counts against the measured travel; 0: the table's "
+        "speed",
+        low=0.0, high=100.0)
+    speed_factor_limit: float = param(
+        1.5, "the estimated speed stays within 1/limit and limit times the table's",
+        low=1.0, high=4.0)
+    speed_tolerance: float = param(
+        0.05, "the MPC keeps the table's speed while the estimated one is within this "
+        "share of it (the table's accuracy on the plant it was identified on)",
+        low=0.0, high=1.0)
 
     def validate(self) -> None:
         blocks = self.move_blocks
@@ -234,10 +249,18 @@ class PilotMpc:
         pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
         #: d: the command of a sample acts from d after it (section "Command delay")
         self.command_delay_s = float(command_delay_s)
-        # the MPC's own view of the relay (its dead band is learnt at rests; the
-        # estimator keeps the identified one)
-        self.chamber = copy.copy(chamber) if prm.rest_learning_rate > 0.0 else chamber
+        # the MPC's own view of the relay (its dead band is learnt at rests, its speed
+        # while a port is fully open; the estimator keeps the identified one)
+        learning = prm.rest_learning_rate > 0.0 or prm.speed_learning_prior_bar > 0.0
+        self.chamber = copy.copy(chamber) if learning else chamber
+        self._identified_chamber = chamber
         self._identified_deadbands = (chamber.charge_deadband, chamber.exhaust_deadband)
+        #: the charge speed of the MPC's chamber model against the table's, and the
+        #: models of the speeds met so far (switching back to one costs nothing)
+        self.speed = 1.0
+        self._speed_models: dict[float, tuple] = {}
+        if prm.speed_learning_prior_bar > 0.0:
+            chamber.with_speed(1.0, 1.0)   # the travel tables, built now
         self.P = prm.horizon_samples
         self.blocks = [int(b) for b in prm.move_blocks]
         self.n_moves = len(self.blocks)
@@ -350,6 +373,13 @@ class PilotMpc:
         self._held_samples = 0
         self._last_chamber: float | None = None
         self._applied_duties = (0.0, 0.0)   # the command acting until d into the sample
+        prior = self.params.speed_learning_prior_bar
+        #: travel (bar) measured and predicted by the table in the samples of the charges
+        #: the inlet was fully open in, with the prior's weight at the table's speed
+        self._speed_evidence = [prior, prior]
+        self._speed_previous: tuple | None = None
+        if self.speed != 1.0:
+            self._apply_speed(1.0)
         self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
             self._identified_deadbands)
 
@@ -784,6 +814,8 @@ class PilotMpc:
         self._held_samples = self._held_samples + 1 if held else 0
         if prm.rest_learning_rate > 0.0:
             self._learn_rest(pp0, pb0, s0)
+        if prm.speed_learning_prior_bar > 0.0:
+            self._learn_speed(estimate)
         r_list = self.horizon_reference(float(reference_now), preview)
         self._reference_history = [float(reference_now)]
         P = self.P
@@ -857,6 +889,59 @@ class PilotMpc:
             chamber.charge_deadband += rate * (lead - chamber.charge_deadband)
         elif chamber.exhaust_deadband < -lead < limit:
             chamber.exhaust_deadband += rate * (-lead - chamber.exhaust_deadband)
+
+    def _learn_speed(self, estimate) -> None:
+        """The chamber's charge speed from the samples the relay's inlet was fully open
+        in: there the chamber's travel does not depend on the pilot (the lead is beyond
+        the band), so the estimate's travel over the identified table's prediction of it
+        is the chamber's speed against the table's (a chamber of another volume: every
+        time constant by the same factor). A ratio of sums over the charges seen,
+        started at the table's speed with the weight of ``speed_learning_prior_bar`` of
+        travel; the MPC's model takes it, in steps of ``_SPEED_STEP``, once it is
+        farther from the table's than ``speed_tolerance`` (doc/mpc.md 12.9)."""
+        pp, pb = float(estimate.pilot_bar), float(estimate.chamber_bar)
+        drift = float(estimate.drift_bar_per_s)
+        previous, self._speed_previous = self._speed_previous, (pp, pb, drift)
+        if previous is None:
+            return
+        pp_prev, pb_prev, drift_prev = previous
+        table = self._identified_chamber
+        if 0.5 * (pp_prev + pp) - pb_prev - table.charge_deadband < table.charge_band:
+            return
+        drift_step = drift_prev * table.sample_time_s
+        predicted = table.step(pb_prev, pp_prev, pp, 1, drift_prev) - pb_prev - drift_step
+        if predicted <= 0.0:
+            return
+        evidence = self._speed_evidence
+        evidence[0] += pb - pb_prev - drift_step
+        evidence[1] += predicted
+        prm = self.params
+        limit = prm.speed_factor_limit
+        ratio = min(max(evidence[0] / evidence[1], 1.0 / limit), limit)
+        speed = (1.0 if abs(ratio - 1.0) <= prm.speed_tolerance
+                 else round(ratio / _SPEED_STEP) * _SPEED_STEP)
+        if speed != self.speed:
+            self._apply_speed(speed)
+
+    def _apply_speed(self, charge_speed: float) -> None:
+        """The MPC's chamber model at this charge speed (the learnt dead bands kept),
+        with the tables of its hot loops; the models are kept once built."""
+        entry = self._speed_models.get(charge_speed)
+        if entry is None:
+            if len(self._speed_models) >= 64:
+                self._speed_models.clear()
+            model = (self._identified_chamber if charge_speed == 1.0
+                     else self._identified_chamber.with_speed(charge_speed, 1.0))
+            _inv, _cells, *columns = model.lag_table(1)
+            steps = tuple([b - a for a, b in zip(col, col[1:])] for col in columns)
+            kernel_lag = np.array(columns + [st + [0.0] for st in steps])
+            entry = self._speed_models[charge_speed] = (model, steps, kernel_lag)
+        model, self._lag_steps, self._kernel_lag = entry
+        chamber = copy.copy(model)
+        chamber.charge_deadband = self.chamber.charge_deadband
+        chamber.exhaust_deadband = self.chamber.exhaust_deadband
+        self.chamber = chamber
+        self.speed = charge_speed
 
     def _vent(self, x0, t0: float) -> PilotMpcResult:
         """The vented chamber: the exhaust solenoid held open. The relay vents the chamber

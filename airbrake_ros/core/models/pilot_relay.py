@@ -39,6 +39,7 @@ Pressures are gauge, in bar, as the controllers' references and measurements.
 from __future__ import annotations
 
 import bisect
+import copy
 import dataclasses
 import functools
 import math
@@ -561,6 +562,72 @@ class RelayChamberModel:
             table = (1.0 / spacing, cells, *columns)
             self._lag_tables[substeps] = table
         return table
+
+    def with_speed(self, charge_speed: float, exhaust_speed: float) -> "RelayChamberModel":
+        """A copy of this model whose chamber is ``charge_speed`` (``exhaust_speed``)
+        times as fast: every charge (exhaust) time constant divided by the factor, the
+        schedule's shape kept (a chamber of another volume fills and vents faster or
+        slower by the same factor at every pressure, ``doc/mpc.md`` 12.9).
+
+        The copy's one-sub-step table is derived from this one's: with
+        :math:`\\ln a = -h/\\tau`, :math:`a' = e^{\\kappa \\ln a}`,
+        :math:`c' = 1 - (1 - a')/(-\\kappa \\ln a)`, and the matched saturated step
+        the travel of this schedule over :math:`\\kappa h`: the same table as one built
+        from the scaled time constants, to rounding, in a tenth of its time (the MPC
+        switches tables while it runs). The dead bands are this model's (learnt ones
+        too)."""
+        import numpy as np
+
+        self._travel_tables()   # built on this model, shared by its copies
+        out = copy.copy(self)
+        kc, ke = float(charge_speed), float(exhaust_speed)
+        out._tc = [t / kc for t in self._tc]
+        out._te = [t / ke for t in self._te]
+        inv, cells, *columns = self.lag_table(1)
+        h = self.sample_time_s
+        scaled = []
+        for side, (a, _c, r), k in ((0, columns[:3], kc), (1, columns[3:], ke)):
+            if k == 1.0:
+                scaled += [a, _c, r]
+                continue
+            log_a = np.log(np.array(a))
+            a_new = np.exp(k * log_a)
+            c_new = 1.0 - (1.0 - a_new) / (-k * log_a)
+            if self.params.travel_matched_lag:
+                # the saturated step B h / tau' is this schedule's travel over k h (it is
+                # crossed k times as fast): saturated_time_constants' arithmetic
+                grid, start, elapsed, begun, band, sign, tau0 = self._travel_tables()[side]
+                travel = np.abs(np.interp(begun + sign * k * h, elapsed, grid) - start)
+                r_new = np.where(travel > 0.0, travel / band, k * h / tau0)
+            else:
+                r_new = k * np.array(r)
+            scaled += [a_new.tolist(), c_new.tolist(), r_new.tolist()]
+        out._lag_tables = {1: (inv, cells, *scaled)}
+        out._lag_arrays = None
+        return out
+
+    def _travel_tables(self) -> tuple:
+        """Per side (charge, exhaust) what :meth:`with_speed` needs of the saturated
+        lag's travel (cached): the travel grid, the lag table's pressures, the time the
+        saturated lag takes to each of them, the band, the direction, tau there."""
+        import numpy as np
+
+        cached = getattr(self, "_travel_cache", None)
+        if cached is None:
+            inv, cells, *_columns = self.lag_table(1)
+            pts = np.array(self.points)
+            start = np.array([i / inv for i in range(cells + 1)])
+            grid = np.arange(pts[0] - 2.0, pts[-1] + 2.0, _TRAVEL_GRID_BAR)
+            cached = []
+            for values, band, sign in ((self._tc, self.charge_band, 1.0),
+                                       (self._te, self.exhaust_band, -1.0)):
+                tau_grid = np.interp(grid, pts, np.array(values))
+                elapsed = np.concatenate(([0.0], np.cumsum(
+                    0.5 * (tau_grid[1:] + tau_grid[:-1]) * np.diff(grid)))) / band
+                cached.append((grid, start, elapsed, np.interp(start, grid, elapsed), band,
+                               sign, np.interp(start, pts, np.array(values))))
+            self._travel_cache = cached
+        return cached
 
     def saturated_time_constants(self, chamber_bar: Sequence[float], duration_s: float
                                 ) -> tuple[list[float], list[float]]:

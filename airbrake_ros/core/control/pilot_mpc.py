@@ -196,6 +196,14 @@ class PilotMpcParameters(ParameterSet):
     speed_factor_limit: float = param(
         1.5, "the estimated speed stays within 1/limit and limit times the table's",
         low=1.0, high=4.0)
+    command_delay_noise_s: float = param(
+        0.0, "the spread (standard deviation) of the command delay, as the estimator's: "
+        "every change of the pilot's rate a plan makes may leave a pilot error of sigma_d "
+        "times the rate's jump, which the chamber does not show while the relay is "
+        "saturated (doc/mpc.md 12.9); 0: exact timing (lockstep)", low=0.0, high=0.01)
+    timing_weight: float = param(
+        100.0, "with command_delay_noise_s: the samples of error the variance of such a "
+        "pilot error counts for (until the next rest)", low=0.0)
     speed_tolerance: float = param(
         0.05, "the MPC keeps the table's speed while the estimated one is within this "
         "share of it (the table's accuracy on the plant it was identified on)",
@@ -320,6 +328,14 @@ class PilotMpc:
         # PilotStage.capacity_with_slope's grid (the stage's own spacing), for the QP
         self._capacity_grid = (cap_cells, pilot.supply_gauge_bar / cap_cells, cap_s, cap_e)
         self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
+        # the timing cost (command_delay_noise_s): gain * sum of the squared changes of
+        # the moves, from the applied one; in the QP over the blocked moves
+        self._timing_gain = prm.timing_weight * (
+            prm.command_delay_noise_s / pilot.sample_time_s) ** 2
+        differences = np.eye(nm) - np.eye(nm, k=-1)     # z_j - z_(j-1), z_(-1) applied
+        self._timing_hessian = np.zeros((nm + 2, nm + 2))
+        self._timing_hessian[:nm, :nm] = 2.0 * self._timing_gain * (
+            differences.T @ differences)
         self._build_kernel_tables()
         self.reset()
 
@@ -373,6 +389,7 @@ class PilotMpc:
         self._held_samples = 0
         self._last_chamber: float | None = None
         self._applied_duties = (0.0, 0.0)   # the command acting until d into the sample
+        self._applied_move = 0.0            # the pilot increment of that command
         prior = self.params.speed_learning_prior_bar
         #: travel (bar) measured and predicted by the table in the samples of the charges
         #: the inlet was fully open in, with the prior's weight at the table's speed
@@ -388,6 +405,7 @@ class PilotMpc:
         self._plan = None
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
         self._applied_duties = duties_from_u(u, self.pilot.pwm_deadband)
+        self._applied_move = 0.0
 
     def state_at_command(self, estimate) -> tuple[float, float, float, float]:
         """(p_p, a_s, a_e, p_b) when this sample's command takes effect: the estimate of
@@ -597,8 +615,23 @@ class PilotMpc:
         cost += prm.terminal_weight * (rest - r[-1]) ** 2
         cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
         cost += prm.switching_cost * openings
+        if self._timing_gain > 0.0 and self._any_guarded:
+            cost += self._timing_gain * self._timing_changes(plan.moves)
         plan.cost = cost
         return cost
+
+    def _timing_changes(self, moves: Sequence[float]) -> float:
+        """The sum of the squared changes of the moves, from the applied one: each
+        change of the pilot's rate (bar per sample) that a command's timing spread turns
+        into a pilot error (``command_delay_noise_s``)."""
+        previous = self._applied_move
+        total = 0.0
+        for w in moves:
+            if w != previous:
+                d = w - previous
+                total += d * d
+                previous = w
+        return total
 
     def _score_terms(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]
                      ) -> tuple[float, float, float, int]:
@@ -641,6 +674,11 @@ class PilotMpc:
         import quadprog
 
         problem = self._qp_problem(x0, r, sigma, sched_pilot, sched_chamber, qp_modes)
+        if self._timing_gain > 0.0 and self._any_guarded:
+            hess, linear, rows, bounds = problem
+            linear = linear.copy()
+            linear[0] += 2.0 * self._timing_gain * self._applied_move
+            problem = (hess + self._timing_hessian, linear, rows, bounds)
         try:
             z = quadprog.solve_qp(*problem, 0)[0]
         except ValueError:
@@ -863,6 +901,7 @@ class PilotMpc:
             u = duty if w0 > 0.0 else -duty
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
         self._applied_duties = duties_from_u(u, stage.pwm_deadband)
+        self._applied_move = w0
         return PilotMpcResult(
             u=u, increment_bar=w0, candidate=best.name, cost=best.cost,
             predicted_pilot_bar=np.array(best.pilot),
@@ -951,6 +990,7 @@ class PilotMpc:
         self._plan = None
         self._last_direction = -1
         self._applied_duties = (0.0, 1.0)
+        self._applied_move = plan.moves[0]
         self._expected_reference = None
         return PilotMpcResult(
             u=-1.0, increment_bar=plan.moves[0], candidate="vent", cost=0.0,

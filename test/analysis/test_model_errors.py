@@ -133,3 +133,28 @@ def test_through_the_can_latency_the_timing_aware_charge_lands(nominal, tmp_path
     assert aware.mean() <= 3.0
     assert unaware.max() > 8.0
     assert aware.mean() < 0.5 * unaware.mean()
+
+
+@pytest.mark.parametrize("loop", ["chamber -25 %", "CAN latency"])
+def test_the_python_fallback_learns_and_plans_as_the_kernels(nominal, loop):
+    """Speed learning switches the tables of both the compiled kernels and the Python
+    methods; the timing cost is added outside both: without numba the same commands."""
+    from airbrake_ros.core.control import pilot_mpc_kernels
+    if not pilot_mpc_kernels.load():
+        pytest.skip("no numba")
+    if loop == "CAN latency":
+        plant = nominal
+        files = comparison.can_controller_files("gs_mpc", [])
+        options = CanPathModel(seed=4).simulate_options(0.8)
+    else:
+        plant = comparison.Variant(loop, chamber_volume_factor=0.75).plant(nominal)
+        files, options = [config_files.path("gs_mpc.yaml")], {}
+    commands = []
+    for compiled in (True, False):
+        law = comparison.OFFLINE_CONTROLLERS["gs_mpc"](files, plant=plant)
+        law.controller.mpc.compiled = compiled
+        _step, rec = _charge(plant, law, **options)
+        commands.append(rec.u)
+        if loop != "CAN latency":
+            assert law.controller.mpc.speed > 1.1
+    assert np.max(np.abs(commands[0] - commands[1])) < 1e-6

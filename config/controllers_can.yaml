@@ -18,8 +18,9 @@ gs_mpc:
   ros__parameters:
     command_delay_s: 0.002
     command_delay_noise_s: 0.0009     # the same spread: on an approach the plans change the
-    timing_weight: 100.0              # duties less, the pilot error a change leaves costs
-                                      # (its variance) x 100 samples (doc/mpc.md, 12.9)
+                                      # duties less, the variance of the pilot error a
+                                      # change may leave costs as timing_weight (100)
+                                      # samples of error (doc/mpc.md, 12.9)
 # The PID keeps its lockstep tuning on the CAN bench: hold_settle_s 0.12 (doc/mpc.md 12)
 # made its charges overshoot 5-6 % through CAN where the simulator's PID overshoots 1 %,
 # and the CAN swap test compares the two loops with the same controller.

@@ -70,7 +70,10 @@ def offline_controller(param_files: Sequence[str | Path] = (), *,
             valve, relay, sets[PilotMpcParameters], sets[PilotKalmanParameters],
             supply_gauge_pa=supply_gauge_pa,
             pwm_deadband=DEFAULT_DEADBAND if pwm_deadband is None else pwm_deadband,
-            command_delay_s=settings.command_delay_s)
+            command_delay_s=settings.command_delay_s,
+            # the gs_mpc node's own value of the spread (it declares the filter's set too)
+            command_delay_noise_s=load(PilotKalmanParameters, files,
+                                       "gs_mpc").command_delay_noise_s)
     model, _path = load_model_parameter(settings.lpv_model_path)
     designs = build_designs(settings, model, sets[MpcParameters], sets[KalmanParameters])
     return GainScheduledMpc(designs, sets[SchedulingParameters], pwm_deadband=pwm_deadband)

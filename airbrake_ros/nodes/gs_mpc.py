@@ -112,8 +112,10 @@ class GsMpcNode(ControlLoopNode):
     def _build_pilot_relay(self, supply_gauge_pa: float | None) -> None:
         self._model_supply_gauge_pa = supply_gauge_pa
         self.stage, self.chamber = self.declared.pilot_relay_models(supply_gauge_pa)
-        self.mpc = PilotMpc(self.stage, self.chamber, self.declared.pilot_mpc,
-                            command_delay_s=self.declared.settings.command_delay_s)
+        self.mpc = PilotMpc(
+            self.stage, self.chamber, self.declared.pilot_mpc,
+            command_delay_s=self.declared.settings.command_delay_s,
+            command_delay_noise_s=self.declared.pilot_kalman.command_delay_noise_s)
 
     def _on_mpc_tuning(self, params) -> None:
         """A weight or bound changed (``ros2 param set``): the MPC is built anew with it,

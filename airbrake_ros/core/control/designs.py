@@ -158,12 +158,19 @@ def pilot_relay_controller(valve: PlantParameters, relay: RelayChamberParameters
                            mpc: PilotMpcParameters, kalman: PilotKalmanParameters, *,
                            supply_gauge_pa: float | None = None,
                            pwm_deadband: float = DEFAULT_DEADBAND,
-                           command_delay_s: float = 0.0) -> PilotRelayController:
+                           command_delay_s: float = 0.0,
+                           command_delay_noise_s: float | None = None
+                           ) -> PilotRelayController:
     """Estimator and MPC of the pilot-relay design in one object (the offline twin);
-    ``command_delay_s``: :attr:`GainScheduleSettings.command_delay_s`."""
+    ``command_delay_s``: :attr:`GainScheduleSettings.command_delay_s`;
+    ``command_delay_noise_s``: the delay's spread the MPC plans with (the gs_mpc node's
+    own ``command_delay_noise_s``; default the estimator's)."""
     stage, chamber = build_pilot_relay(valve, relay, supply_gauge_pa=supply_gauge_pa,
                                        pwm_deadband=pwm_deadband)
     return PilotRelayController(
         PilotRelayEstimator(stage, chamber, kalman, command_delay_s=command_delay_s),
-        PilotMpc(stage, chamber, mpc, command_delay_s=command_delay_s),
+        PilotMpc(stage, chamber, mpc, command_delay_s=command_delay_s,
+                 command_delay_noise_s=(kalman.command_delay_noise_s
+                                        if command_delay_noise_s is None
+                                        else command_delay_noise_s)),
         pwm_deadband=pwm_deadband)

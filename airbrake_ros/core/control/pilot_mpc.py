@@ -196,14 +196,12 @@ class PilotMpcParameters(ParameterSet):
     speed_factor_limit: float = param(
         1.5, "the estimated speed stays within 1/limit and limit times the table's",
         low=1.0, high=4.0)
-    command_delay_noise_s: float = param(
-        0.0, "the spread (standard deviation) of the command delay, as the estimator's: "
-        "every change of the pilot's rate a plan makes may leave a pilot error of sigma_d "
-        "times the rate's jump, which the chamber does not show while the relay is "
-        "saturated (doc/mpc.md 12.9); 0: exact timing (lockstep)", low=0.0, high=0.01)
     timing_weight: float = param(
-        100.0, "with command_delay_noise_s: the samples of error the variance of such a "
-        "pilot error counts for (until the next rest)", low=0.0)
+        100.0, "with a spread of the command delay (the estimator's command_delay_noise_s "
+        "sigma_d): every change of the pilot's rate an approach's plan makes may leave a "
+        "pilot error of sigma_d times the rate's jump, which the chamber does not show "
+        "while the relay is saturated; its variance counts as this many samples of error "
+        "(doc/mpc.md 12.9)", low=0.0)
     speed_tolerance: float = param(
         0.05, "the MPC keeps the table's speed while the estimated one is within this "
         "share of it (the table's accuracy on the plant it was identified on)",
@@ -250,13 +248,18 @@ class PilotMpc:
 
     def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
                  params: PilotMpcParameters | None = None, *,
-                 command_delay_s: float = 0.0):
+                 command_delay_s: float = 0.0, command_delay_noise_s: float = 0.0):
         self.pilot = pilot
         self.params = params if params is not None else PilotMpcParameters()
         prm = self.params
         pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
         #: d: the command of a sample acts from d after it (section "Command delay")
         self.command_delay_s = float(command_delay_s)
+        if not 0.0 <= command_delay_noise_s <= pilot.sample_time_s:
+            raise ValueError(f"command delay spread {command_delay_noise_s!r} s is not "
+                             "within one sample")
+        #: sigma_d: the spread of that delay (the timing cost, ``timing_weight``)
+        self.command_delay_noise_s = float(command_delay_noise_s)
         # the MPC's own view of the relay (its dead band is learnt at rests, its speed
         # while a port is fully open; the estimator keeps the identified one)
         learning = prm.rest_learning_rate > 0.0 or prm.speed_learning_prior_bar > 0.0
@@ -328,10 +331,10 @@ class PilotMpc:
         # PilotStage.capacity_with_slope's grid (the stage's own spacing), for the QP
         self._capacity_grid = (cap_cells, pilot.supply_gauge_bar / cap_cells, cap_s, cap_e)
         self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
-        # the timing cost (command_delay_noise_s): gain * sum of the squared changes of
+        # the timing cost (the delay's spread): gain * sum of the squared changes of
         # the moves, from the applied one; in the QP over the blocked moves
         self._timing_gain = prm.timing_weight * (
-            prm.command_delay_noise_s / pilot.sample_time_s) ** 2
+            self.command_delay_noise_s / pilot.sample_time_s) ** 2
         differences = np.eye(nm) - np.eye(nm, k=-1)     # z_j - z_(j-1), z_(-1) applied
         self._timing_hessian = np.zeros((nm + 2, nm + 2))
         self._timing_hessian[:nm, :nm] = 2.0 * self._timing_gain * (
@@ -623,7 +626,7 @@ class PilotMpc:
     def _timing_changes(self, moves: Sequence[float]) -> float:
         """The sum of the squared changes of the moves, from the applied one: each
         change of the pilot's rate (bar per sample) that a command's timing spread turns
-        into a pilot error (``command_delay_noise_s``)."""
+        into a pilot error (``command_delay_noise_s``, ``timing_weight``)."""
         previous = self._applied_move
         total = 0.0
         for w in moves:

@@ -104,6 +104,19 @@ does not predict. With ``rest_learning_rate`` > 0 the MPC keeps its own copy of 
 relay model and widens that copy's dead band towards the lead of such rests (never
 narrows it): the landings that follow put the pilot where the chamber really rests.
 The estimator keeps the identified model.
+
+The chamber's speed and the command's timing
+--------------------------------------------
+With ``speed_learning_prior_bar`` > 0 the MPC's copy also learns the chamber's charge
+speed: in the samples the relay's inlet is fully open the chamber's travel does not
+depend on the pilot, so the estimate's travel over the table's prediction of it is the
+speed against the table's (a chamber of another volume fills faster or slower by one
+factor at every pressure); once it is more than ``speed_tolerance`` from 1 the model's
+charge time constants are divided by it (:meth:`RelayChamberModel.with_speed`). With a
+spread sigma_d of the command delay (the CAN path; ``command_delay_noise_s``) every change
+of the pilot's rate an approach's plan makes may leave a pilot error of sigma_d times the
+jump, which the saturated relay does not show: the score and the QP charge
+``timing_weight`` (sigma_d / T)^2 (w_i - w_(i-1))^2 for it (``doc/mpc.md`` 12.9).
 """
 
 from __future__ import annotations

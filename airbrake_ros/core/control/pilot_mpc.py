@@ -104,6 +104,19 @@ does not predict. With ``rest_learning_rate`` > 0 the MPC keeps its own copy of 
 relay model and widens that copy's dead band towards the lead of such rests (never
 narrows it): the landings that follow put the pilot where the chamber really rests.
 The estimator keeps the identified model.
+
+The chamber's speed and the command's timing
+--------------------------------------------
+With ``speed_learning_prior_bar`` > 0 the MPC's copy also learns the chamber's charge
+speed: in the samples the relay's inlet is fully open the chamber's travel does not
+depend on the pilot, so the estimate's travel over the table's prediction of it is the
+speed against the table's (a chamber of another volume fills faster or slower by one
+factor at every pressure); once it is more than ``speed_tolerance`` from 1 the model's
+charge time constants are divided by it (:meth:`RelayChamberModel.with_speed`). With a
+spread sigma_d of the command delay (the CAN path; ``command_delay_noise_s``) every change
+of the pilot's rate an approach's plan makes may leave a pilot error of sigma_d times the
+jump, which the saturated relay does not show: the score and the QP charge
+``timing_weight`` (sigma_d / T)^2 (w_i - w_(i-1))^2 for it (``doc/mpc.md`` 12.9).
 """
 
 from __future__ import annotations
@@ -134,6 +147,8 @@ __all__ = ["PilotMpcParameters", "PilotMpcResult", "PilotMpc", "PilotRelayContro
 
 #: A landing does not chase a pilot error below this (bar): a tenth of the smallest pulse.
 _LANDING_TOLERANCE_BAR = 0.002
+#: The resolution of the chamber speed the MPC's model is switched to (speed learning).
+_SPEED_STEP = 0.02
 
 
 @dataclass(frozen=True)
@@ -185,6 +200,25 @@ class PilotMpcParameters(ParameterSet):
         0, "show the end of a hold this many samples before it comes (the solenoid and "
         "relay lag: the chamber does not move yet); 0: not before the reference moves",
         low=0, high=500)
+    speed_learning_prior_bar: float = param(
+        0.0, "the chamber's charge speed estimated from the samples the relay's inlet is "
+        "fully open in (doc/mpc.md 12.9): the predicted travel (bar) for which the "
+        "identified table's speed counts against the measured travel; 0: the table's "
+        "speed",
+        low=0.0, high=100.0)
+    speed_factor_limit: float = param(
+        1.5, "the estimated speed stays within 1/limit and limit times the table's",
+        low=1.0, high=4.0)
+    timing_weight: float = param(
+        100.0, "with a spread of the command delay (the estimator's command_delay_noise_s "
+        "sigma_d): every change of the pilot's rate an approach's plan makes may leave a "
+        "pilot error of sigma_d times the rate's jump, which the chamber does not show "
+        "while the relay is saturated; its variance counts as this many samples of error "
+        "(doc/mpc.md 12.9)", low=0.0)
+    speed_tolerance: float = param(
+        0.05, "the MPC keeps the table's speed while the estimated one is within this "
+        "share of it (the table's accuracy on the plant it was identified on)",
+        low=0.0, high=1.0)
 
     def validate(self) -> None:
         blocks = self.move_blocks
@@ -227,17 +261,30 @@ class PilotMpc:
 
     def __init__(self, pilot: PilotStage, chamber: RelayChamberModel,
                  params: PilotMpcParameters | None = None, *,
-                 command_delay_s: float = 0.0):
+                 command_delay_s: float = 0.0, command_delay_noise_s: float = 0.0):
         self.pilot = pilot
         self.params = params if params is not None else PilotMpcParameters()
         prm = self.params
         pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
         #: d: the command of a sample acts from d after it (section "Command delay")
         self.command_delay_s = float(command_delay_s)
-        # the MPC's own view of the relay (its dead band is learnt at rests; the
-        # estimator keeps the identified one)
-        self.chamber = copy.copy(chamber) if prm.rest_learning_rate > 0.0 else chamber
+        if not 0.0 <= command_delay_noise_s <= pilot.sample_time_s:
+            raise ValueError(f"command delay spread {command_delay_noise_s!r} s is not "
+                             "within one sample")
+        #: sigma_d: the spread of that delay (the timing cost, ``timing_weight``)
+        self.command_delay_noise_s = float(command_delay_noise_s)
+        # the MPC's own view of the relay (its dead band is learnt at rests, its speed
+        # while a port is fully open; the estimator keeps the identified one)
+        learning = prm.rest_learning_rate > 0.0 or prm.speed_learning_prior_bar > 0.0
+        self.chamber = copy.copy(chamber) if learning else chamber
+        self._identified_chamber = chamber
         self._identified_deadbands = (chamber.charge_deadband, chamber.exhaust_deadband)
+        #: the charge speed of the MPC's chamber model against the table's, and the
+        #: models of the speeds met so far (switching back to one costs nothing)
+        self.speed = 1.0
+        self._speed_models: dict[float, tuple] = {}
+        if prm.speed_learning_prior_bar > 0.0:
+            chamber.with_speed(1.0, 1.0)   # the travel tables, built now
         self.P = prm.horizon_samples
         self.blocks = [int(b) for b in prm.move_blocks]
         self.n_moves = len(self.blocks)
@@ -297,6 +344,14 @@ class PilotMpc:
         # PilotStage.capacity_with_slope's grid (the stage's own spacing), for the QP
         self._capacity_grid = (cap_cells, pilot.supply_gauge_bar / cap_cells, cap_s, cap_e)
         self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
+        # the timing cost (the delay's spread): gain * sum of the squared changes of
+        # the moves, from the applied one; in the QP over the blocked moves
+        self._timing_gain = prm.timing_weight * (
+            self.command_delay_noise_s / pilot.sample_time_s) ** 2
+        differences = np.eye(nm) - np.eye(nm, k=-1)     # z_j - z_(j-1), z_(-1) applied
+        self._timing_hessian = np.zeros((nm + 2, nm + 2))
+        self._timing_hessian[:nm, :nm] = 2.0 * self._timing_gain * (
+            differences.T @ differences)
         self._build_kernel_tables()
         self.reset()
 
@@ -350,6 +405,14 @@ class PilotMpc:
         self._held_samples = 0
         self._last_chamber: float | None = None
         self._applied_duties = (0.0, 0.0)   # the command acting until d into the sample
+        self._applied_move = 0.0            # the pilot increment of that command
+        prior = self.params.speed_learning_prior_bar
+        #: travel (bar) measured and predicted by the table in the samples of the charges
+        #: the inlet was fully open in, with the prior's weight at the table's speed
+        self._speed_evidence = [prior, prior]
+        self._speed_previous: tuple | None = None
+        if self.speed != 1.0:
+            self._apply_speed(1.0)
         self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
             self._identified_deadbands)
 
@@ -358,6 +421,7 @@ class PilotMpc:
         self._plan = None
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
         self._applied_duties = duties_from_u(u, self.pilot.pwm_deadband)
+        self._applied_move = 0.0
 
     def state_at_command(self, estimate) -> tuple[float, float, float, float]:
         """(p_p, a_s, a_e, p_b) when this sample's command takes effect: the estimate of
@@ -567,8 +631,23 @@ class PilotMpc:
         cost += prm.terminal_weight * (rest - r[-1]) ** 2
         cost += prm.slack_linear_weight * worst + prm.slack_quadratic_weight * worst * worst
         cost += prm.switching_cost * openings
+        if self._timing_gain > 0.0 and self._any_guarded:
+            cost += self._timing_gain * self._timing_changes(plan.moves)
         plan.cost = cost
         return cost
+
+    def _timing_changes(self, moves: Sequence[float]) -> float:
+        """The sum of the squared changes of the moves, from the applied one: each
+        change of the pilot's rate (bar per sample) that a command's timing spread turns
+        into a pilot error (``command_delay_noise_s``, ``timing_weight``)."""
+        previous = self._applied_move
+        total = 0.0
+        for w in moves:
+            if w != previous:
+                d = w - previous
+                total += d * d
+                previous = w
+        return total
 
     def _score_terms(self, plan: _Plan, r: Sequence[float], sigma: Sequence[float]
                      ) -> tuple[float, float, float, int]:
@@ -611,6 +690,11 @@ class PilotMpc:
         import quadprog
 
         problem = self._qp_problem(x0, r, sigma, sched_pilot, sched_chamber, qp_modes)
+        if self._timing_gain > 0.0 and self._any_guarded:
+            hess, linear, rows, bounds = problem
+            linear = linear.copy()
+            linear[0] += 2.0 * self._timing_gain * self._applied_move
+            problem = (hess + self._timing_hessian, linear, rows, bounds)
         try:
             z = quadprog.solve_qp(*problem, 0)[0]
         except ValueError:
@@ -784,6 +868,8 @@ class PilotMpc:
         self._held_samples = self._held_samples + 1 if held else 0
         if prm.rest_learning_rate > 0.0:
             self._learn_rest(pp0, pb0, s0)
+        if prm.speed_learning_prior_bar > 0.0:
+            self._learn_speed(estimate)
         r_list = self.horizon_reference(float(reference_now), preview)
         self._reference_history = [float(reference_now)]
         P = self.P
@@ -831,6 +917,7 @@ class PilotMpc:
             u = duty if w0 > 0.0 else -duty
         self._last_direction = 0 if u == 0.0 else (1 if u > 0.0 else -1)
         self._applied_duties = duties_from_u(u, stage.pwm_deadband)
+        self._applied_move = w0
         return PilotMpcResult(
             u=u, increment_bar=w0, candidate=best.name, cost=best.cost,
             predicted_pilot_bar=np.array(best.pilot),
@@ -858,6 +945,59 @@ class PilotMpc:
         elif chamber.exhaust_deadband < -lead < limit:
             chamber.exhaust_deadband += rate * (-lead - chamber.exhaust_deadband)
 
+    def _learn_speed(self, estimate) -> None:
+        """The chamber's charge speed from the samples the relay's inlet was fully open
+        in: there the chamber's travel does not depend on the pilot (the lead is beyond
+        the band), so the estimate's travel over the identified table's prediction of it
+        is the chamber's speed against the table's (a chamber of another volume: every
+        time constant by the same factor). A ratio of sums over the charges seen,
+        started at the table's speed with the weight of ``speed_learning_prior_bar`` of
+        travel; the MPC's model takes it, in steps of ``_SPEED_STEP``, once it is
+        farther from the table's than ``speed_tolerance`` (doc/mpc.md 12.9)."""
+        pp, pb = float(estimate.pilot_bar), float(estimate.chamber_bar)
+        drift = float(estimate.drift_bar_per_s)
+        previous, self._speed_previous = self._speed_previous, (pp, pb, drift)
+        if previous is None:
+            return
+        pp_prev, pb_prev, drift_prev = previous
+        table = self._identified_chamber
+        if 0.5 * (pp_prev + pp) - pb_prev - table.charge_deadband < table.charge_band:
+            return
+        drift_step = drift_prev * table.sample_time_s
+        predicted = table.step(pb_prev, pp_prev, pp, 1, drift_prev) - pb_prev - drift_step
+        if predicted <= 0.0:
+            return
+        evidence = self._speed_evidence
+        evidence[0] += pb - pb_prev - drift_step
+        evidence[1] += predicted
+        prm = self.params
+        limit = prm.speed_factor_limit
+        ratio = min(max(evidence[0] / evidence[1], 1.0 / limit), limit)
+        speed = (1.0 if abs(ratio - 1.0) <= prm.speed_tolerance
+                 else round(ratio / _SPEED_STEP) * _SPEED_STEP)
+        if speed != self.speed:
+            self._apply_speed(speed)
+
+    def _apply_speed(self, charge_speed: float) -> None:
+        """The MPC's chamber model at this charge speed (the learnt dead bands kept),
+        with the tables of its hot loops; the models are kept once built."""
+        entry = self._speed_models.get(charge_speed)
+        if entry is None:
+            if len(self._speed_models) >= 64:
+                self._speed_models.clear()
+            model = (self._identified_chamber if charge_speed == 1.0
+                     else self._identified_chamber.with_speed(charge_speed, 1.0))
+            _inv, _cells, *columns = model.lag_table(1)
+            steps = tuple([b - a for a, b in zip(col, col[1:])] for col in columns)
+            kernel_lag = np.array(columns + [st + [0.0] for st in steps])
+            entry = self._speed_models[charge_speed] = (model, steps, kernel_lag)
+        model, self._lag_steps, self._kernel_lag = entry
+        chamber = copy.copy(model)
+        chamber.charge_deadband = self.chamber.charge_deadband
+        chamber.exhaust_deadband = self.chamber.exhaust_deadband
+        self.chamber = chamber
+        self.speed = charge_speed
+
     def _vent(self, x0, t0: float) -> PilotMpcResult:
         """The vented chamber: the exhaust solenoid held open. The relay vents the chamber
         only while it is above the pilot by the dead band, so the pilot goes all the way
@@ -866,6 +1006,7 @@ class PilotMpc:
         self._plan = None
         self._last_direction = -1
         self._applied_duties = (0.0, 1.0)
+        self._applied_move = plan.moves[0]
         self._expected_reference = None
         return PilotMpcResult(
             u=-1.0, increment_bar=plan.moves[0], candidate="vent", cost=0.0,

@@ -97,6 +97,11 @@ class SimulatorSettings(ParameterSet):
     state_publish_every: int = param(1, "publish supply pressure and valve state with "
                                      "every n-th pressure sample (1 = all)", low=1,
                                      high=10000)
+    lockstep_stop_s: float = param(
+        0.0, "lockstep: the simulated time at which the clock stops: once the sample "
+        "stamped at or after it is answered, no further sample is published and "
+        "diagnostics say lockstep_finished (a session then needs no /clock); 0 = runs "
+        "until stopped", low=0.0, high=1.0e7)
     realtime_priority: int = param(
         0, "realtime: SCHED_FIFO priority of every thread of the node (needs root; 0: "
         "normal scheduling): the valve's electronics have a processor of their own, so "
@@ -152,6 +157,7 @@ class PlantSimNode(ManagedNode):
 
         self._pub_pressure, self._pub_supply, self._pub_state = \
             create_valve_side_publishers(self)
+        self._sample_msg = FluidPressure(header=Header(frame_id="brake_chamber"))
         self._sub_command = self.create_subscription(
             ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
         self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,
@@ -161,6 +167,7 @@ class PlantSimNode(ManagedNode):
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics)
 
         self._running = False
+        self._finished = False                  # lockstep: the clock stopped at its end
         self._start_requested = False
         self._inactive_commands = 0
         self._sample_stamp_ns = 0
@@ -212,7 +219,7 @@ class PlantSimNode(ManagedNode):
         if self.gate.params.arm_at_start:
             self.gate.arm()
         self.safety.notify("activated")
-        if self.settings.clock_mode == "lockstep" and self._running:
+        if self.settings.clock_mode == "lockstep" and self._running and not self._finished:
             self._publish_sample()      # the loop goes on from the sample it stopped at
 
     def deactivate(self) -> None:
@@ -237,8 +244,8 @@ class PlantSimNode(ManagedNode):
 
     def _lockstep_watchdog(self) -> None:
         now_wall = self.get_clock().now().nanoseconds
-        if not self.active:
-            return   # inactive: the simulated time stands still
+        if not self.active or self._finished:
+            return   # inactive or at its end: the simulated time stands still
         if not self._running:
             wanted = self.settings.autostart or self._start_requested
             matched = self._pub_pressure.get_subscription_count()
@@ -268,6 +275,13 @@ class PlantSimNode(ManagedNode):
                 self._reject(cmd, self.gate.check(gated(msg)))  # the owner's answer advances
                 return
             self._submit(cmd, gated(msg))
+            stop_s = self.settings.lockstep_stop_s
+            if stop_s > 0.0 and stamp_ns * 1e-9 >= stop_s:
+                # the last sample is answered: the clock stops here, and says so at once
+                self._finished = True
+                self.get_logger().info(f"lockstep finished at {stamp_ns * 1e-9:.3f} s")
+                self._publish_diagnostics()
+                return
             self._advance(self._steps_per_period)
             self._publish_sample()
             self._report_if_changed()
@@ -414,20 +428,25 @@ class PlantSimNode(ManagedNode):
         stamp = stamps.to_time_msg(stamp_ns)
         noise = self.settings.sensor_noise_std_pa
         measured = plant.chamber_pressure_pa + (self._rng.gauss(0.0, noise) if noise else 0.0)
-        self._pub_pressure.publish(FluidPressure(
-            header=Header(stamp=stamp, frame_id="brake_chamber"), fluid_pressure=measured,
-            variance=noise * noise))
-        if lockstep:
+        sample = self._sample_msg       # built once: publish copies it into the middleware
+        sample.header.stamp = stamp
+        sample.fluid_pressure = measured
+        sample.variance = noise * noise
+        self._pub_pressure.publish(sample)
+        if lockstep and self._pub_clock.get_subscription_count():
             # after the sample, which the loop waits for: the reference generator has
-            # published this tick's reference a period ahead (lockstep_lead_s)
+            # published this tick's reference a period ahead (lockstep_lead_s). Nobody
+            # matched (no node on sim time, as in an identification): nobody would get it
             self._pub_clock.publish(Clock(clock=stamp))
         self._samples += 1
         if (self._samples - 1) % self.settings.state_publish_every:
             return
-        self._pub_supply.publish(FluidPressure(
-            header=Header(stamp=stamp, frame_id="supply"), fluid_pressure=plant.supply_pressure_pa,
-            variance=0.0))
-        self._publish_state(stamp_ns)
+        if self._pub_supply.get_subscription_count():
+            self._pub_supply.publish(FluidPressure(
+                header=Header(stamp=stamp, frame_id="supply"),
+                fluid_pressure=plant.supply_pressure_pa, variance=0.0))
+        if self._pub_state.get_subscription_count():
+            self._publish_state(stamp_ns)
 
     def _publish_state(self, stamp_ns: int) -> None:
         """The valve state now, stamped ``stamp_ns`` (a sample's, or the instant a change
@@ -500,6 +519,7 @@ class PlantSimNode(ManagedNode):
                   "ignored_while_inactive": self._inactive_commands,
                   "lifecycle": "active" if self.active else "inactive",
                   "republished_samples": self._republished,
+                  "lockstep_finished": self._finished,
                   "sim_time_s": f"{self.plant.time_s:.3f}",
                   "chamber_pressure_gauge_bar":
                       f"{self.plant.chamber_pressure_gauge_pa / PA_PER_BAR:.4f}"}

@@ -2,9 +2,11 @@
 
 :mod:`airbrake_ros.runner.session` starts the node processes and decides when the
 experiment starts and ends; this node tells it what the graph shows: the recorder's
-matched publishers (from its ``/diagnostics``), the simulated time (``/clock``), and it
-calls the services: the managed nodes' lifecycle transitions, the valve side's owner
-switch and arming (doc/safety.md), the start.
+matched publishers (from its ``/diagnostics``), the simulated time (``/clock``, or with
+``follow_clock=False`` the valve side's diagnostics: its ``sim_time_s`` and
+``lockstep_finished``, so that the session takes nothing per period), and it calls the
+services: the managed nodes' lifecycle transitions, the valve side's owner switch and
+arming (doc/safety.md), the start.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ class BenchMonitor:
     """A node of its own context named ``name`` in the bench's ``namespace`` (the relative
     names it is given resolve there); :meth:`close` ends both."""
 
-    def __init__(self, name: str = "airbrake_bench", namespace: str = "/"):
+    def __init__(self, name: str = "airbrake_bench", namespace: str = "/",
+                 follow_clock: bool = True):
         self._context = Context()
         # Ctrl-C is the session's to handle (stop every node, keep the bag): no rclpy
         # handler that would shut this context down under a spin in the meantime
@@ -44,18 +47,25 @@ class BenchMonitor:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self.clock_s = -1.0
+        #: The valve side's diagnostics: its simulated time, and whether its lockstep
+        #: clock stopped at its end (``plant_sim``'s ``lockstep_stop_s``).
+        self.valve_side_sim_s = -1.0
+        self.lockstep_finished = False
         self._recorder: dict[str, str] = {}
         self._commanding: dict[str, tuple[str, bool]] = {}   # status -> (owner, in command)
         self._clients: dict[str, object] = {}
-        # the latest tick only: the session reads the progress, it does not take part in
-        # the loop (a reliable reader of every tick lagged behind a fast loop)
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, PROGRESS_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
         #: The newest sample (its stamp, s) that a valve command has answered.
         self.last_command_s = -1.0
-        self.node.create_subscription(ValveCommand, topics.VALVE_COMMAND, self._on_command,
-                                      CONTROL_QOS)
+        if follow_clock:
+            # the latest tick only: the session reads the progress, it does not take part
+            # in the loop (a reliable reader of every tick lagged behind a fast loop).
+            # Each is still a wake-up of this process per period: 0.7 ms of CPU per
+            # period in an identification (doc/performance.md section 8)
+            self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, PROGRESS_QOS)
+            self.node.create_subscription(ValveCommand, topics.VALVE_COMMAND,
+                                          self._on_command, CONTROL_QOS)
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_s = stamps.stamp_ns(msg.clock) * 1e-9
@@ -69,6 +79,9 @@ class BenchMonitor:
                 self._recorder = {kv.key: kv.value for kv in status.values}
                 continue
             values = {kv.key: kv.value for kv in status.values}
+            if "lockstep_finished" in values:     # the valve side (plant_sim)
+                self.valve_side_sim_s = float(values.get("sim_time_s", "-1"))
+                self.lockstep_finished = values["lockstep_finished"] == "True"
             if "in_command" in values:      # a controller's control loop
                 self._commanding[status.name] = (values.get("valve_owner", ""),
                                                  values["in_command"] == "True")

@@ -72,7 +72,9 @@ def point_nodes(exp: PointExperiment) -> list[NodeSpec]:
             "-p", "start_min_subscribers:=1",   # the exciter (the recorder takes statuses)
             "-p", f"initial_chamber_pressure_gauge_pa:="
             f"{exp.operating_point_gauge_bar * PA_PER_BAR}",
-            "-p", "state_publish_every:=10"]),
+            "-p", "state_publish_every:=10",
+            # the clock stops by itself at the end: the session takes nothing per period
+            "-p", f"lockstep_stop_s:={exp.duration_s!r}"]),
         # the exciter runs on the samples' stamps alone: without sim time it does not
         # wake for every /clock message (one per sample), which lockstep waits for
         NodeSpec("prbs_exciter", "prbs_exciter",
@@ -109,7 +111,8 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
         recorded_topics=[topics.CONTROLLER_STATUS],
         start_service="plant_sim/start", domain_id=job.domain_id,
         valve_owner=EXCITER_OWNER, recorder_args=point_recorder_args(exp),
-        compose=job.compose, log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
+        compose=job.compose, valve_side_stops=True,
+        log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
     return bag_dir, time.monotonic() - t0
 
 

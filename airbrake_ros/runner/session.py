@@ -114,20 +114,25 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                 start_service: str, domain_id: int, valve_owner: str,
                 startup_timeout_s: float = 60.0, timeout_factor: float = 20.0,
                 recorder_args: list[str] | None = None, namespace: str = "/",
-                compose: bool = False, rt_priority: int = 0, log=print) -> SessionResult:
+                compose: bool = False, rt_priority: int = 0, valve_side_stops: bool = False,
+                log=print) -> SessionResult:
     """Run one experiment with ``valve_owner`` (a ``ValveCommand.controller`` name) in
     command of the valve, every node (and this session's own) in ``namespace``, whose
     services and topics ``start_service`` and ``recorded_topics`` name relative to it;
     raises BenchError on failure (after stopping everything). ``compose``: the nodes in
     one ``bench_container`` process (the recorder in its own). ``rt_priority``: SCHED_FIFO
-    at it and locked memory for every node but the recorder (``AIRBRAKE_RT_PRIORITY``)."""
+    at it and locked memory for every node but the recorder (``AIRBRAKE_RT_PRIORITY``).
+    ``valve_side_stops`` (lockstep): ``plant_sim`` stops its clock at ``duration_s`` itself
+    (its ``lockstep_stop_s``, which the caller sets in its arguments) and the session
+    follows its diagnostics, not ``/clock`` and every command: a wake-up of this process
+    per period less (doc/performance.md section 8)."""
     # rclpy only now: the CLI and the offline analysis import this module without ROS
     from airbrake_ros.ros.bench_monitor import BenchMonitor
 
     group = ProcessGroup(out / "logs", join_domain(domain_id))
     if namespace.strip("/"):
         params_files = namespaced_params_files(params_files, out / "logs" / "params")
-    monitor = BenchMonitor(namespace=namespace)
+    monitor = BenchMonitor(namespace=namespace, follow_clock=not valve_side_stops)
     interrupted = False
     error: BenchError | None = None
     wall_s = 0.0
@@ -141,8 +146,11 @@ def run_session(nodes: list[NodeSpec], *, out: Path, bag_dir: Path, params_files
                           startup_timeout_s)
         t_start = time.monotonic()
         log(f"bench: all matched after {t_start - t_setup:.1f} s; running")
-        _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor, t_start,
-                          log)
+        if valve_side_stops and lockstep:
+            _wait_for_valve_side_end(monitor, group, duration_s, timeout_factor, log)
+        else:
+            _wait_for_the_end(monitor, group, lockstep, duration_s, timeout_factor,
+                              t_start, log)
         wall_s = time.monotonic() - t_start
         # the valve side's safe state first, then the controllers fall silent
         _transition_in_stages(monitor, group, nodes, "deactivate", 10.0)
@@ -301,3 +309,20 @@ def _wait_for_the_end(monitor: BenchMonitor, group: ProcessGroup, lockstep: bool
     else:
         _wait_for(lambda: time.monotonic() - t_start >= duration_s + 0.5,
                   duration_s + 60.0, "the scenario to end", spin, group)
+
+
+def _wait_for_valve_side_end(monitor: BenchMonitor, group: ProcessGroup, duration_s: float,
+                             timeout_factor: float, log=print) -> None:
+    """Until the valve side says that its lockstep clock stopped at its end (the command of
+    its last sample applied), logging its simulated time every PROGRESS_PERIOD_S."""
+    next_report = [time.monotonic() + PROGRESS_PERIOD_S]
+
+    def spin(timeout_s: float) -> None:
+        monitor.spin(timeout_s)
+        if time.monotonic() >= next_report[0] and duration_s > 0:
+            next_report[0] += PROGRESS_PERIOD_S
+            done = min(max(monitor.valve_side_sim_s, 0.0), duration_s)
+            log(f"bench: {100.0 * done / duration_s:3.0f} % ({done:.1f} of "
+                f"{duration_s:.1f} s simulated)")
+    _wait_for(lambda: monitor.lockstep_finished, timeout_factor * duration_s + 60.0,
+              f"the valve side to reach {duration_s:.1f} s of simulated time", spin, group)

@@ -179,6 +179,7 @@ class PointResult:
     fit_steps_percent: float = math.nan
     fit_ceiling_percent: float = math.nan   # best any Eq. 3 model does on the same data
     identify_s: float = math.nan
+    validation: object = None       # its ValidationData (the plot shows its beginning)
 
 
 def identify_point(record: PointRecord, *, order: int = 2, q: int | None = None
@@ -391,20 +392,15 @@ def plot_validation(results, plant, path: Path) -> None:
     fig, axes = plt.subplots(len(results), 1, figsize=(10, 2.6 * len(results)), squeeze=False)
     for ax, r in zip(axes[:, 0], results):
         exp = r.experiment
-        fresh = PrbsSignal(build(PrbsParameters, {
-            "prbs_order": 7, "prbs_magnitude": exp.prbs_magnitude,
-            "prbs_period_s": exp.prbs_period_s, "output_period_s": exp.output_period_s,
-            "prbs_variant": "inverse_repeat", "prbs_seed": 5}))
-        ts, kp, op = exp.output_period_s, exp.kp_per_bar, exp.operating_point_gauge_bar * PA_PER_BAR
-        preroll = round(exp.preroll_s / ts)
-        n = preroll + min(fresh.period_samples, 1000)
-        rec = simulate(plant, lambda t, rr, y: min(max(
-            kp * (rr - y) / PA_PER_BAR + fresh(round(t / ts) - preroll), -1.0), 1.0),
-            lambda t: op, (n - 1) * ts, control_period_s=ts, initial_gauge_pa=op)
-        e = np.array([fresh(k) for k in range(-preroll, n - preroll)])
-        lin = _linear_closed_loop(r.model, kp, e, np.zeros(n))
-        t = rec.t_s[preroll:] - rec.t_s[preroll]
-        measured = rec.pressure_pa[preroll:] / PA_PER_BAR
+        ts, kp = exp.output_period_s, exp.kp_per_bar
+        data = r.validation if r.validation is not None else validation_data(plant, exp)
+        # the beginning of the validation run (the plant's answer to a prefix of the
+        # input is the prefix of its answer: no second simulation)
+        preroll = data.preroll
+        n = preroll + min(data.prbs_measured_bar.size, 1000)
+        lin = _linear_closed_loop(r.model, kp, data.prbs_excitation[:n], np.zeros(n))
+        measured = data.prbs_measured_bar[:n - preroll]
+        t = np.arange(n - preroll) * ts
         ax.plot(t, measured, "C0", lw=1.2, label="nonlinear plant")
         ax.plot(t, lin[preroll:] - lin[preroll:].mean() + measured.mean(), "C1--", lw=1.0,
                 label=f"identified model (fit {r.fit_prbs_percent:.1f} %)")
@@ -421,16 +417,22 @@ def identify_bags(bag_dirs, plant: PlantParameters, *, order: int = 2,
                   q: int | None = None) -> list[PointResult]:
     """Identify every recorded point and validate it against the nonlinear plant; the
     results sorted by operating point."""
-    results = []
-    for bag_dir in bag_dirs:
-        record = load_point_record(Path(bag_dir))
-        result = identify_point(record, order=order, q=q)
-        data = validation_data(plant, record.experiment)
-        result.fit_prbs_percent, result.fit_steps_percent = fit_percent(result.model, data)
-        result.fit_ceiling_percent = fit_ceiling_percent(result.model, data)
-        results.append(result)
+    results = [identify_bag(bag_dir, plant, order=order, q=q) for bag_dir in bag_dirs]
     results.sort(key=lambda r: r.experiment.operating_point_gauge_bar)
     return results
+
+
+def identify_bag(bag_dir, plant: PlantParameters, *, order: int = 2,
+                 q: int | None = None) -> PointResult:
+    """Identify one recorded point and validate it against the nonlinear plant (what
+    ``airbrake identify`` does in each experiment's process once its bag is closed)."""
+    record = load_point_record(Path(bag_dir))
+    result = identify_point(record, order=order, q=q)
+    data = validation_data(plant, record.experiment)
+    result.fit_prbs_percent, result.fit_steps_percent = fit_percent(result.model, data)
+    result.fit_ceiling_percent = fit_ceiling_percent(result.model, data)
+    result.validation = data
+    return result
 
 
 def lpv_from_results(results: list[PointResult], bag_dirs) -> "lpv.LpvModel":

@@ -17,7 +17,7 @@ from airbrake_ros.core.ident.prbs import PrbsParameters
 from airbrake_ros.core.parameters import load
 from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
-from airbrake_ros.runner.identification import POINT_DEFAULTS, run_experiments
+from airbrake_ros.runner.identification import POINT_DEFAULTS, Analysis, run_experiments
 from airbrake_ros.runner.session import BenchError
 from airbrake_ros.system import config as config_files
 from airbrake_ros.system import lpv_file
@@ -64,14 +64,16 @@ def run(args: argparse.Namespace) -> int:
     timings: dict[str, str] = {}
     if args.from_bag:
         bag_dirs = [Path(b).resolve() for b in args.from_bag]
+        results = ident.identify_bags(bag_dirs, plant, order=args.order, q=args.q)
     else:
         if args.bench != "sim":
             raise BenchError(f"--bench {args.bench}: only the simulator bench exists so far")
-        bag_dirs, timings = run_experiments(_experiments(args, plant), out, plant_files,
-                                            domain_id=args.domain_id,
-                                            parallel=args.parallel,
-                                            compose=not args.separate_processes)
-    results = ident.identify_bags(bag_dirs, plant, order=args.order, q=args.q)
+        # each point identified in its experiment's process, as soon as its bag is closed
+        bag_dirs, timings, results = run_experiments(
+            _experiments(args, plant), out, plant_files, domain_id=args.domain_id,
+            parallel=args.parallel, compose=not args.separate_processes,
+            analysis=Analysis(plant, order=args.order, q=args.q))
+        results.sort(key=lambda r: r.experiment.operating_point_gauge_bar)
     for result in results:
         _print_result(result)
     model = ident.lpv_from_results(results, bag_dirs)

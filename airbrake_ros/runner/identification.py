@@ -24,12 +24,24 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from airbrake_ros.analysis.identification import PointExperiment
+from airbrake_ros.analysis.identification import PointExperiment, PointResult, identify_bag
 from airbrake_ros.core.ident.prbs import PrbsParameters
+from airbrake_ros.core.plant import PlantParameters
 from airbrake_ros.core.units import PA_PER_BAR
 from airbrake_ros.interface import topics
 from airbrake_ros.runner.bench_nodes import NodeSpec
 from airbrake_ros.runner.session import choose_domain_id, run_session
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """How each point is identified and validated once its bag is closed, in the process
+    of its experiment (the points' analyses then run beside the other experiments and
+    each other, not one after the other at the end)."""
+
+    plant: PlantParameters
+    order: int = 2
+    q: int | None = None
 
 
 @dataclass(frozen=True)
@@ -41,6 +53,7 @@ class PointJob:
     plant_files: tuple[str, ...]
     domain_id: int
     compose: bool = True
+    analysis: Analysis | None = None
 
 
 #: The exciter's name in its commands: the valve side's owner in an identification.
@@ -93,8 +106,9 @@ def point_recorder_args(exp: PointExperiment) -> list[str]:
             "-p", "custom_data:=[" + ",".join(exp.custom_data()) + "]"]
 
 
-def run_point_experiment(job: PointJob) -> tuple[Path, float]:
-    """One operating point's experiment on the simulated bench; (bag directory, wall s)."""
+def run_point_experiment(job: PointJob) -> tuple[Path, float, PointResult | None, float]:
+    """One operating point's experiment on the simulated bench, and its analysis when
+    ``job.analysis`` says; (bag directory, wall s, result or None, analysis wall s)."""
     exp = job.experiment
     point = exp.operating_point_gauge_bar
     name = f"point_{point:g}bar"
@@ -113,18 +127,26 @@ def run_point_experiment(job: PointJob) -> tuple[Path, float]:
         valve_owner=EXCITER_OWNER, recorder_args=point_recorder_args(exp),
         compose=job.compose, valve_side_stops=True,
         log=lambda m: print(f"[{point:g} bar] {m}", flush=True))
-    return bag_dir, time.monotonic() - t0
+    wall_s = time.monotonic() - t0
+    if job.analysis is None:
+        return bag_dir, wall_s, None, 0.0
+    a = job.analysis
+    result = identify_bag(bag_dir, a.plant, order=a.order, q=a.q)
+    return bag_dir, wall_s, result, time.monotonic() - t0 - wall_s
 
 
 def run_experiments(experiments: list[PointExperiment], out: Path, plant_files: list[str],
                     *, domain_id: int | None = None,
-                    parallel: int = 3,
-                    compose: bool = True) -> tuple[list[Path], dict[str, str]]:
+                    parallel: int = 3, compose: bool = True,
+                    analysis: Analysis | None = None
+                    ) -> tuple[list[Path], dict[str, str], list[PointResult]]:
     """Every point's experiment (``parallel`` at a time, each in its own domain within
-    1..101); (bag directories in the order of ``experiments``, wall-time table)."""
+    1..101), each followed by its analysis in its process when ``analysis`` is given;
+    (bag directories in the order of ``experiments``, wall-time table, the results in
+    that order or [])."""
     first = choose_domain_id(domain_id)
     jobs = [PointJob(exp, Path(out), tuple(plant_files),
-                     (first - 1 + i) % 101 + 1 if parallel > 1 else first, compose)
+                     (first - 1 + i) % 101 + 1 if parallel > 1 else first, compose, analysis)
             for i, exp in enumerate(experiments)]
     t_all = time.monotonic()
     if parallel > 1:
@@ -134,7 +156,13 @@ def run_experiments(experiments: list[PointExperiment], out: Path, plant_files: 
             finished = list(pool.map(run_point_experiment, jobs))
     else:
         finished = [run_point_experiment(job) for job in jobs]
-    timings = {f"experiment {job.experiment.operating_point_gauge_bar:g} bar (wall s)":
-               f"{wall_s:.1f}" for job, (_bag, wall_s) in zip(jobs, finished)}
-    timings["all experiments (wall s)"] = f"{time.monotonic() - t_all:.1f}"
-    return [bag for bag, _wall in finished], timings
+    timings = {}
+    for job, (_bag, wall_s, _result, analysis_s) in zip(jobs, finished):
+        point = job.experiment.operating_point_gauge_bar
+        timings[f"experiment {point:g} bar (wall s)"] = f"{wall_s:.1f}"
+        if analysis is not None:
+            timings[f"analysis {point:g} bar (wall s)"] = f"{analysis_s:.1f}"
+    timings["all experiments" + (" and analyses" if analysis else "") + " (wall s)"] = \
+        f"{time.monotonic() - t_all:.1f}"
+    results = [result for _bag, _wall, result, _a in finished if result is not None]
+    return [bag for bag, *_rest in finished], timings, results

@@ -58,6 +58,24 @@ def test_from_bag_reproduces_the_same_models(identified, tmp_path):
         assert a.theta == b.theta
 
 
+def test_separate_processes_record_the_same_samples_as_composed(identified, tmp_path):
+    """The composed experiment (the default: plant_sim and prbs_exciter in one container,
+    the clock stopped by plant_sim itself) and one process per node record the same
+    samples to the last bit, hence the same model (lockstep is deterministic)."""
+    out, _ = identified
+    domain = 20 + (os.getpid() * 7 + 53) % 81
+    separate = airbrake("identify", "--bench", "sim", "--pressures", "2", "--out",
+                        str(tmp_path), "--domain-id", str(domain), "--separate-processes",
+                        *SHORT)
+    assert separate.returncode == 0, separate.stdout + separate.stderr
+    a = ident.load_point_record(out / "bags" / "point_2bar")
+    b = ident.load_point_record(tmp_path / "bags" / "point_2bar")
+    for field in ("pressure_gauge_bar", "excitation", "u"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    composed_model = load_lpv(out / "lpv_identified.yaml").models[0]
+    assert load_lpv(tmp_path / "lpv_identified.yaml").models[0].theta == composed_model.theta
+
+
 def test_failed_identification_leaves_the_parameter_file_untouched(tmp_path):
     target = tmp_path / "lpv.yaml"
     target.write_text((config_dir() / "lpv_paper.yaml").read_text())

@@ -267,7 +267,8 @@ def main() -> int:
     parser.add_argument("--prbs-order", type=int, default=10)
     parser.add_argument("--parallel", type=int, default=3)
     parser.add_argument("--separate-processes", action="store_true")
-    parser.add_argument("--floor-periods", type=int, default=5000)
+    parser.add_argument("--floor-periods", type=int, default=5000,
+                        help="lockstep periods of the floor (0: identify alone)")
     parser.add_argument("--domain-id-base", type=int, default=70,
                         help="ROS domain ids from here on (the floor, then one per point)")
     args = parser.parse_args()
@@ -277,8 +278,11 @@ def main() -> int:
     if args.role == "floor-sink":
         _floor_sink()
         return 0
-    floor = floor_run(args.floor_periods, args.domain_id_base)
     run = identify_run(args, args.domain_id_base + 1)
+    if args.floor_periods <= 0:      # identify alone (comparisons within one session)
+        print(json.dumps({"bench": "identify", "identify": run}))
+        return 0
+    floor = floor_run(args.floor_periods, args.domain_id_base)
     floor_wall = run["periods"] * floor["cpu_ms_per_period"] * 1e-3 / CORES
     print(f"floor: {floor['cpu_ms_per_period']:.3f} ms CPU per period (loop "
           f"{floor['loop_cpu_ms_per_period']:.3f}, status sink "

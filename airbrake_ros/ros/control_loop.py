@@ -49,7 +49,6 @@ from dataclasses import dataclass
 
 from airbrake_msgs.msg import ControllerStatus, ValveCommand, ValveOwner
 from sensor_msgs.msg import FluidPressure
-from std_msgs.msg import Header
 
 from airbrake_ros.core.parameters import ParameterSet, param
 from airbrake_ros.core.pwm import duties_from_u
@@ -164,6 +163,10 @@ class ControlLoopNode(ManagedNode):
         self._pending: FluidPressure | None = None
         self._last_stamp_ns = -1
         self._last_command: ValveCommand | None = None
+        # built once, filled at every step: publish copies them into the middleware
+        self._command_msg = ValveCommand(mode=ValveCommand.MODE_NORMAL,
+                                         controller=self.controller_name)
+        self._status_msg = ControllerStatus(controller=self.controller_name)
         self._sequence = 0
         self._steps = 0
         self._waiting_steps = 0
@@ -360,24 +363,30 @@ class ControlLoopNode(ManagedNode):
         supply, exhaust = duties_from_u(result.u, self.loop.pwm_deadband)
         self._sequence += 1
         self._steps += 1
-        header = Header(stamp=sample.header.stamp, frame_id="")
-        command = ValveCommand(header=header, sequence=self._sequence, u=result.u,
-                               supply_duty=supply, exhaust_duty=exhaust,
-                               mode=ValveCommand.MODE_NORMAL,
-                               controller=self.controller_name)
+        command = self._command_msg
+        command.header.stamp = sample.header.stamp
+        command.sequence = self._sequence
+        command.u = result.u
+        command.supply_duty = supply
+        command.exhaust_duty = exhaust
         self._last_command = command
         self._pub_command.publish(command)
         self._last_status = result.status
-        self._pub_status.publish(ControllerStatus(
-            header=header, sequence=self._sequence, controller=self.controller_name,
-            status=result.status, status_message=result.message,
-            compute_time_s=compute_s,
-            reference_pa=(reference + atm) if reference is not None else float("nan"),
-            measured_pressure_pa=measured_abs, u_unclamped=result.u_unclamped,
-            operating_point_pa=result.operating_point_pa,
-            operating_points_pa=list(result.operating_points_pa),
-            weights=list(result.weights), solver_iterations=result.solver_iterations,
-            excitation=result.excitation))
+        status = self._status_msg
+        status.header.stamp = sample.header.stamp
+        status.sequence = self._sequence
+        status.status = result.status
+        status.status_message = result.message
+        status.compute_time_s = compute_s
+        status.reference_pa = (reference + atm) if reference is not None else float("nan")
+        status.measured_pressure_pa = measured_abs
+        status.u_unclamped = result.u_unclamped
+        status.operating_point_pa = result.operating_point_pa
+        status.operating_points_pa = list(result.operating_points_pa)
+        status.weights = list(result.weights)
+        status.solver_iterations = result.solver_iterations
+        status.excitation = result.excitation
+        self._pub_status.publish(status)
         if self.diagnostics.changed("control loop", self._status_line()[0]):
             self._publish_diagnostics()   # a change of level at once, not a period later
 

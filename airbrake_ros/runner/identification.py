@@ -7,11 +7,14 @@ lockstep loops wait on each other's messages more than they compute. The analysi
 bags is :mod:`airbrake_ros.analysis.identification`.
 
 ``plant_sim`` and ``prbs_exciter`` are composed into one ``bench_container`` by default
-(the recorder in its own process, on the wall clock: it then does not take ``/clock``):
-the three points' 250 s each took 96 s of wall time so, against 353 s with a process
-per node, at load averages of 5-18 on two cores, and gave the same LPV model to the last
-digit (lockstep is deterministic: the same samples either way; doc/performance.md,
-section 8). ``compose=False`` (``airbrake identify --separate-processes``) runs a process
+(the recorder in its own process, on the wall clock: it then does not take ``/clock``);
+``plant_sim`` stops its clock at the experiment's end by itself (``lockstep_stop_s``), so
+that the session takes no message of the loop, and each point is identified in its
+experiment's process once its bag is closed. The three points' 250 s each took 45-49 s
+of wall time so at load averages of 3.5-12 on two cores (main before: 88.5 s; 353 s
+with a process per node in session 6), and give the same LPV model to the last digit
+(lockstep is deterministic: the same samples either way; doc/performance.md, sections 8
+and 12). ``compose=False`` (``airbrake identify --separate-processes``) runs a process
 per node.
 """
 

@@ -25,12 +25,40 @@ def airbrake(*args, timeout=300):
                           timeout=timeout)
 
 
+def start_airbrake(*args):
+    exe = Path(sys.executable).parent / "airbrake"
+    return subprocess.Popen([str(exe), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
 @pytest.fixture(scope="module")
-def identified(tmp_path_factory):
-    out = tmp_path_factory.mktemp("identify")
+def runs(tmp_path_factory):
+    """The composed identification of 2 and 4 bar and, at the same time (the two cores
+    are shared, the experiments are not), the 2 bar point with a process per node."""
+    out, separate = tmp_path_factory.mktemp("identify"), tmp_path_factory.mktemp("separate")
     domain = 20 + (os.getpid() * 7 + 50) % 81
-    result = airbrake("identify", "--bench", "sim", "--pressures", "2", "4", "--out",
-                      str(out), "--domain-id", str(domain), *SHORT)
+    procs = [start_airbrake("identify", "--bench", "sim", "--pressures", "2", "4", "--out",
+                            str(out), "--domain-id", str(domain), *SHORT),
+             start_airbrake("identify", "--bench", "sim", "--pressures", "2", "--out",
+                            str(separate), "--domain-id", str((domain + 2 - 1) % 101 + 1),
+                            "--separate-processes", *SHORT)]
+    finished = []
+    try:
+        for proc in procs:
+            stdout, stderr = proc.communicate(timeout=300)
+            finished.append(subprocess.CompletedProcess(proc.args, proc.returncode,
+                                                        stdout, stderr))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return (out, finished[0]), (separate, finished[1])
+
+
+@pytest.fixture(scope="module")
+def identified(runs):
+    out, result = runs[0]
     assert result.returncode == 0, result.stdout + result.stderr
     return out, result
 
@@ -58,15 +86,12 @@ def test_from_bag_reproduces_the_same_models(identified, tmp_path):
         assert a.theta == b.theta
 
 
-def test_separate_processes_record_the_same_samples_as_composed(identified, tmp_path):
+def test_separate_processes_record_the_same_samples_as_composed(identified, runs):
     """The composed experiment (the default: plant_sim and prbs_exciter in one container,
     the clock stopped by plant_sim itself) and one process per node record the same
     samples to the last bit, hence the same model (lockstep is deterministic)."""
     out, _ = identified
-    domain = 20 + (os.getpid() * 7 + 53) % 81
-    separate = airbrake("identify", "--bench", "sim", "--pressures", "2", "--out",
-                        str(tmp_path), "--domain-id", str(domain), "--separate-processes",
-                        *SHORT)
+    tmp_path, separate = runs[1]
     assert separate.returncode == 0, separate.stdout + separate.stderr
     a = ident.load_point_record(out / "bags" / "point_2bar")
     b = ident.load_point_record(tmp_path / "bags" / "point_2bar")

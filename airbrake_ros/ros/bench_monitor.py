@@ -10,7 +10,10 @@ The progress (``/clock``, the newest command) is read when the session asks for 
 readers of a second node that no executor spins, each keeping only the latest message:
 taken by an executor, the two messages of every lockstep period cost the session 0.7 ms
 of CPU per period (23 % of the PID loop's, doc/performance.md 11) for a figure it looks
-at every 50 ms.
+at every 50 ms. With ``follow_clock=False`` there are no such readers at all (nothing of
+the loop is delivered to the session): the progress is the valve side's diagnostics, its
+``sim_time_s`` and ``lockstep_finished`` (``plant_sim`` stops its clock by itself at
+``lockstep_stop_s``; ``airbrake identify``, doc/performance.md 8).
 """
 
 from __future__ import annotations
@@ -59,7 +62,8 @@ class BenchMonitor:
     """A node of its own context named ``name`` in the bench's ``namespace`` (the relative
     names it is given resolve there); :meth:`close` ends both."""
 
-    def __init__(self, name: str = "airbrake_bench", namespace: str = "/"):
+    def __init__(self, name: str = "airbrake_bench", namespace: str = "/",
+                 follow_clock: bool = True):
         self._context = Context()
         # Ctrl-C is the session's to handle (stop every node, keep the bag): no rclpy
         # handler that would shut this context down under a spin in the meantime
@@ -75,30 +79,38 @@ class BenchMonitor:
             context=self._context, start_parameter_services=False,
             cli_args=["--ros-args", *topics.clock_remap(namespace)])
         self._clock_s = -1.0
+        #: The valve side's diagnostics: its simulated time, and whether its lockstep
+        #: clock stopped at its end (``plant_sim``'s ``lockstep_stop_s``).
+        self.valve_side_sim_s = -1.0
+        self.lockstep_finished = False
         self._recorder: dict[str, str] = {}
         self._commanding: dict[str, tuple[str, bool]] = {}   # status -> (owner, in command)
         self._clients: dict[str, object] = {}
-        # the latest tick only: the session reads the progress, it does not take part in
-        # the loop (a reliable reader of every tick lagged behind a fast loop)
-        self._clock_reader = self._progress.create_subscription(
-            Clock, topics.CLOCK, lambda msg: None, PROGRESS_QOS)
         self._last_command_s = -1.0
-        self._command_reader = self._progress.create_subscription(
-            ValveCommand, topics.VALVE_COMMAND, lambda msg: None, LATEST_RELIABLE_QOS)
+        self._clock_reader = self._command_reader = None
+        if follow_clock:
+            # the latest tick only: the session reads the progress, it does not take part
+            # in the loop (a reliable reader of every tick lagged behind a fast loop)
+            self._clock_reader = self._progress.create_subscription(
+                Clock, topics.CLOCK, lambda msg: None, PROGRESS_QOS)
+            self._command_reader = self._progress.create_subscription(
+                ValveCommand, topics.VALVE_COMMAND, lambda msg: None, LATEST_RELIABLE_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
 
     @property
     def clock_s(self) -> float:
-        """The newest simulated time on ``/clock`` (s), -1 before the first tick."""
-        for msg in _take_all(self._clock_reader):
+        """The newest simulated time on ``/clock`` (s), -1 before the first tick (or
+        without ``follow_clock``)."""
+        for msg in _take_all(self._clock_reader) if self._clock_reader else ():
             self._clock_s = stamps.stamp_ns(msg.clock) * 1e-9
         return self._clock_s
 
     @property
     def last_command_s(self) -> float:
-        """The newest sample (its stamp, s) that a valve command has answered."""
-        for msg in _take_all(self._command_reader):
+        """The newest sample (its stamp, s) that a valve command has answered (-1
+        without ``follow_clock``)."""
+        for msg in _take_all(self._command_reader) if self._command_reader else ():
             self._last_command_s = max(self._last_command_s,
                                        stamps.stamp_ns(msg.header.stamp) * 1e-9)
         return self._last_command_s
@@ -109,6 +121,9 @@ class BenchMonitor:
                 self._recorder = {kv.key: kv.value for kv in status.values}
                 continue
             values = {kv.key: kv.value for kv in status.values}
+            if "lockstep_finished" in values:     # the valve side (plant_sim)
+                self.valve_side_sim_s = float(values.get("sim_time_s", "-1"))
+                self.lockstep_finished = values["lockstep_finished"] == "True"
             if "in_command" in values:      # a controller's control loop
                 self._commanding[status.name] = (values.get("valve_owner", ""),
                                                  values["in_command"] == "True")

@@ -25,12 +25,40 @@ def airbrake(*args, timeout=300):
                           timeout=timeout)
 
 
+def start_airbrake(*args):
+    exe = Path(sys.executable).parent / "airbrake"
+    return subprocess.Popen([str(exe), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
 @pytest.fixture(scope="module")
-def identified(tmp_path_factory):
-    out = tmp_path_factory.mktemp("identify")
+def runs(tmp_path_factory):
+    """The composed identification of 2 and 4 bar and, at the same time (the two cores
+    are shared, the experiments are not), the 2 bar point with a process per node."""
+    out, separate = tmp_path_factory.mktemp("identify"), tmp_path_factory.mktemp("separate")
     domain = 20 + (os.getpid() * 7 + 50) % 81
-    result = airbrake("identify", "--bench", "sim", "--pressures", "2", "4", "--out",
-                      str(out), "--domain-id", str(domain), *SHORT)
+    procs = [start_airbrake("identify", "--bench", "sim", "--pressures", "2", "4", "--out",
+                            str(out), "--domain-id", str(domain), *SHORT),
+             start_airbrake("identify", "--bench", "sim", "--pressures", "2", "--out",
+                            str(separate), "--domain-id", str((domain + 2 - 1) % 101 + 1),
+                            "--separate-processes", *SHORT)]
+    finished = []
+    try:
+        for proc in procs:
+            stdout, stderr = proc.communicate(timeout=300)
+            finished.append(subprocess.CompletedProcess(proc.args, proc.returncode,
+                                                        stdout, stderr))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return (out, finished[0]), (separate, finished[1])
+
+
+@pytest.fixture(scope="module")
+def identified(runs):
+    out, result = runs[0]
     assert result.returncode == 0, result.stdout + result.stderr
     return out, result
 
@@ -56,6 +84,21 @@ def test_from_bag_reproduces_the_same_models(identified, tmp_path):
     second = load_lpv(tmp_path / "lpv_identified.yaml")
     for a, b in zip(first.models, second.models):
         assert a.theta == b.theta
+
+
+def test_separate_processes_record_the_same_samples_as_composed(identified, runs):
+    """The composed experiment (the default: plant_sim and prbs_exciter in one container,
+    the clock stopped by plant_sim itself) and one process per node record the same
+    samples to the last bit, hence the same model (lockstep is deterministic)."""
+    out, _ = identified
+    tmp_path, separate = runs[1]
+    assert separate.returncode == 0, separate.stdout + separate.stderr
+    a = ident.load_point_record(out / "bags" / "point_2bar")
+    b = ident.load_point_record(tmp_path / "bags" / "point_2bar")
+    for field in ("pressure_gauge_bar", "excitation", "u"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    composed_model = load_lpv(out / "lpv_identified.yaml").models[0]
+    assert load_lpv(tmp_path / "lpv_identified.yaml").models[0].theta == composed_model.theta
 
 
 def test_failed_identification_leaves_the_parameter_file_untouched(tmp_path):

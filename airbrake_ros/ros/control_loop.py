@@ -58,7 +58,13 @@ from airbrake_ros.core.units import PA_PER_BAR, AtmosphereParameters
 from airbrake_ros.interface import topics
 from airbrake_ros.ros import diagnostics, stamps
 from airbrake_ros.ros.managed import ManagedNode
-from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS, PeerWatch
+from airbrake_ros.ros.qos import (
+    CONTROL_QOS,
+    LATCHED_QOS,
+    PROMISED_QOS,
+    SILENCE_S,
+    PeerWatch,
+)
 
 
 @dataclass(frozen=True)
@@ -158,7 +164,8 @@ class ControlLoopNode(ManagedNode):
         self._use_sim_time = use_sim_time
         self._realtime = False
         self.valve_watch = PeerWatch(self, topics.CHAMBER_PRESSURE, FluidPressure,
-                                     on_change=self._on_valve_watch, check_deadline=False)
+                                     on_change=self._on_valve_watch, check_deadline=False,
+                                     silence_s=SILENCE_S)
         self._reference: FluidPressure | None = None     # the newest
         self._references = stamps.StampedInbox()          # by stamp (synchronized)
         self._pending: FluidPressure | None = None

@@ -19,15 +19,29 @@ that promises nothing (a test, ``ros2 topic pub``, a bag recorded before) still 
 them; it is only not watched.
 
 The deadline is requested (only a publisher that promises it matches the watch) but
-checked here, on a steady timer of the watch's own, not taken as DDS's deadline event:
-taking that event deadlocks the node in the rmw_fastrtps of Jazzy (its ``take_event``
-holds the event's mutex and asks the DataReader for its status, while Fast DDS's event
-thread holds the DataReader's mutex and reports the next missed deadline into the event:
-an AB-BA lock, caught with gdb in a composed lockstep bench that then stood still for
-good; the same fault as ros2/rmw_fastrtps#890). The EventsExecutor takes an event the
-instant it is signalled, which is when the next deadline is most likely to be reported,
-so there it came within minutes; the SingleThreadedExecutor's later take only made it
-rarer (doc/performance.md, section 7).
+checked here, not taken as DDS's deadline event: taking that event deadlocks the node in
+the rmw_fastrtps of Jazzy (its ``take_event`` holds the event's mutex and asks the
+DataReader for its status, while Fast DDS's event thread holds the DataReader's mutex and
+reports the next missed deadline into the event: an AB-BA lock, caught with gdb in a
+composed lockstep bench that then stood still for good; the same fault as
+ros2/rmw_fastrtps#890). The EventsExecutor takes an event the instant it is signalled,
+which is when the next deadline is most likely to be reported, so there it came within
+minutes; the SingleThreadedExecutor's later take only made it rarer (doc/performance.md,
+section 7).
+
+The watch's own check is a one-shot deadline per message: a steady timer that every
+message restarts, so that it fires its silence (the promised 30 ms; a controller's watch
+of the samples :data:`SILENCE_S`, 2.5 periods) after the last message, wherever in the
+period the fault came: a silent valve side is reported 15-25 ms after its fault plus the
+executor's way, within the three periods. A fixed 10 ms check of a
+30 ms age reported it 30-40 ms after the last message, 20-40 ms after the fault (a killed
+valve side 30.7-33.7 ms, doc/safety.md section 9.3); a finer fixed check (2.5 ms) would
+cost 3.6 % of a core per watch against 0.7 % for the restarts (measured, 100 Hz). The
+timer runs on a clock of its own: the EventsExecutor manages timers per clock, and a
+restart of a timer of a clock with a due timer queued makes it call that one twice
+(doc/performance.md section 7, 2); here the only timer of the clock is the watch's, and
+its check looks at the age of the last message, so a call queued before a restart, or
+twice, does nothing.
 """
 
 from __future__ import annotations
@@ -49,9 +63,21 @@ from rclpy.qos import (
 
 #: Three control periods of 10 ms: what a silent or dead peer may last before it is one.
 LIVENESS_PERIOD_S = 0.03
-#: How often a :class:`PeerWatch` looks at the age of the last message: a silent peer is
-#: one within LIVENESS_PERIOD_S to LIVENESS_PERIOD_S + DEADLINE_CHECK_S of its last one.
-DEADLINE_CHECK_S = 0.01
+#: The silence a controller's watch of the valve side's samples calls a fault: 2.5
+#: control periods (as plant_sim's own command watch, ``command_watch_s``): the last
+#: sample came 0-10 ms before the fault, so it is seen 15-25 ms after it, within the
+#: three periods. Shorter than the deadline the publishers offer: a requested deadline
+#: shorter than the offered one would match nothing, so the watch requests
+#: LIVENESS_PERIOD_S and checks this itself. The samples come from the valve side's own
+#: timer (SCHED_FIFO in realtime, as the valve's electronics), so they are regular; the
+#: commands come from a normally scheduled controller, whose answers are late by more
+#: than that on a loaded machine: the valve side's watches of the commands keep the
+#: promised LIVENESS_PERIOD_S (25 ms tripped the CAN bridge 1-2 times per 4 s at load
+#: 5-6, measured).
+SILENCE_S = 0.025
+#: A :class:`PeerWatch`'s timer fires this long after the silence it looks for began
+#: (the message that restarted it), so that it finds it passed.
+DEADLINE_CHECK_MARGIN_S = 0.0005
 
 #: Pressures, references, commands, controller status, estimates.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -73,6 +99,25 @@ WATCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        deadline=Duration(seconds=LIVENESS_PERIOD_S),
                        liveliness=LivelinessPolicy.AUTOMATIC,
                        liveliness_lease_duration=Duration(seconds=LIVENESS_PERIOD_S))
+
+
+def kept_for_late_joiners(profile: QoSProfile) -> QoSProfile:
+    """``profile`` with a transient-local writer: it keeps its last ``depth`` messages for
+    a reader that matches it later and asks for them (the recorder, which subscribes
+    transient-local where every publisher offers it, as rosbag2 adapts its request to
+    the offers: ``bag/qos.subscription_policies_for_offers``). A volatile reader (the
+    controllers, the watches) gets only what is published after it matched, as before.
+    For a writer that starts while the bench runs (a respawned valve side): its first
+    samples went out before the recorder had matched it, and were in no bag and counted
+    nowhere (doc/safety.md section 9.3)."""
+    kept = QoSProfile(history=profile.history, depth=profile.depth,
+                      reliability=profile.reliability,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                      deadline=profile.deadline, liveliness=profile.liveliness,
+                      liveliness_lease_duration=profile.liveliness_lease_duration)
+    return kept
+
+
 #: ``/diagnostics``: a status per node and period.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -97,9 +142,11 @@ PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 class PeerWatch:
     """The deadline (checked here) and DDS's liveliness events of one topic, as a peer's state.
 
-    ``silent``: a deadline (:data:`LIVENESS_PERIOD_S`) passed without a message since the
-    last one (a frozen or overloaded peer) until the next message, checked every
-    :data:`DEADLINE_CHECK_S` (see the module docstring: not DDS's deadline event);
+    ``silent``: ``silence_s`` (the promised deadline, :data:`LIVENESS_PERIOD_S`, unless
+    told shorter: :data:`SILENCE_S`) passed without a message since the last one (a
+    frozen or overloaded peer) until the next message, checked by a timer that every
+    message restarts (see the module docstring: not DDS's deadline event);
+    ``deadlines_missed`` counts every ``silence_s`` without a message once;
     ``alive``/``lost``: publishers whose liveliness DDS asserts, and how many leases ran
     out (a killed peer: its process cannot assert any more).
     ``on_change(event)`` is called from the executor at every change ("silent",
@@ -109,8 +156,9 @@ class PeerWatch:
 
     def __init__(self, node: Node, topic: str, msg_type, *,
                  on_change: Callable[[str], None] = lambda event: None,
-                 check_deadline: bool = True):
+                 check_deadline: bool = True, silence_s: float = LIVENESS_PERIOD_S):
         self.topic = topic
+        self.silence_s = silence_s
         self._node = node
         self._on_change = on_change
         self.silent = False
@@ -121,6 +169,7 @@ class PeerWatch:
         self.changed_at_ns = 0
         self._last_message_ns: int | None = None    # monotonic; None: none since start
         self._missed_since_message = 0
+        self._checking = False
         callbacks = SubscriptionEventCallbacks(
             liveliness=self._on_liveliness, incompatible_qos=self._on_incompatible,
             use_default_callbacks=False)
@@ -128,8 +177,9 @@ class PeerWatch:
             msg_type, topic, self._on_message, WATCH_QOS, raw=True, event_callbacks=callbacks)
         # a clock of its own: under the EventsExecutor the node's timers are managed per
         # clock, and this one then never shares a dispatch with the node's own timers
+        # (its restarts at every message would make a due timer of the node run twice)
         self._deadline_timer = node.create_timer(
-            DEADLINE_CHECK_S, self._check_deadline,
+            silence_s + DEADLINE_CHECK_MARGIN_S, self._check_deadline,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.check_deadline(check_deadline)
 
@@ -137,6 +187,7 @@ class PeerWatch:
         """Whether the deadline is checked (realtime); in lockstep a pause of the wall
         clock is no fault, and the timer's wake-ups would only cost the loop CPU (about
         a third more in a composed identification, measured)."""
+        self._checking = on
         if on:
             self._deadline_timer.reset()
         else:
@@ -148,7 +199,7 @@ class PeerWatch:
         if self.lost and self.alive == 0:
             return f"no publisher of {self.topic} alive ({self.lost} lost)"
         if self.silent:
-            return f"nothing on {self.topic} for {LIVENESS_PERIOD_S * 1e3:.0f} ms"
+            return f"nothing on {self.topic} for {self.silence_s * 1e3:.0f} ms"
         return None
 
     def _changed(self, event: str) -> None:
@@ -158,17 +209,22 @@ class PeerWatch:
     def _on_message(self, _data: bytes) -> None:
         self._last_message_ns = time.monotonic_ns()
         self._missed_since_message = 0
+        if self._checking:
+            # the deadline counts from this message (a reset of a cancelled timer would
+            # start it: only while checking)
+            self._deadline_timer.reset()
         if self.silent:
             self.silent = False
             self._changed("resumed")
 
     def _check_deadline(self) -> None:
-        """Every deadline that passed since the last message counts once (as DDS counts
-        its ``total_count``); the first makes the peer silent."""
+        """Every silence_s that passed since the last message counts once (as DDS counts
+        its ``total_count`` of deadlines); the first makes the peer silent. A call queued
+        before a message restarted the timer finds the message younger: nothing."""
         if self._last_message_ns is None:
             return
         missed = int((time.monotonic_ns() - self._last_message_ns)
-                     // int(LIVENESS_PERIOD_S * 1e9))
+                     // int(self.silence_s * 1e9))
         if missed <= self._missed_since_message:
             return
         if self._take_waiting():

@@ -26,21 +26,36 @@ from std_srvs.srv import SetBool, Trigger
 
 from airbrake_ros.core.safety import BEST_EFFORT, STRICT, CommandGate, GatedCommand
 from airbrake_ros.interface import topics
-from airbrake_ros.ros.qos import CONTROL_QOS, LATCHED_QOS, PROMISED_QOS
+from airbrake_ros.ros.qos import (
+    CONTROL_QOS,
+    LATCHED_QOS,
+    PROMISED_QOS,
+    kept_for_late_joiners,
+)
 
 #: Why a valve side applies its safe state while its lifecycle state is not active.
 INACTIVE = "inactive (lifecycle)"
 
 
-def create_valve_side_publishers(node: Node) -> tuple[Publisher, Publisher, Publisher]:
+def create_valve_side_publishers(node: Node, late_joiners: bool = True
+                                 ) -> tuple[Publisher, Publisher, Publisher]:
     """(chamber pressure, supply pressure, valve state) publishers of a valve side; the
     chamber pressure promises its period (deadline and liveliness: ros/qos.py). On a
     managed node they are lifecycle publishers: an inactive valve side publishes no
-    samples (its diagnostics still give the chamber pressure and the safe state)."""
+    samples (its diagnostics still give the chamber pressure and the safe state).
+
+    ``late_joiners`` (realtime): the writers keep their history for a reader that matches
+    them later (``qos.kept_for_late_joiners``): a valve side respawned while the bench
+    runs publishes from its first tick, before the recorder has matched its new writers;
+    those samples reached no bag and nobody counted them (3 in the kill_valve step row
+    of session 6). In lockstep nothing is published before the bench starts the loop."""
     create = getattr(node, "create_lifecycle_publisher", node.create_publisher)
-    return (create(FluidPressure, topics.CHAMBER_PRESSURE, PROMISED_QOS),
-            create(FluidPressure, topics.SUPPLY_PRESSURE, CONTROL_QOS),
-            create(ValveState, topics.VALVE_STATE, CONTROL_QOS))
+
+    def qos(profile):
+        return kept_for_late_joiners(profile) if late_joiners else profile
+    return (create(FluidPressure, topics.CHAMBER_PRESSURE, qos(PROMISED_QOS)),
+            create(FluidPressure, topics.SUPPLY_PRESSURE, qos(CONTROL_QOS)),
+            create(ValveState, topics.VALVE_STATE, qos(CONTROL_QOS)))
 
 
 def gated(msg) -> GatedCommand:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -56,6 +57,8 @@ PERIOD_S = 0.01        # the control period
 GOAL_DETECT_MS = 3 * PERIOD_S * 1e3   # detected and safe within three control periods
 GOAL_HELD_BAR = 0.2    # a controller-side fault: the chamber within this of what it held
 OWNER = "pid"
+NORMAL_BEFORE_FAULT_S = 0.1   # the valve side in normal mode this long before the fault
+NOT_RUN_ATTEMPTS = 3  # a row the loaded machine did not let run: on a fresh bench again
 
 SCENARIOS = {
     "hold": "initial_value_gauge_bar: 0.0\n    segment_kinds: [hold, hold]\n"
@@ -574,7 +577,14 @@ def missed(row: dict) -> str:
 def _settled(bench: Bench) -> str | None:
     """Why the bench does not hold 3 bar before the fault, or None: a realtime loop on an
     overloaded machine answers samples too late, the valve side rejects the stale
-    commands and holds, and a fault measured then would say nothing."""
+    commands and holds, and a fault measured then would say nothing.
+
+    The valve side must be in normal mode for NORMAL_BEFORE_FAULT_S before the fault
+    (what the row measures, the first safe state after the fault and the pressure held,
+    needs the loop running then). An earlier false trip of the command watch that
+    recovered is no reason to skip the row: it is counted (``holds_before_fault``). Until
+    session 6 any trip in the 0.3 s before the step skipped it: the e-stop's step row
+    did not run, for two held valve states 0.1-0.3 s before the fault."""
     hold_end = bench.t_start + SETTLE_S - 0.06     # before the step of "step"
     recent = [(t, _gauge_bar(p)) for t, p in bench.pressures()
               if hold_end - 0.5 < t < hold_end]
@@ -586,11 +596,12 @@ def _settled(bench: Bench) -> str | None:
         return (f"not run: the loop did not hold the reference before the fault (off by "
                 f"{worst:.2f} bar): the machine is overloaded")
     snap = _snapshot(bench)
-    held = [m for t, m in _modes(bench, snap) if hold_end - 0.3 < t < hold_end and m != 0]
+    now = time.time()
+    held = [t for t, m in _modes(bench, snap) if now - NORMAL_BEFORE_FAULT_S < t and m != 0]
     if held:
         return (f"not run: the valve side was in its safe state {len(held)} times in the "
-                "0.3 s before the fault (the controller's commands late by more than the "
-                "30 ms deadline): the machine is overloaded")
+                f"{NORMAL_BEFORE_FAULT_S:.1f} s before the fault (the controller's commands "
+                "late by more than the command watch): the machine is overloaded")
     return None
 
 
@@ -628,8 +639,12 @@ def _bag_losses(bag: Path, row: dict, probe_seen: dict[str, list],
     silent = {}
     for topic, seen in probe_seen.items():
         name = "/" + topic.lstrip("/")
-        expected = Counter(who for t, who in seen if first <= t <= last)
         kept = Counter(_identity(name, m[3]) for m in read_messages(bag, [name]))
+        # what the probe saw after the last message the recorder got was cut by the
+        # bench's stop (every process stopped at once: a recorder behind by 140 ms at
+        # the stop "lost" the last 8 samples of a fault-free run), not lost meanwhile
+        until = min(last, max((t for t, who in seen if who in kept), default=last))
+        expected = Counter(who for t, who in seen if first <= t <= until)
         missing = sum((expected - kept).values())
         counted = lost + (gaps.missing if name.endswith("/" + topics.VALVE_COMMAND) else 0)
         if missing > counted and row["fault"] != "kill_recorder":
@@ -657,7 +672,19 @@ def run_row(fault: str, situation: str, out: Path, domain: int,
         row.update(partition.run_partition_row(situation, out, domain, log))
         row["goals"] = goals(row) if "recording" in row else {}
         return row
-    return _run_on_bench(row, out, domain, log, bench, baseline)
+    for attempt in range(1, NOT_RUN_ATTEMPTS + 1):
+        result = _run_on_bench(dict(row), out, domain, log, bench, baseline)
+        if not result.get("note", "").startswith("not run") or attempt == NOT_RUN_ATTEMPTS:
+            break
+        # the bench did not settle (a passing load): a fresh one, this one's logs kept
+        log(f"faults: {fault} ({situation}): {result['note']}; again on a fresh bench")
+        kept = out.with_name(f"{out.name}_not_run_{attempt}")
+        shutil.rmtree(kept, ignore_errors=True)
+        out.rename(kept)
+    if attempt > 1:
+        result["attempts"] = attempt
+        result["note"] = (result.get("note", "") + f" (attempt {attempt})").strip()
+    return result
 
 
 def _run_on_bench(row: dict, out: Path, domain: int, log, bench_name: str,

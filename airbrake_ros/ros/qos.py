@@ -78,6 +78,11 @@ SILENCE_S = 0.025
 #: A :class:`PeerWatch`'s timer fires this long after the silence it looks for began
 #: (the message that restarted it), so that it finds it passed.
 DEADLINE_CHECK_MARGIN_S = 0.0005
+#: A check later than this after the silence began was held up by this process's load:
+#: the watch waits GRACE_S for the node's DDS receive thread before it calls the peer
+#: silent (a true silence is reported that much later, only then).
+CHECK_LATE_S = 0.002
+GRACE_S = 0.002
 
 #: Pressures, references, commands, controller status, estimates.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -166,6 +171,7 @@ class PeerWatch:
         self.alive = 0
         self.lost = 0
         self.unwatched = 0
+        self.taken_late = 0     # messages the check took itself (this node was late)
         self.changed_at_ns = 0
         self._last_message_ns: int | None = None    # monotonic; None: none since start
         self._missed_since_message = 0
@@ -227,13 +233,27 @@ class PeerWatch:
                      // int(self.silence_s * 1e9))
         if missed <= self._missed_since_message:
             return
-        if self._take_waiting():
+        if self._take_waiting() or (not self.silent and self._late_waiting()):
+            self.taken_late += 1
             return      # it came: only this node was late to take it (DDS counts arrivals)
         self.deadlines_missed += missed - self._missed_since_message
         self._missed_since_message = missed
         if not self.silent:
             self.silent = True
             self._changed("silent")
+
+    def _late_waiting(self) -> bool:
+        """A check that came late (this process starved: the silence found more than
+        CHECK_LATE_S after it began) gives the node's DDS receive thread, woken with it,
+        GRACE_S to deliver what is in its socket, and takes again: on resuming, the
+        executor thread ran the watch before the receive thread had delivered the sample
+        it held (fault-free realtime rows: the controller's watch tripped while the
+        valve side's stamps were 10 ms apart throughout)."""
+        late_ns = time.monotonic_ns() - self._last_message_ns - int(self.silence_s * 1e9)
+        if late_ns < int(CHECK_LATE_S * 1e9):
+            return False
+        time.sleep(GRACE_S)
+        return self._take_waiting()
 
     def _take_waiting(self) -> bool:
         """Whether a message was waiting in the watch's queue (taken now, as the executor
@@ -262,4 +282,5 @@ class PeerWatch:
         name = self.topic.rsplit("/", 1)[-1]
         return {f"{name}_publishers_alive": self.alive, f"{name}_publishers_lost": self.lost,
                 f"{name}_deadlines_missed": self.deadlines_missed,
-                f"{name}_publishers_unwatched": self.unwatched}
+                f"{name}_publishers_unwatched": self.unwatched,
+                f"{name}_taken_late": self.taken_late}

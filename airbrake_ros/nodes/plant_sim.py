@@ -151,7 +151,7 @@ class PlantSimNode(ManagedNode):
         self._steps_per_period = round(s.control_period_s / s.integration_step_s)
 
         self._pub_pressure, self._pub_supply, self._pub_state = \
-            create_valve_side_publishers(self, late_joiners=s.clock_mode == "realtime")
+            create_valve_side_publishers(self)
         self._sub_command = self.create_subscription(
             ValveCommandMsg, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
         self.command_watch = PeerWatch(self, topics.VALVE_COMMAND, ValveCommandMsg,

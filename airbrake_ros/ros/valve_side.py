@@ -37,7 +37,7 @@ from airbrake_ros.ros.qos import (
 INACTIVE = "inactive (lifecycle)"
 
 
-def create_valve_side_publishers(node: Node, late_joiners: bool = True
+def create_valve_side_publishers(node: Node, late_joiners: bool | None = None
                                  ) -> tuple[Publisher, Publisher, Publisher]:
     """(chamber pressure, supply pressure, valve state) publishers of a valve side; the
     chamber pressure promises its period (deadline and liveliness: ros/qos.py). On a
@@ -48,8 +48,13 @@ def create_valve_side_publishers(node: Node, late_joiners: bool = True
     them later (``qos.kept_for_late_joiners``): a valve side respawned while the bench
     runs publishes from its first tick, before the recorder has matched its new writers;
     those samples reached no bag and nobody counted them (3 in the kill_valve step row
-    of session 6). In lockstep nothing is published before the bench starts the loop."""
+    of session 6). In lockstep nothing is published before the bench starts the loop.
+    None: realtime unless the node has a ``clock_mode`` parameter that says otherwise
+    (plant_sim's; the CAN bridge is always realtime)."""
     create = getattr(node, "create_lifecycle_publisher", node.create_publisher)
+    if late_joiners is None:
+        late_joiners = not node.has_parameter("clock_mode") or \
+            node.get_parameter("clock_mode").value == "realtime"
 
     def qos(profile):
         return kept_for_late_joiners(profile) if late_joiners else profile

@@ -14,6 +14,10 @@ kalman_estimator:
                                             # model by ~10 % in fast transients
     drift_process_noise: 1.0e-6             # heat exchange: changes over seconds
     measurement_noise_bar2: 1.0e-4          # 0.01 bar sensor noise
+    flow_gain_spread: 0.15                  # the solenoids' air per duty learnt from the
+                                            # chamber's answer to the pulses: a bore or
+                                            # discharge coefficient off by 15 % otherwise
+                                            # limit-cycles the holds (doc/mpc.md, 12.10)
 gs_mpc:
   ros__parameters:
     design: pilot_relay
@@ -35,4 +39,6 @@ gs_mpc:
                                             # inlet is fully open: a chamber of another
                                             # volume fills faster or slower than the table
                                             # (doc/mpc.md, 12.9)
+    flow_gain_prior_bar: 0.3                # the MPC plans with the flow gains the
+                                            # estimate's pilot shows (doc/mpc.md, 12.10)
     stale_estimate_periods: 5

@@ -42,6 +42,7 @@ port is in its proportional band.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +50,19 @@ import numpy as np
 from airbrake_ros.core.models.pilot_relay import CHARGE, EXHAUST, PilotStage, RelayChamberModel
 from airbrake_ros.core.parameters import ParameterSet, param
 
-__all__ = ["PilotKalmanParameters", "PilotEstimate", "PilotRelayEstimator"]
+__all__ = ["PilotKalmanParameters", "PilotEstimate", "PilotRelayEstimator", "FlowGainLearner"]
+
+#: The resolution of the flow gains the filter's pilot model is switched to.
+FLOW_GAIN_STEP = 0.02
+#: The learnt flow gains stay within these factors of the valve file's.
+FLOW_GAIN_LIMITS = (0.5, 2.0)
+#: The flow-gain learner's chamber speed (its lag against the table's): started at 1 with
+#: this standard deviation (a chamber volume +/- 25 %), within these factors. A chamber
+#: slower than the table would otherwise read as a pilot short of its model.
+CHAMBER_SPEED_SPREAD = 0.3
+#: A learnt flow gain is taken once it is this many of its standard deviations from 1.
+GAIN_CONFIDENCE = 2.0
+CHAMBER_SPEED_LIMITS = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -78,6 +91,23 @@ class PilotKalmanParameters(ParameterSet):
         "model takes: a command that acts sigma_d earlier or later changes the pilot by "
         "sigma_d times the change of the pilot's rate it makes, added to w_p at every "
         "change of the duties; 0: the delay is exact (lockstep)", low=0.0, high=0.01)
+    flow_gain_spread: float = param(
+        0.0, "the solenoids' flow gains (air per duty: their orifices' C_d A against the "
+        "valve file's, supply and exhaust apart) are learnt by a second filter whose state "
+        "holds them too, started at 1 with this standard deviation (doc/mpc.md 12.10); 0: "
+        "the valve file's gains", low=0.0, high=1.0)
+    flow_gain_tolerance: float = param(
+        0.05, "the filter's pilot model keeps a gain of 1 while the learnt one is within "
+        "this share of it (the learner's wander on the valve of the file)", low=0.0,
+        high=1.0)
+    flow_gain_pilot_tolerance_bar: float = param(
+        0.0, "with the solenoids closed the filter takes the learner's pilot when it is "
+        "this far from its own, before the gains are taken (the learner's pilot is "
+        "corrected by the chamber with the gains' uncertainty); 0: only once they are",
+        low=0.0, high=10.0)
+    flow_gain_walk: float = param(
+        1e-7, "variance per sample of the change of each learnt flow gain", low=0.0,
+        high=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,6 +162,10 @@ class PilotRelayEstimator:
         # P00, P01, P02, P11, P12, P22
         self._p = [c, 0.0, 0.0, c, 0.0, c]
         self.predicted_chamber_bar = y
+        #: the flow gains (supply, exhaust) of the filter's pilot model
+        self.flow_gains = (1.0, 1.0)
+        spread = self.params.flow_gain_spread
+        self.gain_learner = (FlowGainLearner(self, y, spread) if spread > 0.0 else None)
 
     def correct(self, y_measured: float) -> PilotEstimate:
         """Measurement update with the chamber pressure ``y_measured`` (bar gauge)."""
@@ -146,6 +180,18 @@ class PilotRelayEstimator:
         # P - M C P, M = P C' / s, C P = row 1 of P
         self._p = [p00 - k0 * p01, p01 - k0 * p11, p02 - k0 * p12,
                    p11 - k1 * p11, p12 - k1 * p12, p22 - k2 * p12]
+        if self.gain_learner is not None:
+            self.flow_gains = self.gain_learner.correct(float(y_measured))
+            learnt_pilot = float(self.gain_learner.x[0])
+            tolerance = self.params.flow_gain_pilot_tolerance_bar
+            resting = self.supply_opening < 1e-6 and self.exhaust_opening < 1e-6
+            if self.flow_gains != (1.0, 1.0) or (tolerance > 0.0 and resting and abs(
+                    learnt_pilot - self.pilot_bar) > tolerance):
+                # the learner's pilot is the one consistent with the learnt gains (and,
+                # with the solenoids closed and farther than the tolerance from the
+                # filter's, with their uncertainty: a rest in the dead band the filter's
+                # chamber model does not explain)
+                self.pilot_bar = learnt_pilot
         return self.estimate(e)
 
     def estimate(self, innovation_bar: float = 0.0) -> PilotEstimate:
@@ -159,12 +205,15 @@ class PilotRelayEstimator:
         With a command delay d the previous duties act for d of the sample and these for
         the rest (:meth:`PilotStage.advance_delayed`)."""
         pp0, pb0, d = self.pilot_bar, self.chamber_bar, self.drift_bar_per_s
+        if self.gain_learner is not None:
+            self.gain_learner.predict(supply_duty, exhaust_duty)
+        stage = self.pilot.with_flow_gains(*self.flow_gains)
         if self.command_delay_s > 0.0:
-            pp1, self.supply_opening, self.exhaust_opening = self.pilot.advance_delayed(
+            pp1, self.supply_opening, self.exhaust_opening = stage.advance_delayed(
                 pp0, self.supply_opening, self.exhaust_opening, self._duties,
                 (supply_duty, exhaust_duty), self.command_delay_s)
         else:
-            pp1, self.supply_opening, self.exhaust_opening = self.pilot.advance(
+            pp1, self.supply_opening, self.exhaust_opening = stage.advance(
                 pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
         previous, self._duties = self._duties, (supply_duty, exhaust_duty)
         chamber = self.chamber
@@ -206,3 +255,102 @@ class PilotRelayEstimator:
         """P (3 x 3) of (p_p, p_b, d)."""
         p00, p01, p02, p11, p12, p22 = self._p
         return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+
+
+class FlowGainLearner:
+    """The solenoids' flow gains, learnt (``doc/mpc.md`` 12.10).
+
+    A second extended Kalman filter beside the estimator's, on the state
+    :math:`(p_p, p_b, d, g_s, g_e, \\kappa)`: the pilot of a sample moves by
+    :math:`g_s \\Delta` (:math:`g_e \\Delta` for :math:`\\Delta < 0`), :math:`\\Delta` the
+    valve file's pilot stage's change for the duties; the chamber travels :math:`\\kappa`
+    times the table's travel (a chamber of another volume: the fully open ports show it,
+    and it keeps a slow chamber from reading as a weak solenoid). The gains are a slow
+    random walk (``flow_gain_walk``) started at 1 with the variance
+    ``flow_gain_spread``^2, :math:`\\kappa` at 1 with ``CHAMBER_SPEED_SPREAD``^2. The
+    chamber shows the pilot while a relay port is in its band (the Jacobian of the
+    estimator's time update, with the gains' columns :math:`\\Delta^+, \\Delta^-` in the
+    pilot's row and the table's travel in :math:`\\kappa`'s), so every pulse the relay
+    answers in its band tells the gain of the solenoid that made it. :meth:`correct`
+    returns the gains the estimator's pilot model takes: 1 while the learnt gain is within
+    ``flow_gain_tolerance`` of it or within ``GAIN_CONFIDENCE`` of its standard
+    deviations (the filter exactly as before on the valve of the file), else the learnt
+    one in steps of ``FLOW_GAIN_STEP``.
+    """
+
+    def __init__(self, estimator: "PilotRelayEstimator", y_measured: float, spread: float):
+        self.estimator = estimator
+        prm = estimator.params
+        self.x = np.array([y_measured, y_measured, 0.0, 1.0, 1.0, 1.0])
+        c = prm.initial_covariance_bar2
+        self.p = np.diag([c, c, c, spread * spread, spread * spread,
+                          CHAMBER_SPEED_SPREAD ** 2])
+        self.w = np.diag([prm.pilot_process_noise_bar2, prm.chamber_process_noise_bar2,
+                          prm.drift_process_noise, prm.flow_gain_walk, prm.flow_gain_walk,
+                          prm.flow_gain_walk])
+        self.supply_opening = self.exhaust_opening = 0.0
+        self._duties = (0.0, 0.0)
+
+    @property
+    def gains(self) -> tuple[float, float]:
+        """The learnt (supply, exhaust) flow gains."""
+        return float(self.x[3]), float(self.x[4])
+
+    @property
+    def chamber_speed(self) -> float:
+        """The learnt chamber speed against the table's."""
+        return float(self.x[5])
+
+    def correct(self, y_measured: float) -> tuple[float, float]:
+        """Measurement update; the gains for the estimator's pilot model."""
+        p = self.p
+        s = p[1, 1] + self.estimator.params.measurement_noise_bar2
+        k = p[:, 1] / s
+        self.x = self.x + k * (y_measured - self.x[1])
+        self.p = p - np.outer(k, p[1])
+        low, high = FLOW_GAIN_LIMITS
+        self.x[3:5] = np.clip(self.x[3:5], low, high)
+        self.x[5] = min(max(self.x[5], CHAMBER_SPEED_LIMITS[0]), CHAMBER_SPEED_LIMITS[1])
+        tolerance = self.estimator.params.flow_gain_tolerance
+        out = []
+        for g, variance in zip(self.gains, (self.p[3, 3], self.p[4, 4])):
+            # taken once it is beyond the tolerance and beyond two standard deviations
+            # of its own uncertainty (the first charges' pulses do not switch it yet)
+            margin = max(tolerance, GAIN_CONFIDENCE * math.sqrt(max(variance, 0.0)))
+            out.append(1.0 if abs(g - 1.0) <= margin
+                       else round(round(g / FLOW_GAIN_STEP) * FLOW_GAIN_STEP, 6))
+        return tuple(out)
+
+    def predict(self, supply_duty: float, exhaust_duty: float) -> None:
+        """Time update with the duties (the estimator's, with the learnt gains)."""
+        est = self.estimator
+        pp0, pb0, d, gs, ge, kappa = (float(v) for v in self.x)
+        if est.command_delay_s > 0.0:
+            pp_n, self.supply_opening, self.exhaust_opening = est.pilot.advance_delayed(
+                pp0, self.supply_opening, self.exhaust_opening, self._duties,
+                (supply_duty, exhaust_duty), est.command_delay_s)
+        else:
+            pp_n, self.supply_opening, self.exhaust_opening = est.pilot.advance(
+                pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
+        self._duties = (supply_duty, exhaust_duty)
+        change = pp_n - pp0
+        up, down = (change, 0.0) if change > 0.0 else (0.0, change)
+        pp1 = min(max(pp0 + gs * up + ge * down, 0.0), est.pilot.supply_gauge_bar)
+        chamber = est.chamber
+        mode = chamber.mode(pp0, pb0)
+        if mode in (CHARGE, EXHAUST):
+            a = chamber.coefficients(pb0, mode)[0]
+            tau = chamber.time_constants(pb0)[0 if mode == CHARGE else 1]
+            g, h = 1.0 - a, tau * (1.0 - a)
+        else:
+            a, g, h = 1.0, 0.0, chamber.sample_time_s
+        drift_step = d * chamber.sample_time_s
+        travel = chamber.step(pb0, pp0, pp1, est.params.prediction_substeps, d) - pb0 - (
+            drift_step)
+        pb1 = pb0 + drift_step + kappa * travel
+        self.x = np.array([pp1, pb1, d, gs, ge, kappa])
+        f = np.eye(6)
+        f[0, 3], f[0, 4] = up, down
+        f[1, :3] = kappa * g, 1.0 - kappa * (1.0 - a), h
+        f[1, 5] = travel
+        self.p = f @ self.p @ f.T + self.w

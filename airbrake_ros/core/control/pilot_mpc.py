@@ -149,6 +149,11 @@ __all__ = ["PilotMpcParameters", "PilotMpcResult", "PilotMpc", "PilotRelayContro
 _LANDING_TOLERANCE_BAR = 0.002
 #: The resolution of the chamber speed the MPC's model is switched to (speed learning).
 _SPEED_STEP = 0.02
+#: The resolution of the solenoids' flow gains the MPC's pilot model is switched to.
+_FLOW_GAIN_STEP = 0.02
+#: A sample counts for the flow gains when the valve file's pilot stage moves the pilot
+#: by at least this (bar): a pulse, not the tail of a closing solenoid.
+_FLOW_GAIN_MIN_CHANGE_BAR = 0.02
 
 
 @dataclass(frozen=True)
@@ -220,6 +225,16 @@ class PilotMpcParameters(ParameterSet):
         "share of it (the table's accuracy on the plant it was identified on)",
         low=0.0, high=1.0)
 
+    flow_gain_prior_bar: float = param(
+        0.0, "the solenoids' flow gains (air per duty against the valve file's, supply "
+        "and exhaust apart) the MPC plans with, measured as the estimate's pilot change "
+        "over the valve file's pilot stage's for the applied duties in the samples of a "
+        "pulse (doc/mpc.md 12.10): the pilot change (bar) for which the file's gain "
+        "counts; 0: the file's gains", low=0.0, high=100.0)
+    flow_gain_tolerance: float = param(
+        0.05, "the MPC keeps the file's flow gain while the measured one is within this "
+        "share of it", low=0.0, high=1.0)
+
     def validate(self) -> None:
         blocks = self.move_blocks
         if not blocks or any(b != int(b) or b < 1 for b in blocks):
@@ -263,6 +278,10 @@ class PilotMpc:
                  params: PilotMpcParameters | None = None, *,
                  command_delay_s: float = 0.0, command_delay_noise_s: float = 0.0):
         self.pilot = pilot
+        #: the pilot stage of the valve file (``pilot`` may be it at learnt flow gains)
+        self._nominal_pilot = pilot
+        #: the solenoids' flow gains of the MPC's pilot model (``flow_gain_prior_bar``)
+        self.flow_gains = (1.0, 1.0)
         self.params = params if params is not None else PilotMpcParameters()
         prm = self.params
         pilot.delay_substeps(command_delay_s)   # ValueError beyond one sample
@@ -413,6 +432,12 @@ class PilotMpc:
         self._speed_previous: tuple | None = None
         if self.speed != 1.0:
             self._apply_speed(1.0)
+        gain_prior = self.params.flow_gain_prior_bar
+        #: (measured, modelled) pilot change of the pulses, supply and exhaust
+        self._gain_evidence = [[gain_prior, gain_prior], [gain_prior, gain_prior]]
+        self._gain_previous: tuple | None = None
+        if self.flow_gains != (1.0, 1.0):
+            self._apply_flow_gains((1.0, 1.0))
         self.chamber.charge_deadband, self.chamber.exhaust_deadband = (
             self._identified_deadbands)
 
@@ -857,6 +882,8 @@ class PilotMpc:
         t0 = time.perf_counter()
         self._qp_solves = 0
         prm = self.params
+        if prm.flow_gain_prior_bar > 0.0:
+            self._learn_flow_gains(estimate)
         stage, chamber = self.pilot, self.chamber
         # the plan starts when its first command acts (d after the sample)
         pp0, a_s, a_e, pb0 = self.state_at_command(estimate)
@@ -977,6 +1004,62 @@ class PilotMpc:
                  else round(ratio / _SPEED_STEP) * _SPEED_STEP)
         if speed != self.speed:
             self._apply_speed(speed)
+
+    def _learn_flow_gains(self, estimate) -> None:
+        """The solenoids' flow gains from the estimate's pilot: over a sample in which
+        the valve file's pilot stage moves the pilot by at least
+        ``_FLOW_GAIN_MIN_CHANGE_BAR`` for the duties that acted (a pulse), the estimate's
+        pilot change over the stage's is the gain of the solenoid that made it (the
+        estimator's pilot model learns it from the chamber, ``FlowGainLearner``). A
+        ratio of sums per solenoid started at 1 with the weight of
+        ``flow_gain_prior_bar`` of pilot change; the MPC's pilot model takes it, in steps
+        of ``_FLOW_GAIN_STEP``, once it is farther from 1 than ``flow_gain_tolerance``
+        (doc/mpc.md 12.10)."""
+        pp, a_s, a_e = (float(estimate.pilot_bar), float(estimate.supply_opening),
+                        float(estimate.exhaust_opening))
+        acting = self._applied_duties        # the duties of the last command
+        previous, self._gain_previous = self._gain_previous, (
+            pp, a_s, a_e, acting, float(estimate.chamber_bar))
+        if previous is None:
+            return
+        pp_prev, a_s_prev, a_e_prev, before, pb_prev = previous
+        if self._identified_chamber.mode(pp_prev, pb_prev) in (CHARGE, EXHAUST):
+            # a port in its band: the estimator's pilot is corrected by the chamber there,
+            # by its speed's error too (a chamber of another volume)
+            return
+        stage = self._nominal_pilot
+        if self.command_delay_s > 0.0:
+            modelled = stage.advance_delayed(pp_prev, a_s_prev, a_e_prev, before, acting,
+                                             self.command_delay_s)[0] - pp_prev
+        else:
+            modelled = stage.advance(pp_prev, a_s_prev, a_e_prev, *acting)[0] - pp_prev
+        if abs(modelled) < _FLOW_GAIN_MIN_CHANGE_BAR:
+            return
+        side = 0 if modelled > 0.0 else 1
+        evidence = self._gain_evidence[side]
+        evidence[0] += (pp - pp_prev) if side == 0 else (pp_prev - pp)
+        evidence[1] += abs(modelled)
+        tolerance = self.params.flow_gain_tolerance
+        gains = []
+        for measured, model in self._gain_evidence:
+            ratio = min(max(measured / model, 0.5), 2.0)
+            gains.append(1.0 if abs(ratio - 1.0) <= tolerance
+                         else round(round(ratio / _FLOW_GAIN_STEP) * _FLOW_GAIN_STEP, 6))
+        if tuple(gains) != self.flow_gains:
+            self._apply_flow_gains(tuple(gains))
+
+    def _apply_flow_gains(self, gains: tuple[float, float]) -> None:
+        """The MPC's pilot model at these flow gains (:meth:`PilotStage.with_flow_gains`),
+        with the tables of its hot loops (the solenoids' lag is the same)."""
+        stage = self.pilot = self._nominal_pilot.with_flow_gains(*gains)
+        self.flow_gains = gains
+        _inv, cap_cells, cap_s, cap_e = stage.capacity_table()
+        step_s = [b - a for a, b in zip(cap_s, cap_s[1:])]
+        step_e = [b - a for a, b in zip(cap_e, cap_e[1:])]
+        self._capacity_steps = (step_s, step_e)
+        self._capacity_grid = (cap_cells, stage.supply_gauge_bar / cap_cells, cap_s, cap_e)
+        self._capacities_nonnegative = min(cap_s) >= 0.0 and min(cap_e) >= 0.0
+        self._kernel_cap = np.array([cap_s, cap_e, step_s + [0.0], step_e + [0.0]])
 
     def _apply_speed(self, charge_speed: float) -> None:
         """The MPC's chamber model at this charge speed (the learnt dead bands kept),

@@ -267,6 +267,37 @@ class PilotStage:
         row = self._pulse_row(pilot_gauge_bar, increment_bar > 0.0)
         return _interp(abs(increment_bar), row, self.pulse_duties)
 
+    def with_flow_gains(self, supply_gain: float, exhaust_gain: float) -> "PilotStage":
+        """A copy of this stage whose solenoids pass ``supply_gain`` (``exhaust_gain``)
+        times the air of the valve file's: their orifices' C_d A scaled (another bore, a
+        rounder edge: ``doc/mpc.md`` 12.10). :meth:`advance` integrates the scaled
+        orifices exactly; the tables (capacity, pulses) are this stage's scaled by the
+        gains, the first order of the orifice law in C_d A (a pulse's pilot change is
+        short against the pressure differences that drive it), in microseconds instead
+        of the 0.2 s of a new stage. Copies are kept per pair of gains."""
+        key = (float(supply_gain), float(exhaust_gain))
+        if key == (1.0, 1.0):
+            return self
+        scaled = self.__dict__.setdefault("_flow_gain_copies", {})
+        out = scaled.get(key)
+        if out is None:
+            if len(scaled) >= 64:
+                scaled.clear()
+            gs, ge = key
+            out = copy.copy(self)
+            out._flow_gain_copies = {}
+            out._cda_s, out._cda_e = self._cda_s * gs, self._cda_e * ge
+            out._cap_s = [v * gs for v in self._cap_s]
+            out._cap_e = [v * ge for v in self._cap_e]
+            out._pulse_s = [[v * gs for v in row] for row in self._pulse_s]
+            out._pulse_e = [[v * ge for v in row] for row in self._pulse_e]
+            out.flow_gains = key
+            scaled[key] = out
+        return out
+
+    #: the solenoids' flow gains against the valve file's (:meth:`with_flow_gains`)
+    flow_gains = (1.0, 1.0)
+
     def carry_state(self, pilot_gauge_bar: float, supply_opening: float,
                     exhaust_opening: float) -> float:
         """The solenoid openings in bar per sample (the MPC's lag state ``s``): an opening

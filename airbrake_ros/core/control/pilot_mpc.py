@@ -231,7 +231,7 @@ class PilotMpcParameters(ParameterSet):
         "over the valve file's pilot stage's for the applied duties in the samples of a "
         "pulse (doc/mpc.md 12.10): the pilot change (bar) for which the file's gain "
         "counts; 0: the file's gains", low=0.0, high=100.0)
-    flow_gain_tolerance: float = param(
+    planned_flow_gain_tolerance: float = param(
         0.05, "the MPC keeps the file's flow gain while the measured one is within this "
         "share of it", low=0.0, high=1.0)
 
@@ -1013,7 +1013,8 @@ class PilotMpc:
         estimator's pilot model learns it from the chamber, ``FlowGainLearner``). A
         ratio of sums per solenoid started at 1 with the weight of
         ``flow_gain_prior_bar`` of pilot change; the MPC's pilot model takes it, in steps
-        of ``_FLOW_GAIN_STEP``, once it is farther from 1 than ``flow_gain_tolerance``
+        of ``_FLOW_GAIN_STEP``, once it is farther from 1 than
+        ``planned_flow_gain_tolerance``
         (doc/mpc.md 12.10)."""
         pp, a_s, a_e = (float(estimate.pilot_bar), float(estimate.supply_opening),
                         float(estimate.exhaust_opening))
@@ -1039,7 +1040,7 @@ class PilotMpc:
         evidence = self._gain_evidence[side]
         evidence[0] += (pp - pp_prev) if side == 0 else (pp_prev - pp)
         evidence[1] += abs(modelled)
-        tolerance = self.params.flow_gain_tolerance
+        tolerance = self.params.planned_flow_gain_tolerance
         gains = []
         for measured, model in self._gain_evidence:
             ratio = min(max(measured / model, 0.5), 2.0)

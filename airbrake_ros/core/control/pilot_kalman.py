@@ -38,6 +38,14 @@ same two steps as Eq. 16-18 make an extended Kalman filter:
 The pilot's process noise is small (the model is the plant's own physics), so the
 chamber's innovation corrects the pilot only through their covariance, i.e. while a relay
 port is in its proportional band.
+
+A valve whose solenoids pass another air per duty than the valve file's (a bore or a
+discharge coefficient 10-15 % off) leaves the pilot that share of every pulse wrong, and
+at a hold the pilot sits in the relay's dead band where the chamber does not show it.
+With ``flow_gain_spread`` > 0 a second filter, :class:`FlowGainLearner`, learns the two
+gains (and the chamber's speed, so that a slower chamber does not read as a weaker
+solenoid); the pilot model takes them once they are confidently off (``doc/mpc.md``
+12.10).
 """
 
 from __future__ import annotations
@@ -205,8 +213,6 @@ class PilotRelayEstimator:
         With a command delay d the previous duties act for d of the sample and these for
         the rest (:meth:`PilotStage.advance_delayed`)."""
         pp0, pb0, d = self.pilot_bar, self.chamber_bar, self.drift_bar_per_s
-        if self.gain_learner is not None:
-            self.gain_learner.predict(supply_duty, exhaust_duty)
         stage = self.pilot.with_flow_gains(*self.flow_gains)
         if self.command_delay_s > 0.0:
             pp1, self.supply_opening, self.exhaust_opening = stage.advance_delayed(
@@ -216,6 +222,8 @@ class PilotRelayEstimator:
             pp1, self.supply_opening, self.exhaust_opening = stage.advance(
                 pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
         previous, self._duties = self._duties, (supply_duty, exhaust_duty)
+        if self.gain_learner is not None:
+            self.gain_learner.predict(supply_duty, exhaust_duty)
         chamber = self.chamber
         mode = chamber.mode(pp0, pb0)
         if mode in (CHARGE, EXHAUST):
@@ -281,7 +289,7 @@ class FlowGainLearner:
     def __init__(self, estimator: "PilotRelayEstimator", y_measured: float, spread: float):
         self.estimator = estimator
         prm = estimator.params
-        self.x = np.array([y_measured, y_measured, 0.0, 1.0, 1.0, 1.0])
+        self.x = np.array([y_measured, y_measured, 0.0, 1.0, 1.0, 1.0], dtype=float)
         c = prm.initial_covariance_bar2
         self.p = np.diag([c, c, c, spread * spread, spread * spread,
                           CHAMBER_SPEED_SPREAD ** 2])
@@ -304,27 +312,35 @@ class FlowGainLearner:
     def correct(self, y_measured: float) -> tuple[float, float]:
         """Measurement update; the gains for the estimator's pilot model."""
         p = self.p
-        s = p[1, 1] + self.estimator.params.measurement_noise_bar2
-        k = p[:, 1] / s
-        self.x = self.x + k * (y_measured - self.x[1])
-        self.p = p - np.outer(k, p[1])
+        row = p[1]
+        k = row / (row[1] + self.estimator.params.measurement_noise_bar2)
+        x = self.x
+        x += k * (y_measured - x[1])
+        p -= np.multiply.outer(k, row)
         low, high = FLOW_GAIN_LIMITS
-        self.x[3:5] = np.clip(self.x[3:5], low, high)
-        self.x[5] = min(max(self.x[5], CHAMBER_SPEED_LIMITS[0]), CHAMBER_SPEED_LIMITS[1])
+        x[3] = min(max(x[3], low), high)
+        x[4] = min(max(x[4], low), high)
+        x[5] = min(max(x[5], CHAMBER_SPEED_LIMITS[0]), CHAMBER_SPEED_LIMITS[1])
         tolerance = self.estimator.params.flow_gain_tolerance
         out = []
-        for g, variance in zip(self.gains, (self.p[3, 3], self.p[4, 4])):
-            # taken once it is beyond the tolerance and beyond two standard deviations
-            # of its own uncertainty (the first charges' pulses do not switch it yet)
+        for g, variance in ((float(x[3]), float(p[3, 3])), (float(x[4]), float(p[4, 4]))):
+            # taken once it is beyond the tolerance and beyond GAIN_CONFIDENCE standard
+            # deviations of its own uncertainty (the first charges' pulses do not switch
+            # it yet)
             margin = max(tolerance, GAIN_CONFIDENCE * math.sqrt(max(variance, 0.0)))
             out.append(1.0 if abs(g - 1.0) <= margin
                        else round(round(g / FLOW_GAIN_STEP) * FLOW_GAIN_STEP, 6))
-        return tuple(out)
+        return out[0], out[1]
 
     def predict(self, supply_duty: float, exhaust_duty: float) -> None:
-        """Time update with the duties (the estimator's, with the learnt gains)."""
+        """Time update with the duties (the estimator's, with the learnt gains): the
+        valve file's pilot stage from this filter's own pilot (the exhaust's flow
+        depends on where the pilot is: the estimator's pilot, off by the gains' error,
+        would bias them)."""
         est = self.estimator
-        pp0, pb0, d, gs, ge, kappa = (float(v) for v in self.x)
+        x = self.x
+        pp0, pb0, d = float(x[0]), float(x[1]), float(x[2])
+        gs, ge, kappa = float(x[3]), float(x[4]), float(x[5])
         if est.command_delay_s > 0.0:
             pp_n, self.supply_opening, self.exhaust_opening = est.pilot.advance_delayed(
                 pp0, self.supply_opening, self.exhaust_opening, self._duties,
@@ -347,10 +363,14 @@ class FlowGainLearner:
         drift_step = d * chamber.sample_time_s
         travel = chamber.step(pb0, pp0, pp1, est.params.prediction_substeps, d) - pb0 - (
             drift_step)
-        pb1 = pb0 + drift_step + kappa * travel
-        self.x = np.array([pp1, pb1, d, gs, ge, kappa])
-        f = np.eye(6)
-        f[0, 3], f[0, 4] = up, down
-        f[1, :3] = kappa * g, 1.0 - kappa * (1.0 - a), h
-        f[1, 5] = travel
-        self.p = f @ self.p @ f.T + self.w
+        x[0], x[1] = pp1, pb0 + drift_step + kappa * travel
+        # P <- F P F' + W, F the identity but for the pilot's and the chamber's rows
+        p = self.p
+        r0 = p[0] + up * p[3] + down * p[4]
+        r1 = kappa * g * p[0] + (1.0 - kappa * (1.0 - a)) * p[1] + h * p[2] + travel * p[5]
+        p[0], p[1] = r0, r1
+        c0 = p[:, 0] + up * p[:, 3] + down * p[:, 4]
+        c1 = kappa * g * p[:, 0] + (1.0 - kappa * (1.0 - a)) * p[:, 1] + h * p[:, 2] + (
+            travel * p[:, 5])
+        p[:, 0], p[:, 1] = c0, c1
+        p += self.w

@@ -117,6 +117,15 @@ spread sigma_d of the command delay (the CAN path; ``command_delay_noise_s``) ev
 of the pilot's rate an approach's plan makes may leave a pilot error of sigma_d times the
 jump, which the saturated relay does not show: the score and the QP charge
 ``timing_weight`` (sigma_d / T)^2 (w_i - w_(i-1))^2 for it (``doc/mpc.md`` 12.9).
+
+The solenoids' flow gains
+-------------------------
+With ``flow_gain_prior_bar`` > 0 the MPC's pilot stage takes the solenoids' air per duty
+that the estimate's pilot shows: over the samples of a pulse started with the relay out
+of its band, the estimate's pilot change over the valve file's stage's for the applied
+duties (the estimator learns the gains from the chamber, ``FlowGainLearner``); once it
+is more than ``planned_flow_gain_tolerance`` from 1 the stage's orifices are scaled by it
+(:meth:`PilotStage.with_flow_gains`, ``doc/mpc.md`` 12.10).
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ FLOW_GAIN_LIMITS = (0.5, 2.0)
 #: The flow-gain learner's chamber speed (its lag against the table's): started at 1 with
 #: this standard deviation (a chamber volume +/- 25 %), within these factors. A chamber
 #: slower than the table would otherwise read as a pilot short of its model.
-CHAMBER_SPEED_SPREAD = 0.3
+CHAMBER_SPEED_SPREAD = 0.5
 #: A learnt flow gain is taken once it is this many of its standard deviations from 1.
 GAIN_CONFIDENCE = 2.0
 CHAMBER_SPEED_LIMITS = (0.5, 2.0)
@@ -289,13 +289,13 @@ class FlowGainLearner:
     def __init__(self, estimator: "PilotRelayEstimator", y_measured: float, spread: float):
         self.estimator = estimator
         prm = estimator.params
-        self.x = np.array([y_measured, y_measured, 0.0, 1.0, 1.0, 1.0], dtype=float)
+        self.x = np.array([y_measured, y_measured, 0.0, 1.0, 1.0, 1.0, 1.0], dtype=float)
         c = prm.initial_covariance_bar2
         self.p = np.diag([c, c, c, spread * spread, spread * spread,
-                          CHAMBER_SPEED_SPREAD ** 2])
+                          CHAMBER_SPEED_SPREAD ** 2, CHAMBER_SPEED_SPREAD ** 2])
         self.w = np.diag([prm.pilot_process_noise_bar2, prm.chamber_process_noise_bar2,
                           prm.drift_process_noise, prm.flow_gain_walk, prm.flow_gain_walk,
-                          prm.flow_gain_walk])
+                          prm.flow_gain_walk, prm.flow_gain_walk])
         self.supply_opening = self.exhaust_opening = 0.0
         self._duties = (0.0, 0.0)
 
@@ -309,6 +309,11 @@ class FlowGainLearner:
         """The learnt chamber speed against the table's."""
         return float(self.x[5])
 
+    @property
+    def exhaust_speed(self) -> float:
+        """The learnt chamber speed of the exhausts against the table's."""
+        return float(self.x[6])
+
     def correct(self, y_measured: float) -> tuple[float, float]:
         """Measurement update; the gains for the estimator's pilot model."""
         p = self.p
@@ -321,6 +326,7 @@ class FlowGainLearner:
         x[3] = min(max(x[3], low), high)
         x[4] = min(max(x[4], low), high)
         x[5] = min(max(x[5], CHAMBER_SPEED_LIMITS[0]), CHAMBER_SPEED_LIMITS[1])
+        x[6] = min(max(x[6], CHAMBER_SPEED_LIMITS[0]), CHAMBER_SPEED_LIMITS[1])
         tolerance = self.estimator.params.flow_gain_tolerance
         out = []
         for g, variance in ((float(x[3]), float(p[3, 3])), (float(x[4]), float(p[4, 4]))):
@@ -340,7 +346,7 @@ class FlowGainLearner:
         est = self.estimator
         x = self.x
         pp0, pb0, d = float(x[0]), float(x[1]), float(x[2])
-        gs, ge, kappa = float(x[3]), float(x[4]), float(x[5])
+        gs, ge = float(x[3]), float(x[4])
         if est.command_delay_s > 0.0:
             pp_n, self.supply_opening, self.exhaust_opening = est.pilot.advance_delayed(
                 pp0, self.supply_opening, self.exhaust_opening, self._duties,
@@ -363,14 +369,17 @@ class FlowGainLearner:
         drift_step = d * chamber.sample_time_s
         travel = chamber.step(pb0, pp0, pp1, est.params.prediction_substeps, d) - pb0 - (
             drift_step)
+        # the charge's and the exhaust's speed apart (their tables' errors differ)
+        column = 5 if travel >= 0.0 else 6
+        kappa = float(x[column])
         x[0], x[1] = pp1, pb0 + drift_step + kappa * travel
         # P <- F P F' + W, F the identity but for the pilot's and the chamber's rows
         p = self.p
         r0 = p[0] + up * p[3] + down * p[4]
-        r1 = kappa * g * p[0] + (1.0 - kappa * (1.0 - a)) * p[1] + h * p[2] + travel * p[5]
+        r1 = kappa * g * p[0] + (1.0 - kappa * (1.0 - a)) * p[1] + h * p[2] + travel * p[column]
         p[0], p[1] = r0, r1
         c0 = p[:, 0] + up * p[:, 3] + down * p[:, 4]
         c1 = kappa * g * p[:, 0] + (1.0 - kappa * (1.0 - a)) * p[:, 1] + h * p[:, 2] + (
-            travel * p[:, 5])
+            travel * p[:, column])
         p[:, 0], p[:, 1] = c0, c1
         p += self.w

@@ -64,8 +64,8 @@ __all__ = ["PilotKalmanParameters", "PilotEstimate", "PilotRelayEstimator", "Flo
 FLOW_GAIN_STEP = 0.02
 #: The learnt flow gains stay within these factors of the valve file's.
 FLOW_GAIN_LIMITS = (0.5, 2.0)
-#: The flow-gain learner's chamber speed (its lag against the table's): started at 1 with
-#: this standard deviation (a chamber volume +/- 25 %), within these factors. A chamber
+#: The flow-gain learner's chamber speeds (charge and exhaust, the lag against the
+#: table's): started at 1 with this standard deviation, within these factors. A chamber
 #: slower than the table would otherwise read as a pilot short of its model.
 CHAMBER_SPEED_SPREAD = 0.5
 #: A learnt flow gain is taken once it is this many of its standard deviations from 1.
@@ -269,16 +269,17 @@ class FlowGainLearner:
     """The solenoids' flow gains, learnt (``doc/mpc.md`` 12.10).
 
     A second extended Kalman filter beside the estimator's, on the state
-    :math:`(p_p, p_b, d, g_s, g_e, \\kappa)`: the pilot of a sample moves by
+    :math:`(p_p, p_b, d, g_s, g_e, \\kappa_c, \\kappa_e)`: the pilot of a sample moves by
     :math:`g_s \\Delta` (:math:`g_e \\Delta` for :math:`\\Delta < 0`), :math:`\\Delta` the
-    valve file's pilot stage's change for the duties; the chamber travels :math:`\\kappa`
-    times the table's travel (a chamber of another volume: the fully open ports show it,
+    valve file's pilot stage's change for the duties; the chamber travels
+    :math:`\\kappa_c` (:math:`\\kappa_e` while it vents) times the table's travel (a
+    chamber of another volume: the fully open ports show it,
     and it keeps a slow chamber from reading as a weak solenoid). The gains are a slow
     random walk (``flow_gain_walk``) started at 1 with the variance
-    ``flow_gain_spread``^2, :math:`\\kappa` at 1 with ``CHAMBER_SPEED_SPREAD``^2. The
+    ``flow_gain_spread``^2, the speeds at 1 with ``CHAMBER_SPEED_SPREAD``^2. The
     chamber shows the pilot while a relay port is in its band (the Jacobian of the
     estimator's time update, with the gains' columns :math:`\\Delta^+, \\Delta^-` in the
-    pilot's row and the table's travel in :math:`\\kappa`'s), so every pulse the relay
+    pilot's row and the table's travel in the speed's), so every pulse the relay
     answers in its band tells the gain of the solenoid that made it. :meth:`correct`
     returns the gains the estimator's pilot model takes: 1 while the learnt gain is within
     ``flow_gain_tolerance`` of it or within ``GAIN_CONFIDENCE`` of its standard

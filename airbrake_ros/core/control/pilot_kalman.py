@@ -355,7 +355,7 @@ class FlowGainLearner:
         else:
             pp_n, self.supply_opening, self.exhaust_opening = est.pilot.advance(
                 pp0, self.supply_opening, self.exhaust_opening, supply_duty, exhaust_duty)
-        self._duties = (supply_duty, exhaust_duty)
+        previous, self._duties = self._duties, (supply_duty, exhaust_duty)
         change = pp_n - pp0
         up, down = (change, 0.0) if change > 0.0 else (0.0, change)
         pp1 = min(max(pp0 + gs * up + ge * down, 0.0), est.pilot.supply_gauge_bar)
@@ -384,3 +384,7 @@ class FlowGainLearner:
             travel * p[:, column])
         p[:, 0], p[:, 1] = c0, c1
         p += self.w
+        spread = est.params.command_delay_noise_s
+        if spread > 0.0 and previous != self._duties:
+            # the command's timing spread, as the estimator's (not a gain's error)
+            p[0, 0] += est._timing_variance(pp0, previous, spread)

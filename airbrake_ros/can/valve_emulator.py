@@ -9,7 +9,9 @@ simulator (rejection of bad commands, safe state after ``command_timeout_s`` wit
 valid command: the module's own watchdog; ``hold`` is the module's holding loop on the
 chamber pressure; the pressure envelope vents above its limit, unlatched by default
 because a module has no reset input: the bridge latches), and sends ``VALVE_PRESSURES``
-and ``VALVE_STATE`` every ``status_period_s``.
+and ``VALVE_STATE`` every ``status_period_s``, and ``VALVE_STATE`` at once when the applied
+mode changes between two of them (``state_on_change``: the watchdog's hold is on the bus
+when it is applied, not up to a period later; it wakes for the watchdog's deadline).
 
 It is not a ROS node (a CAN device is not on DDS), but it takes the command line the
 bench gives every node: ``valve_emulator --ros-args --params-file F ... -p name:=value``.
@@ -61,6 +63,9 @@ class EmulatorSettings(ParameterSet):
                                    "sample period)", low=0.001, high=1.0)
     status_on_command: bool = param(False, "also send the status frames right after each "
                                     "accepted command (round-trip measurements)")
+    state_on_change: bool = param(True, "also send VALVE_STATE at once when the applied "
+                                  "mode changes between two periods (the watchdog's hold "
+                                  "reported when it is applied)")
     initial_chamber_pressure_gauge_pa: float = param(0.0, "chamber (and pilot) pressure "
                                                      "at start", low=0.0, high=2.0e6)
     sensor_noise_std_pa: float = param(0.0, "white noise on the chamber pressure sensor",
@@ -108,6 +113,7 @@ class ValveEmulator:
         self._t0 = now_s
         self._next_status = now_s + settings.status_period_s
         self._counters = {"VALVE_PRESSURES": cc.AliveCounter(), "VALVE_STATE": cc.AliveCounter()}
+        self._sent_mode: int | None = None      # the mode of the last VALVE_STATE sent
         self._frozen: dict[str, int] = {}
         self._noise = random.Random(settings.noise_seed)
         self._fault_rng = random.Random(settings.fault_seed)
@@ -145,7 +151,13 @@ class ValveEmulator:
             plant.step(s, e)
 
     def next_deadline(self) -> float:
-        return self._next_status
+        """The next status period, or before it the instant the watchdog's safe state is
+        in the plant (``state_on_change``): the first integration step after its deadline
+        integrated."""
+        due = self.driver.command_timeout_due_s() if self.settings.state_on_change else None
+        if due is None:
+            return self._next_status
+        return min(self._next_status, self._t0 + due + 2.0 * self.plant.dt_s + 1e-6)
 
     # --- faults ---------------------------------------------------------------------
     def set_fault(self, fault: str, percent: float, duration_s: float, now_s: float) -> None:
@@ -235,9 +247,10 @@ class ValveEmulator:
 
     # --- frames out -----------------------------------------------------------------
     def due_frames(self, now_s: float) -> list[tuple[int, bytes]]:
-        """The status frames due at ``now_s`` (an empty list between periods)."""
+        """The status frames due at ``now_s``; between periods, VALVE_STATE alone if the
+        applied mode changed since the last one sent (``state_on_change``), else none."""
         if now_s < self._next_status:
-            return []
+            return self._state_if_changed(now_s)
         period = self.settings.status_period_s
         self._next_status += period
         if self._next_status <= now_s:  # late by more than a period: restart the grid
@@ -250,7 +263,18 @@ class ValveEmulator:
     def rejected_commands(self) -> int:
         return self.driver.rejected_count + self.stats["command_frames_rejected"]
 
-    def _status_frames(self, now_s: float, extra: bool = False) -> list[tuple[int, bytes]]:
+    def _state_if_changed(self, now_s: float) -> list[tuple[int, bytes]]:
+        if not self.settings.state_on_change or self._sent_mode is None:
+            return []
+        self.advance_to(now_s)
+        if self.driver.mode == self._sent_mode:
+            return []
+        self.stats["state_on_change"] += 1
+        return self._status_frames(now_s, names=("VALVE_STATE",))
+
+    def _status_frames(self, now_s: float, extra: bool = False,
+                       names: tuple[str, ...] = ("VALVE_PRESSURES", "VALVE_STATE")
+                       ) -> list[tuple[int, bytes]]:
         self.advance_to(now_s)
         plant, driver, proto = self.plant, self.driver, self.protocol
         supply, exhaust, mode = driver.output(plant.time_s, plant.chamber_pressure_gauge_pa,
@@ -265,8 +289,9 @@ class ValveEmulator:
             fault_chamber_sensor=fault == "sensor_fault",
             fault_command_rejected=self._last_command_rejected,
             rejected_commands=self.rejected_commands)
+        self._sent_mode = mode
         out = []
-        for name in ("VALVE_PRESSURES", "VALVE_STATE"):
+        for name in names:
             counter = self._next_counter(name, fault)
             if name == "VALVE_PRESSURES":
                 self._samples.append((now_s, counter))

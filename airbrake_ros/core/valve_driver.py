@@ -156,6 +156,14 @@ class ValveDriver:
         self._forced = (self.params.safe_mode, reason)
         self.timed_out = True
 
+    def command_timeout_due_s(self) -> float | None:
+        """When the command watchdog applies the safe state if no command comes before
+        (the caller's time), or None: no command yet, or a safe state already forced or
+        timed out."""
+        if self._last_accept_s is None or self._forced is not None or self.timed_out:
+            return None
+        return self._last_accept_s + self.params.command_timeout_s
+
     @property
     def forced(self) -> str | None:
         """Why a safe state is forced until the next accepted command, or None."""

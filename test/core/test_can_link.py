@@ -199,6 +199,49 @@ def test_emulator_drives_the_plant_from_command_frames_only(plant_params):
     assert (st.mode, st.command_timeout) == (cc.MODE_HOLD, True)
 
 
+def test_the_watchdogs_hold_is_on_the_bus_when_it_is_applied(plant_params):
+    """No command for command_timeout_s: the module holds, and its VALVE_STATE says so at
+    once (an extra frame between two periods), not at the next status period."""
+    def module(**settings):     # the module's watchdog of config/valve_emulator.yaml
+        return ValveEmulator(plant_params, build(ValveDriverParameters,
+                                                 {"command_timeout_s": 0.03}),
+                             build(EmulatorSettings, settings), now_s=0.0)
+    emu = module()
+    proto, bridge, counter = emu.protocol, cc.FrameDecoder(emu.protocol, cc.BRIDGE_RX), \
+        cc.AliveCounter()
+    timeout = 0.03
+    for k in range(10):
+        emu.due_frames(0.01 * (k + 1))
+        emu.handle_frame(*proto.encode_command(0.2, 0.0, cc.MODE_NORMAL, k + 1,
+                                               counter.next()), 0.01 * (k + 1) + 0.002)
+    last_command = 0.102
+    for t in (0.11, 0.12, 0.13):        # the status periods before the deadline (0.132)
+        assert len(emu.due_frames(t)) == 2
+    # the loop wakes for the watchdog, between two status periods (0.13 and 0.14)
+    wake = emu.next_deadline()
+    assert last_command + timeout < wake < 0.14
+    assert wake == pytest.approx(last_command + timeout + 2 * emu.plant.dt_s, abs=1e-5)
+    assert emu.due_frames(wake - 0.002) == []           # before: still normal, nothing
+    frames = emu.due_frames(wake)
+    decoded = [bridge.decode(*f) for f in frames]
+    assert [r.name for r in decoded] == ["VALVE_STATE"]
+    st = decoded[0].value
+    assert (st.mode, st.command_timeout) == (cc.MODE_HOLD, True)
+    assert emu.due_frames(wake + 0.001) == []            # sent once
+    assert emu.next_deadline() == pytest.approx(0.14)   # the grid goes on
+    assert len(emu.due_frames(0.14)) == 2
+    # without state_on_change the hold shows at the next period only
+    quiet = module(state_on_change=False)
+    quiet.due_frames(0.01)
+    quiet.handle_frame(*proto.encode_command(0.2, 0.0, cc.MODE_NORMAL, 1, 0), 0.012)
+    for t in (0.02, 0.03, 0.04):
+        quiet.due_frames(t)
+    assert quiet.next_deadline() == pytest.approx(0.05)
+    assert quiet.due_frames(0.0435) == []                # held since 0.042, not reported
+    st = cc.FrameDecoder(proto, cc.BRIDGE_RX).decode(*quiet.due_frames(0.05)[1]).value
+    assert st.mode == cc.MODE_HOLD and quiet.stats["state_on_change"] == 0
+
+
 def test_status_frames_keep_their_period(plant_params):
     emu = make_emulator(plant_params)
     times = []

@@ -18,8 +18,9 @@ floor measured in the same run (issue 14, doc/performance.md).
   ahead), the GS-MPC loop three (plant -> kalman_estimator -> gs_mpc -> plant), so the
   floor-implied bound of the real-time factor is 10 ms / (hops x one-way median). The
   ratio says how near the loop comes to it (1 = only the middleware's hops).
-  The loop's CPU per period (every process of the bench, ``RUSAGE_CHILDREN``) is given
-  in floor messages too: how many of the floor's publish-and-take pairs it costs.
+  The loop's CPU per period (every process of the bench between the experiment's start
+  and end, ``metrics.json``'s ``loop_cpu_ms_per_period``) is given in floor messages too:
+  how many of the floor's publish-and-take pairs it costs.
   (Until session 7 the floor was the ping-pong on a 10 ms timer, whose processes sleep
   between pings and wake with cold caches: 4 times the back-to-back hop, and no bound of
   a lockstep loop.)
@@ -98,7 +99,9 @@ def lockstep_run(controller: str, composed: bool, domain_id: int) -> dict:
         periods = m["simulated_s"] / CONTROL_PERIOD_S
         return {"real_time_factor": m["real_time_factor"], "simulated_s": m["simulated_s"],
                 "loop_wall_s": m["wall_s"], "command_wall_s": total,
-                "cpu_ms_per_period": 1e3 * cpu / periods,
+                "cpu_ms_per_period": m["loop_cpu_ms_per_period"],
+                "cpu_ms_per_period_with_start_up": 1e3 * cpu / periods,
+                "loop_cpu_s": m["loop_cpu_s"],
                 "loadavg_before": load_before, "loadavg_after": loadavg()}
 
 

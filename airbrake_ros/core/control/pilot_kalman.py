@@ -73,6 +73,19 @@ GAIN_CONFIDENCE = 2.0
 CHAMBER_SPEED_LIMITS = (0.5, 2.0)
 
 
+def chamber_sensitivities(chamber: RelayChamberModel, pilot_bar: float, chamber_bar: float
+                          ) -> tuple[float, float, float]:
+    """(a, g, h): how one sample's chamber pressure depends on the chamber, the pilot and
+    the drift at its start, p_b(k+1) ~ a p_b + g p_p + h d, with the relay in its band
+    (first order, the lag of its mode; both ports closed: a = 1, g = 0, h = T)."""
+    mode = chamber.mode(pilot_bar, chamber_bar)
+    if mode in (CHARGE, EXHAUST):
+        a = chamber.coefficients(chamber_bar, mode)[0]
+        tau = chamber.time_constants(chamber_bar)[0 if mode == CHARGE else 1]
+        return a, 1.0 - a, tau * (1.0 - a)
+    return 1.0, 0.0, chamber.sample_time_s
+
+
 @dataclass(frozen=True)
 class PilotKalmanParameters(ParameterSet):
     """W, V and the initial covariance of the pilot-relay estimator (Eq. 7, 18)."""
@@ -225,13 +238,7 @@ class PilotRelayEstimator:
         if self.gain_learner is not None:
             self.gain_learner.predict(supply_duty, exhaust_duty)
         chamber = self.chamber
-        mode = chamber.mode(pp0, pb0)
-        if mode in (CHARGE, EXHAUST):
-            a = chamber.coefficients(pb0, mode)[0]
-            tau = chamber.time_constants(pb0)[0 if mode == CHARGE else 1]
-            g, h = 1.0 - a, tau * (1.0 - a)
-        else:
-            a, g, h = 1.0, 0.0, chamber.sample_time_s
+        a, g, h = chamber_sensitivities(chamber, pp0, pb0)
         self.chamber_bar = chamber.step(pb0, pp0, pp1, self.params.prediction_substeps, d)
         self.pilot_bar = pp1
         # P <- F P F' + W, F = [[1, 0, 0], [g, a, h], [0, 0, 1]]
@@ -360,13 +367,7 @@ class FlowGainLearner:
         up, down = (change, 0.0) if change > 0.0 else (0.0, change)
         pp1 = min(max(pp0 + gs * up + ge * down, 0.0), est.pilot.supply_gauge_bar)
         chamber = est.chamber
-        mode = chamber.mode(pp0, pb0)
-        if mode in (CHARGE, EXHAUST):
-            a = chamber.coefficients(pb0, mode)[0]
-            tau = chamber.time_constants(pb0)[0 if mode == CHARGE else 1]
-            g, h = 1.0 - a, tau * (1.0 - a)
-        else:
-            a, g, h = 1.0, 0.0, chamber.sample_time_s
+        a, g, h = chamber_sensitivities(chamber, pp0, pb0)
         drift_step = d * chamber.sample_time_s
         travel = chamber.step(pb0, pp0, pp1, est.params.prediction_substeps, d) - pb0 - (
             drift_step)

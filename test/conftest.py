@@ -32,3 +32,17 @@ def domain(monkeypatch) -> int:
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return domain
+
+
+@pytest.fixture
+def private_node(request, ros_domain_id):
+    """An rclpy node of the test module's name in a context of its own (own domain, see
+    ``ros_domain_id``), shut down after the test."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node(request.module.__name__.rsplit(".", 1)[-1], context=context)
+    yield node
+    node.destroy_node()
+    context.try_shutdown()

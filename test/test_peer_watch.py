@@ -12,15 +12,8 @@ import pytest
 
 
 @pytest.fixture
-def node(ros_domain_id):
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    node = rclpy.create_node("test_peer_watch", context=context)
-    yield node
-    node.destroy_node()
-    context.try_shutdown()
+def node(private_node):
+    return private_node
 
 
 def _watch_and_publisher(node, **kwargs):

@@ -11,15 +11,8 @@ import pytest
 
 
 @pytest.fixture
-def node(ros_domain_id):
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    node = rclpy.create_node("test_valve_side_late_joiner", context=context)
-    yield node
-    node.destroy_node()
-    context.try_shutdown()
+def node(private_node):
+    return private_node
 
 
 def _received(node, qos, seconds=1.0):
